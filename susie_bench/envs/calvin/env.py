@@ -1,0 +1,386 @@
+"""``CalvinEnv``: one of CALVIN's play tables (A, B, C or D) as a gymnasium environment.
+
+Actions (7-d, 30 Hz control, 8 physics steps of 1/240 s each):
+
+* ``action_mode="relative"`` (default), ``Box(-1, 1, (7,))``: ``(dx, dy, dz, droll, dpitch,
+  dyaw, gripper)``. The one rule: actions are clipped to [-1, 1] (here and nowhere else), then
+  move the env's *commanded* TCP pose by 0.02 m per unit in world x, y, z and rotate it by
+  0.05 rad per unit about the world x, y, z axes. The commanded pose, not the measured one,
+  accumulates, so a recorded action sequence replays exactly; it is kept inside the workspace
+  box and within ``MAX_LEAD`` m / ``MAX_LEAD_ANGLE`` rad of the measured TCP, so pushing against
+  an obstacle cannot wind the target up.
+* ``action_mode="absolute"``: target TCP position (3), extrinsic xyz euler (3), gripper (1).
+
+The gripper opens for ``gripper > 0`` and closes otherwise. Commanded poses go through damped
+least-squares IK (null space toward the neutral pose) to joint position servos.
+
+Observations (``obs_mode``): ``"rgb"`` (default) gives ``rgb_static`` and ``rgb_gripper``
+(uint8) plus ``robot_obs`` (15) and ``scene_obs`` (24); ``"rgbd"`` adds ``depth_static`` and
+``depth_gripper`` (float32 metres); ``"state"`` gives only the vectors and renders nothing.
+``scene_obs`` always lists the blocks red, blue, pink (CALVIN's order varies by scene).
+
+``info`` (from ``reset`` and ``step``) carries what CALVIN's task tests need, as plain
+picklable values:
+
+* ``contacts``: block name -> sorted tuple of what it touches: ``"table"``, ``"slider"``,
+  ``"drawer"`` (the table top, the shelf surface behind the sliding door, the drawer bottom),
+  ``"robot"``, another block's name, or ``"furniture"`` (any other fixed or moving part).
+* ``robot_contacts``: sorted tuple of the blocks the robot touches.
+* ``joints``: ``{"slider", "drawer", "button", "switch"}`` joint values.
+* ``lights``: ``{"lightbulb", "led"}`` as 0/1.
+* ``blocks``: block name -> ``{"pos", "quat" (wxyz), "lin_vel", "ang_vel"}`` (world frame).
+
+The env has no task of its own: reward is always 0 and it never terminates (tasks and their
+success tests live in :mod:`susie_bench.tasks`). A physics blow-up raises :class:`PhysicsError`.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import mujoco
+import numpy as np
+from gymnasium import spaces
+
+from susie_bench.envs.calvin import furniture, layout as L, robot
+from susie_bench.envs.calvin.controller import (
+    CartesianController, euler_to_mat, euler_to_quat, mat_to_euler, rotation_error, rotvec_to_mat,
+)
+from susie_bench.envs.calvin.scene import STATIC_CAMERA, SUBSTEPS, CalvinModel, ROBOT_LABEL
+from susie_bench.envs.rendering import MultiCameraRenderer
+
+POS_STEP = 0.02  # metres per unit of relative action
+ROT_STEP = 0.05  # radians per unit of relative action
+MAX_LEAD = 0.05  # commanded TCP position stays within this distance of the measured one
+MAX_LEAD_ANGLE = 0.3
+WORKSPACE_LOW = np.array([-0.55, -0.60, 0.26])
+WORKSPACE_HIGH = np.array([0.55, 0.25, 0.85])
+BUTTON_PRESSED = 0.01  # the LED toggles when the button passes this depth (rising edge)
+SWITCH_ON = 0.044  # the lightbulb is on while the switch is past this
+OBS_MODES = ("rgb", "rgbd", "state")
+ACTION_MODES = ("relative", "absolute")
+RESET_OPTIONS = frozenset({"robot_obs", "scene_obs"})
+
+
+class PhysicsError(RuntimeError):
+    """The simulation became unstable (non-finite state or MuJoCo's bad-acceleration warning)."""
+
+
+class CalvinEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+
+    def __init__(
+        self,
+        scene: str = "D",
+        obs_mode: str = "rgb",
+        action_mode: str = "relative",
+        render_mode: str | None = None,
+        static_size: int | tuple[int, int] = 200,
+        gripper_size: int | tuple[int, int] = 84,
+        render_size: int | tuple[int, int] = 400,
+    ):
+        if scene not in L.SCENES:
+            raise ValueError(f"unknown scene {scene!r}; expected one of {sorted(L.SCENES)}")
+        if obs_mode not in OBS_MODES:
+            raise ValueError(f"unknown obs_mode {obs_mode!r}; expected one of {OBS_MODES}")
+        if action_mode not in ACTION_MODES:
+            raise ValueError(f"unknown action_mode {action_mode!r}; expected one of {ACTION_MODES}")
+        if render_mode not in (None, *self.metadata["render_modes"]):
+            raise ValueError(f"unknown render_mode {render_mode!r}; expected None or 'rgb_array'")
+        self.layout = L.SCENES[scene]
+        self.obs_mode = obs_mode
+        self.action_mode = action_mode
+        self.render_mode = render_mode
+        self._cm = CalvinModel.build(self.layout)
+        self.model = self._cm.model
+        self.data = mujoco.MjData(self.model)
+        self._controller = CartesianController(self._cm)
+
+        static_hw, gripper_hw, render_hw = (_size(s) for s in (static_size, gripper_size, render_size))
+        obs_spaces: dict[str, spaces.Space] = {
+            "robot_obs": spaces.Box(-np.inf, np.inf, (15,), np.float64),
+            "scene_obs": spaces.Box(-np.inf, np.inf, (24,), np.float64),
+        }
+        views = {}
+        if obs_mode != "state":
+            views["static"] = (STATIC_CAMERA, *static_hw)
+            views["gripper"] = (robot.GRIPPER_CAMERA, *gripper_hw)
+            obs_spaces["rgb_static"] = spaces.Box(0, 255, (*static_hw, 3), np.uint8)
+            obs_spaces["rgb_gripper"] = spaces.Box(0, 255, (*gripper_hw, 3), np.uint8)
+            if obs_mode == "rgbd":
+                obs_spaces["depth_static"] = spaces.Box(0, np.inf, static_hw, np.float32)
+                obs_spaces["depth_gripper"] = spaces.Box(0, np.inf, gripper_hw, np.float32)
+        if render_mode == "rgb_array":
+            views["render"] = (STATIC_CAMERA, *render_hw)
+        self.observation_space = spaces.Dict(obs_spaces)
+        if action_mode == "relative":
+            self.action_space = spaces.Box(-1.0, 1.0, (7,), np.float32)
+        else:
+            low = np.concatenate([WORKSPACE_LOW, [-np.pi] * 3, [-1.0]])
+            high = np.concatenate([WORKSPACE_HIGH, [np.pi] * 3, [1.0]])
+            self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
+        self._renderer = MultiCameraRenderer(self.model, views, depth=obs_mode == "rgbd") if views else None
+
+        self._target_pos = np.zeros(3)
+        self._target_mat = np.eye(3)
+        self._q_target = robot.NEUTRAL_JOINTS.copy()
+        self._gripper_action = 1.0
+        self._led = 0
+        self._button_was_pressed = False
+        self._bad_qacc_count = 0
+
+    # -- gymnasium API ---------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = set(options) - RESET_OPTIONS
+        if unknown:
+            raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected {sorted(RESET_OPTIONS)}")
+        mujoco.mj_resetData(self.model, self.data)
+        self._bad_qacc_count = 0
+        if "robot_obs" in options:
+            self._set_robot(_vector(options["robot_obs"], 15, "robot_obs"))
+        else:
+            self._set_robot_neutral()
+        if "scene_obs" in options:
+            self._set_scene(_vector(options["scene_obs"], 24, "scene_obs"))
+        else:
+            self._sample_scene()
+        mujoco.mj_forward(self.model, self.data)
+        self._update_lights()
+        return self._observation(), self._info()
+
+    def step(self, action):
+        action = self._check_action(action)
+        if self.action_mode == "relative":
+            action = np.clip(action, -1.0, 1.0)
+            pos = self._target_pos + POS_STEP * action[:3]
+            mat = rotvec_to_mat(ROT_STEP * action[3:6]) @ self._target_mat
+        else:
+            pos, mat = action[:3].copy(), euler_to_mat(action[3:6])
+        self._target_pos, self._target_mat = self._limit_target(pos, mat)
+        self._gripper_action = 1.0 if action[6] > 0 else -1.0
+
+        self._q_target = self._controller.solve(self._q_target, self._target_pos, self._target_mat)
+        d = self.data
+        d.ctrl[self._cm.arm_actuators] = self._q_target
+        d.ctrl[self._cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
+        mujoco.mj_step(self.model, d, nstep=SUBSTEPS)
+        self._check_physics()
+        self._update_lights()
+        return self._observation(), 0.0, False, False, self._info()
+
+    def render(self):
+        if self.render_mode is None:
+            gym.logger.warn('render() called without render_mode; create the env with render_mode="rgb_array"')
+            return None
+        return self._renderer.render(self.data, ("render",))["render"][0]
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+
+    # -- state -----------------------------------------------------------------------------
+    def _set_robot_neutral(self) -> None:
+        robot_obs = np.zeros(15)
+        robot_obs[6] = 2 * robot.FINGER_TRAVEL
+        robot_obs[7:14] = robot.NEUTRAL_JOINTS
+        robot_obs[14] = 1.0
+        self._set_robot(robot_obs)
+
+    def _set_robot(self, robot_obs: np.ndarray) -> None:
+        joints, width = robot_obs[7:14], robot_obs[6]
+        if np.any(joints < robot.JOINT_LOWER - 1e-6) or np.any(joints > robot.JOINT_UPPER + 1e-6):
+            raise ValueError(f"robot_obs[7:14] joint angles {joints} outside the Panda's limits")
+        if not -1e-6 <= width <= 2 * robot.FINGER_TRAVEL + 1e-6:
+            raise ValueError(f"robot_obs[6] gripper width {width} outside [0, {2 * robot.FINGER_TRAVEL}]")
+        d, cm = self.data, self._cm
+        d.qpos[cm.arm_qpos] = joints
+        d.qpos[cm.finger_qpos] = np.clip(width, 0, 2 * robot.FINGER_TRAVEL) / 2
+        self._gripper_action = 1.0 if robot_obs[14] > 0 else -1.0
+        self._q_target = joints.copy()
+        d.ctrl[cm.arm_actuators] = joints
+        d.ctrl[cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
+        self._target_pos, self._target_mat = self._controller.forward(joints)
+
+    def _set_scene(self, scene_obs: np.ndarray) -> None:
+        d, cm = self.data, self._cm
+        ranges = {"slider": self.layout.slider_travel, "drawer": L.DRAWER_TRAVEL,
+                  "button": L.BUTTON_TRAVEL, "switch": L.SWITCH_TRAVEL}
+        for i, key in enumerate(("slider", "drawer", "button", "switch")):
+            value = scene_obs[i]
+            if not -1e-3 <= value <= ranges[key] + 1e-3:
+                raise ValueError(f"scene_obs[{i}] ({key}) = {value} outside [0, {ranges[key]}]")
+            d.qpos[cm.furniture_qpos[key]] = np.clip(value, 0, ranges[key])
+        bulb_from_switch = int(scene_obs[3] > SWITCH_ON)
+        if int(round(scene_obs[4])) != bulb_from_switch:
+            raise ValueError(
+                f"scene_obs[4] (lightbulb {scene_obs[4]}) contradicts the switch at {scene_obs[3]}: "
+                f"the bulb is on exactly when the switch is past {SWITCH_ON}"
+            )
+        self._led = int(round(scene_obs[5]))
+        for i, block in enumerate(L.BLOCK_NAMES):
+            pose = scene_obs[6 + 6 * i: 12 + 6 * i]
+            adr = cm.block_qpos[block]
+            d.qpos[adr:adr + 3] = pose[:3]
+            d.qpos[adr + 3:adr + 7] = euler_to_quat(pose[3:])
+        # The LED state is authoritative; the edge detector starts from the button's actual
+        # depth so a reset never counts as a press (one press always toggles).
+        self._button_was_pressed = bool(d.qpos[cm.furniture_qpos["button"]] > BUTTON_PRESSED)
+
+    def _sample_scene(self) -> None:
+        """CALVIN's random start: each block on a uniformly chosen surface (table, slider left,
+        slider right) at a uniform point of that surface's spawn box, yaw uniform in [-pi, pi],
+        resampled until no block touches anything but the surface it stands on."""
+        lay, rng, d, cm = self.layout, self.np_random, self.data, self._cm
+        boxes = {
+            "table": (lay.table_spawn_x, L.TABLE_SPAWN_Y, L.BLOCK_REST_Z),
+            "slider": (lay.slider_left_spawn_x, L.SLIDER_SPAWN_Y, L.BLOCK_REST_Z + 0.001),
+            "slider_right": (lay.slider_right_spawn_x, L.SLIDER_SPAWN_Y, L.BLOCK_REST_Z + 0.001),
+        }
+        support = {"table": "table", "slider": "slider", "slider_right": "slider"}
+        self._led = 0
+        self._button_was_pressed = False
+        for _ in range(1000):
+            chosen = {}
+            for block in L.BLOCK_NAMES:
+                surface = list(boxes)[rng.integers(3)]
+                (x0, x1), (y0, y1), z = boxes[surface]
+                adr = cm.block_qpos[block]
+                d.qpos[adr:adr + 3] = [rng.uniform(x0, x1), rng.uniform(y0, y1), z]
+                d.qpos[adr + 3:adr + 7] = euler_to_quat(np.array([0.0, 0.0, rng.uniform(-np.pi, np.pi)]))
+                chosen[block] = support[surface]
+            mujoco.mj_forward(self.model, d)
+            contacts = self._contacts()
+            if all(contacts[b] == (chosen[b],) for b in L.BLOCK_NAMES):
+                return
+        raise RuntimeError("could not sample a collision-free block placement in 1000 tries")
+
+    # -- per step --------------------------------------------------------------------------
+    def _check_action(self, action) -> np.ndarray:
+        action = np.asarray(action, dtype=np.float64)
+        if action.shape != (7,):
+            raise ValueError(f"action must have shape (7,), got {action.shape}")
+        if not np.all(np.isfinite(action)):
+            raise ValueError(f"action contains NaN or inf: {action}")
+        return action
+
+    def _limit_target(self, pos: np.ndarray, mat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        tcp = self.data.site_xpos[self._cm.tcp_site]
+        lead = pos - tcp
+        dist = np.linalg.norm(lead)
+        if dist > MAX_LEAD:
+            pos = tcp + lead * (MAX_LEAD / dist)
+        pos = np.clip(pos, WORKSPACE_LOW, WORKSPACE_HIGH)
+        tcp_mat = self.data.site_xmat[self._cm.tcp_site].reshape(3, 3)
+        rot_lead = rotation_error(mat, tcp_mat)
+        angle = np.linalg.norm(rot_lead)
+        if angle > MAX_LEAD_ANGLE:
+            mat = rotvec_to_mat(rot_lead * (MAX_LEAD_ANGLE / angle)) @ tcp_mat
+        return pos, mat
+
+    def _check_physics(self) -> None:
+        d = self.data
+        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
+        if bad > self._bad_qacc_count or not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
+            self._bad_qacc_count = bad
+            raise PhysicsError(
+                f"simulation became unstable at t={d.time:.3f}s (non-finite state or bad "
+                "accelerations); reset the env"
+            )
+
+    def _update_lights(self) -> None:
+        d, cm, m = self.data, self._cm, self.model
+        pressed = bool(d.qpos[cm.furniture_qpos["button"]] > BUTTON_PRESSED)
+        if pressed and not self._button_was_pressed:
+            self._led = 1 - self._led
+        self._button_was_pressed = pressed
+        m.geom_rgba[cm.led_geom] = furniture.LED_ON if self._led else furniture.LIGHT_OFF
+        m.geom_rgba[cm.lightbulb_geom] = furniture.LIGHTBULB_ON if self._lightbulb() else furniture.LIGHT_OFF
+
+    def _lightbulb(self) -> int:
+        return int(self.data.qpos[self._cm.furniture_qpos["switch"]] > SWITCH_ON)
+
+    # -- observation and info --------------------------------------------------------------
+    def _robot_obs(self) -> np.ndarray:
+        d, cm = self.data, self._cm
+        return np.concatenate([
+            d.site_xpos[cm.tcp_site],
+            mat_to_euler(d.site_xmat[cm.tcp_site]),
+            [d.qpos[cm.finger_qpos].sum()],
+            d.qpos[cm.arm_qpos],
+            [self._gripper_action],
+        ])
+
+    def _scene_obs(self) -> np.ndarray:
+        d, cm = self.data, self._cm
+        q = cm.furniture_qpos
+        parts = [[d.qpos[q["slider"]], d.qpos[q["drawer"]], d.qpos[q["button"]], d.qpos[q["switch"]],
+                  self._lightbulb(), self._led]]
+        for block in L.BLOCK_NAMES:
+            body = cm.block_body[block]
+            parts.append(d.xpos[body])
+            parts.append(mat_to_euler(d.xmat[body]))
+        return np.concatenate(parts).astype(np.float64)
+
+    def _observation(self) -> dict[str, np.ndarray]:
+        obs = {"robot_obs": self._robot_obs(), "scene_obs": self._scene_obs()}
+        if self.obs_mode != "state":
+            images = self._renderer.render(self.data, ("static", "gripper"))
+            for view in ("static", "gripper"):
+                rgb, depth = images[view]
+                obs[f"rgb_{view}"] = rgb
+                if self.obs_mode == "rgbd":
+                    obs[f"depth_{view}"] = depth
+        return obs
+
+    def _contacts(self) -> dict[str, tuple[str, ...]]:
+        d, cm = self.data, self._cm
+        pairs = d.contact.geom[: d.ncon]
+        labels = cm.geom_label[pairs] if len(pairs) else np.empty((0, 2), dtype=object)
+        out = {}
+        for block in L.BLOCK_NAMES:
+            g = cm.block_geom[block]
+            touching = set(labels[pairs[:, 0] == g, 1]) | set(labels[pairs[:, 1] == g, 0])
+            out[block] = tuple(sorted(touching))
+        return out
+
+    def _info(self) -> dict[str, Any]:
+        d, cm = self.data, self._cm
+        contacts = self._contacts()
+        blocks = {}
+        for block in L.BLOCK_NAMES:
+            body, dof = cm.block_body[block], cm.block_dof[block]
+            blocks[block] = {
+                "pos": d.xpos[body].copy(),
+                "quat": d.xquat[body].copy(),
+                "lin_vel": d.qvel[dof:dof + 3].copy(),
+                # free-joint angular velocity is in the body frame; report it in the world frame
+                "ang_vel": d.xmat[body].reshape(3, 3) @ d.qvel[dof + 3:dof + 6],
+            }
+        q = cm.furniture_qpos
+        return {
+            "contacts": contacts,
+            "robot_contacts": tuple(b for b in L.BLOCK_NAMES if ROBOT_LABEL in contacts[b]),
+            "joints": {key: float(d.qpos[q[key]]) for key in ("slider", "drawer", "button", "switch")},
+            "lights": {"lightbulb": self._lightbulb(), "led": self._led},
+            "blocks": blocks,
+        }
+
+
+def _size(size: int | tuple[int, int]) -> tuple[int, int]:
+    hw = (size, size) if isinstance(size, int) else tuple(size)
+    if len(hw) != 2 or not all(isinstance(v, int) and v > 0 for v in hw):
+        raise ValueError(f"image size must be a positive int or (height, width), got {size!r}")
+    return hw
+
+
+def _vector(value, n: int, name: str) -> np.ndarray:
+    vec = np.asarray(value, dtype=np.float64)
+    if vec.shape != (n,):
+        raise ValueError(f"{name} must have shape ({n},), got {vec.shape}")
+    if not np.all(np.isfinite(vec)):
+        raise ValueError(f"{name} contains NaN or inf")
+    return vec

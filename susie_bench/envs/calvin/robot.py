@@ -1,0 +1,178 @@
+"""Franka Emika Panda with a parallel two-finger gripper, built from primitives with MjSpec.
+
+Kinematics are the public Panda ones (the flange chain of the spec); link bodies, joint axes and
+limits follow them exactly, geometry is capsules, cylinders and boxes that trace the real
+links (white shells, dark joint hubs). The hand is rotated -45 deg about the flange axis and
+carries two prismatic fingers (0 to 0.04 m each) and the gripper camera. The tool centre point
+(TCP) site sits 0.14 m beyond the flange along the gripper axis, between the finger pads.
+
+Link masses come from the geoms (density of water: a few kg a link). Every arm body is
+gravity compensated, so joint position servos track their targets without
+sag and Cartesian control stays accurate under load.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import numpy as np
+
+NEUTRAL_JOINTS = np.array([-1.21779, 1.03988, 2.11978, -2.34205, -0.87016, 1.64119, 0.55345])
+JOINT_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
+JOINT_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
+FINGER_TRAVEL = 0.04  # per finger; the gripper opening width is the sum of both
+TCP_OFFSET = 0.14  # beyond the flange, along the gripper axis
+
+ARM_JOINTS = tuple(f"joint{i}" for i in range(1, 8))
+FINGER_JOINTS = ("finger_left", "finger_right")
+TCP_SITE = "tcp"
+HAND_BODY = "hand"
+GRIPPER_CAMERA = "gripper_camera"
+ROBOT_BODY_PREFIX = "panda/"  # every robot body's name starts with this (used for contacts)
+
+_SQRT_HALF = np.sqrt(0.5)
+# (position in parent frame, orientation wxyz in parent frame) for link1..link7: the public
+# Panda chain (joint axes are each link's local z).
+_LINK_FRAMES = (
+    ((0.0, 0.0, 0.333), (1.0, 0.0, 0.0, 0.0)),
+    ((0.0, 0.0, 0.0), (_SQRT_HALF, -_SQRT_HALF, 0.0, 0.0)),
+    ((0.0, -0.316, 0.0), (_SQRT_HALF, _SQRT_HALF, 0.0, 0.0)),
+    ((0.0825, 0.0, 0.0), (_SQRT_HALF, _SQRT_HALF, 0.0, 0.0)),
+    ((-0.0825, 0.384, 0.0), (_SQRT_HALF, -_SQRT_HALF, 0.0, 0.0)),
+    ((0.0, 0.0, 0.0), (_SQRT_HALF, _SQRT_HALF, 0.0, 0.0)),
+    ((0.088, 0.0, 0.0), (_SQRT_HALF, _SQRT_HALF, 0.0, 0.0)),
+)
+_FLANGE = 0.107
+# Servo stiffness and torque limits as in the public Panda model (87 Nm base, 12 Nm wrist).
+_KP = (4500, 4500, 3500, 3500, 2000, 2000, 2000)
+_KV = (100, 100, 80, 80, 40, 40, 40)  # about critical damping: lag under 2 cm at full speed
+_TORQUE = (87, 87, 87, 87, 12, 12, 12)
+
+WHITE = (0.93, 0.93, 0.92, 1.0)
+DARK = (0.18, 0.18, 0.2, 1.0)
+FINGER_PAD = (0.25, 0.25, 0.27, 1.0)
+
+# Collision bits shared with the furniture module: the robot collides with the world, blocks
+# and moving furniture, never with itself.
+ROBOT_CONTYPE = 2
+ROBOT_CONAFFINITY = 1 | 4 | 8
+
+
+def _capsule(body: mujoco.MjsBody, a, b, radius: float, rgba, name: str | None = None) -> None:
+    body.add_geom(
+        name=name or "",
+        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
+        fromto=[*a, *b],
+        size=[radius, 0, 0],
+        rgba=rgba,
+        contype=ROBOT_CONTYPE,
+        conaffinity=ROBOT_CONAFFINITY,
+        group=1,
+    )
+
+
+def _hub(body: mujoco.MjsBody, radius: float, half_length: float) -> None:
+    """A dark cylinder along the body's local z: the joint housing."""
+    body.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
+        size=[radius, half_length, 0],
+        rgba=DARK,
+        contype=ROBOT_CONTYPE,
+        conaffinity=ROBOT_CONAFFINITY,
+        group=1,
+    )
+
+
+def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
+    """Add the Panda, its servos and the TCP site to ``spec`` with its base at ``base_pos``."""
+    world = spec.worldbody
+    base = world.add_body(name=ROBOT_BODY_PREFIX + "link0", pos=list(base_pos))
+    base.add_geom(
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.09, 0.05, 0], pos=[0, 0, 0.05], rgba=WHITE,
+        contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY,
+    )
+    _capsule(base, (0, 0, 0.08), (0, 0, 0.2), 0.07, WHITE)
+
+    parent = base
+    for i, (pos, quat) in enumerate(_LINK_FRAMES):
+        link = parent.add_body(
+            name=f"{ROBOT_BODY_PREFIX}link{i + 1}", pos=list(pos), quat=list(quat), gravcomp=1.0,
+        )
+        link.add_joint(
+            name=ARM_JOINTS[i], type=mujoco.mjtJoint.mjJNT_HINGE, axis=[0, 0, 1],
+            range=[JOINT_LOWER[i], JOINT_UPPER[i]], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            armature=0.1, damping=1.0,
+        )
+        _hub(link, 0.062 if i < 4 else 0.05, 0.065 if i < 4 else 0.05)
+        # Shell from this joint to the next one (axis-aligned segments trace the real links'
+        # offsets: the 0.0825 m elbow, the 0.088 m wrist).
+        if i + 1 < len(_LINK_FRAMES):
+            nx, ny, nz = _LINK_FRAMES[i + 1][0]
+            radius = 0.06 if i < 4 else 0.045
+            if abs(nx) > 0 and abs(ny) > 0:
+                _capsule(link, (0, 0, 0), (nx, 0, 0), radius, WHITE)
+                _capsule(link, (nx, 0, 0), (nx, ny, nz), radius, WHITE)
+            elif np.linalg.norm([nx, ny, nz]) > 0:
+                _capsule(link, (0, 0, 0), (nx, ny, nz), radius, WHITE)
+        parent = link
+    _add_hand(parent)
+
+    for i, joint in enumerate(ARM_JOINTS):
+        spec.add_actuator(
+            name=f"servo_{joint}", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[_KP[i]] + [0] * 9,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0, -_KP[i], -_KV[i]] + [0] * 7,
+            ctrlrange=[JOINT_LOWER[i], JOINT_UPPER[i]], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            forcerange=[-_TORQUE[i], _TORQUE[i]], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        )
+    for joint in FINGER_JOINTS:
+        # Force-limited, heavily damped position servo: a closing finger moves at about
+        # 0.15 m/s (the real gripper's speed, so it does not slam into a block) and squeezes with
+        # at most 40 N, enough to hold a 1 kg block through friction with a wide margin.
+        spec.add_actuator(
+            name=f"servo_{joint}", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[2000] + [0] * 9,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0, -2000, -250] + [0] * 7,
+            ctrlrange=[0, FINGER_TRAVEL], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            forcerange=[-40, 40], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+        )
+
+
+def _add_hand(link7: mujoco.MjsBody) -> None:
+    # -45 deg about the flange axis, as on the real robot.
+    c, s = np.cos(-np.pi / 8), np.sin(-np.pi / 8)
+    hand = link7.add_body(
+        name=ROBOT_BODY_PREFIX + HAND_BODY, pos=[0, 0, _FLANGE], quat=[c, 0, 0, s],
+        gravcomp=1.0,
+    )
+    _hub(hand, 0.045, 0.012)
+    hand.add_geom(  # the hand housing, long along the finger travel (local y)
+        type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.028, 0.1, 0.028], pos=[0, 0, 0.035],
+        rgba=WHITE, contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, group=1,
+    )
+    hand.add_site(name=TCP_SITE, pos=[0, 0, TCP_OFFSET], size=[0.005, 0, 0], rgba=[1, 0, 0, 0])
+    # The gripper camera sits on the hand 0.1 m behind the flange plane, off to the side so the
+    # hand does not block it, and looks along the gripper axis (a camera looks down its -z).
+    hand.add_camera(
+        name=GRIPPER_CAMERA, pos=[0.0, 0.0, -0.1 + 0.1], quat=[0, 1, 0, 0], fovy=75,
+    )
+    for name, quat in ((FINGER_JOINTS[0], [1, 0, 0, 0]), (FINGER_JOINTS[1], [0, 0, 0, 1])):
+        finger = hand.add_body(
+            name=ROBOT_BODY_PREFIX + name, pos=[0, 0, 0.0584], quat=quat, gravcomp=1.0,
+            explicitinertial=True, mass=0.1, inertia=[5e-5, 5e-5, 2e-5],
+        )
+        finger.add_joint(
+            name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0],
+            range=[0, FINGER_TRAVEL], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            armature=0.1, damping=10.0,
+        )
+        finger.add_geom(  # the finger body, set back from the pad
+            type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.008, 0.03], pos=[0, 0.016, 0.03],
+            rgba=WHITE, contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, group=1,
+        )
+        # The pad's inner face lies at local y = 0, so the opening width is exactly the sum of
+        # both finger joints. Torsional friction (condim 4) stops a held block from spinning.
+        finger.add_geom(
+            name=f"{name}_pad", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.011, 0.007, 0.022],
+            pos=[0, 0.007, 0.075], rgba=FINGER_PAD, friction=[1.5, 0.02, 0.001], condim=4,
+            contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, group=1,
+        )

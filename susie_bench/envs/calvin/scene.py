@@ -1,0 +1,139 @@
+"""Composes a CALVIN scene (robot + furniture + blocks + cameras) into one MuJoCo model.
+
+``build_spec(layout)`` returns the editable :class:`mujoco.MjSpec` (inspect it, ``to_xml()``
+it, attach your own parts); :class:`CalvinModel` compiles it and resolves the ids that the env
+reads every step.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import mujoco
+import numpy as np
+
+from susie_bench.envs.calvin import furniture, layout as L, robot
+from susie_bench.envs.calvin.layout import SceneLayout
+
+CONTROL_HZ = 30
+PHYSICS_HZ = 240
+SUBSTEPS = PHYSICS_HZ // CONTROL_HZ
+STATIC_CAMERA = "static_camera"
+# CALVIN's static camera: eye, look-at point and up vector; vertical field of view 10 deg.
+STATIC_EYE = np.array([2.87146, -2.16660, 2.55516])
+STATIC_LOOKAT = np.array([-0.02624, -0.03023, 0.39200])
+STATIC_UP = np.array([0.40414, 0.22630, 0.88626])
+
+# Contact labels reported in info["contacts"].
+ROBOT_LABEL, FURNITURE_LABEL = "robot", "furniture"
+
+
+def _camera_xyaxes(eye: np.ndarray, lookat: np.ndarray, up: np.ndarray) -> list[float]:
+    """MuJoCo cameras look down their -z axis with +y up; return their x and y axes."""
+    back = eye - lookat
+    back /= np.linalg.norm(back)
+    right = np.cross(up, back)
+    right /= np.linalg.norm(right)
+    return [*right, *np.cross(back, right)]
+
+
+def build_spec(scene: SceneLayout) -> mujoco.MjSpec:
+    spec = mujoco.MjSpec()
+    spec.modelname = f"calvin_{scene.name}"
+    spec.compiler.degree = False  # every angle in this package is in radians
+    opt = spec.option
+    opt.timestep = 1.0 / PHYSICS_HZ
+    opt.gravity = [0, 0, -9.8]
+    opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
+    # Elliptic cones with a raised impedance ratio keep a pinched block from creeping out of
+    # the gripper (pyramidal cones let it slip a few mm per second).
+    opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
+    opt.impratio = 10
+    # (Solver iterations stay at MuJoCo's defaults: capping them lets a squeezed block's
+    # unconverged contact forces inject energy and eject it from the gripper.)
+
+    # Render settings chosen for software rendering (llvmpipe), measured in
+    # benchmarks/render_settings.py: no shadow map and no multisampling (together ~40 ms a
+    # frame at MuJoCo's defaults), and coarse tessellation of round primitives (halves the
+    # remaining cost; at 200x200 px the facets are invisible).
+    vis = spec.visual
+    vis.quality.shadowsize = 0
+    vis.quality.offsamples = 0
+    vis.quality.numslices = 12
+    vis.quality.numstacks = 4
+    vis.quality.numquads = 1
+    vis.global_.offwidth = 640
+    vis.global_.offheight = 640
+    vis.headlight.ambient = [0.45, 0.45, 0.45]
+    vis.headlight.diffuse = [0.5, 0.5, 0.5]
+    vis.headlight.specular = [0.1, 0.1, 0.1]
+    vis.map.znear = 0.01
+    spec.worldbody.add_light(name="ceiling", pos=[0, -0.4, 2.5], dir=[0, 0.2, -1],
+                             diffuse=[0.45, 0.45, 0.45], specular=[0.1, 0.1, 0.1], castshadow=False)
+
+    desk_wood = furniture.add_wood_material(spec, "desk_wood", scene.desk_wood, seed=1)
+    door_wood = furniture.add_wood_material(spec, "furniture_wood", scene.furniture_wood, seed=2)
+    furniture.add_desk(spec, scene, desk_wood)
+    furniture.add_drawer(spec, scene, door_wood)
+    furniture.add_cabinet(spec, scene, desk_wood, door_wood)
+    furniture.add_button(spec, scene)
+    furniture.add_switch(spec, scene)
+    furniture.add_blocks(spec, scene)
+    robot.add_panda(spec, base_pos=L.ROBOT_BASE)
+    spec.worldbody.add_geom(  # robot pedestal
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[L.ROBOT_BASE[0], L.ROBOT_BASE[1], L.ROBOT_BASE[2] / 2],
+        size=[0.1, L.ROBOT_BASE[2] / 2, 0], rgba=[0.3, 0.3, 0.32, 1], **furniture.VISUAL,
+    )
+    spec.worldbody.add_camera(
+        name=STATIC_CAMERA, pos=list(STATIC_EYE),
+        xyaxes=_camera_xyaxes(STATIC_EYE, STATIC_LOOKAT, STATIC_UP), fovy=10,
+    )
+    return spec
+
+
+@dataclass
+class CalvinModel:
+    """A compiled scene plus the ids and address arrays the env needs every step."""
+
+    scene: SceneLayout
+    model: mujoco.MjModel
+
+    def __post_init__(self) -> None:
+        m = self.model
+        jnt = lambda name: m.joint(name)  # noqa: E731
+        self.arm_qpos = np.array([jnt(j).qposadr[0] for j in robot.ARM_JOINTS])
+        self.arm_dof = np.array([jnt(j).dofadr[0] for j in robot.ARM_JOINTS])
+        self.finger_qpos = np.array([jnt(j).qposadr[0] for j in robot.FINGER_JOINTS])
+        self.arm_actuators = np.array([m.actuator(f"servo_{j}").id for j in robot.ARM_JOINTS])
+        self.finger_actuators = np.array([m.actuator(f"servo_{j}").id for j in robot.FINGER_JOINTS])
+        self.tcp_site = m.site(robot.TCP_SITE).id
+        self.furniture_qpos = {
+            key: jnt(name).qposadr[0] for key, name in furniture.FURNITURE_JOINTS.items()
+        }
+        self.furniture_dof = {
+            key: jnt(name).dofadr[0] for key, name in furniture.FURNITURE_JOINTS.items()
+        }
+        self.block_qpos = {b: jnt(b).qposadr[0] for b in L.BLOCK_NAMES}
+        self.block_dof = {b: jnt(b).dofadr[0] for b in L.BLOCK_NAMES}
+        self.block_body = {b: m.body(b).id for b in L.BLOCK_NAMES}
+        self.led_geom = m.geom(furniture.LED_GEOM).id
+        self.lightbulb_geom = m.geom(furniture.LIGHTBULB_GEOM).id
+        # Contact label of every geom: a named surface, a block, the robot, or furniture.
+        labels = []
+        for g in range(m.ngeom):
+            name = m.geom(g).name
+            body_name = m.body(m.geom_bodyid[g]).name
+            if name in furniture.SURFACE_GEOMS:
+                labels.append(furniture.SURFACE_GEOMS[name])
+            elif body_name in L.BLOCK_NAMES:
+                labels.append(body_name)
+            elif body_name.startswith(robot.ROBOT_BODY_PREFIX):
+                labels.append(ROBOT_LABEL)
+            else:
+                labels.append(FURNITURE_LABEL)
+        self.geom_label = np.array(labels, dtype=object)
+        self.block_geom = {b: m.geom(b).id for b in L.BLOCK_NAMES}
+
+    @classmethod
+    def build(cls, scene: SceneLayout) -> "CalvinModel":
+        return cls(scene=scene, model=build_spec(scene).compile())

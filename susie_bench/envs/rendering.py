@@ -1,0 +1,103 @@
+"""Headless offscreen rendering of several cameras of one MuJoCo model.
+
+MuJoCo's own ``mujoco.Renderer`` picks its OpenGL backend from ``MUJOCO_GL`` when ``mujoco`` is
+first imported and defaults to GLFW, which needs a display. Here the backend is chosen when a
+renderer is created: ``MUJOCO_GL`` if the user set it, else EGL, else OSMesa. Both of those run
+without a display (EGL falls back to Mesa's software rasteriser when there is no GPU).
+
+The scene is updated once per frame and each camera only re-targets it, so two cameras cost
+one scene update plus two rasterisations.
+"""
+
+from __future__ import annotations
+
+import importlib
+import os
+
+import mujoco
+import numpy as np
+
+HEADLESS_BACKENDS = ("egl", "osmesa")
+
+
+def create_gl_context(width: int, height: int):
+    """An offscreen OpenGL context, made current. Raises RuntimeError if no backend works."""
+    requested = os.environ.get("MUJOCO_GL", "").strip().lower()
+    backends = (requested,) if requested else HEADLESS_BACKENDS
+    errors = []
+    for backend in backends:
+        try:
+            module = importlib.import_module(f"mujoco.{backend}")
+            context = module.GLContext(width, height)
+            context.make_current()
+            return context
+        except Exception as err:  # noqa: BLE001 - report every backend's failure below
+            errors.append(f"{backend}: {type(err).__name__}: {err}")
+    raise RuntimeError(
+        "could not create a headless OpenGL context for rendering ("
+        + "; ".join(errors)
+        + "). Install Mesa's EGL (Debian/Ubuntu: apt-get install libegl1 libgl1-mesa-dri) or "
+        "OSMesa (libosmesa6), or set MUJOCO_GL to a backend that works here, or use "
+        'obs_mode="state", which renders nothing.'
+    )
+
+
+class MultiCameraRenderer:
+    """Renders named cameras of ``model`` to RGB (and optionally metric depth) arrays."""
+
+    def __init__(self, model: mujoco.MjModel, views: dict[str, tuple[str, int, int]], depth: bool = False):
+        """``views`` maps a view name -> (camera name, height, width); one camera may serve
+        several views at different sizes."""
+        self._model = model
+        max_w = max(w for _, _, w in views.values())
+        max_h = max(h for _, h, _ in views.values())
+        if max_w > model.vis.global_.offwidth or max_h > model.vis.global_.offheight:
+            raise ValueError(
+                f"image size {max_h}x{max_w} exceeds the model's offscreen buffer "
+                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
+            )
+        self._gl = create_gl_context(max_w, max_h)
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+        self._option = mujoco.MjvOption()
+        self._perturb = mujoco.MjvPerturb()
+        self._views = {}
+        for view, (camera, h, w) in views.items():
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FIXED
+            cam.fixedcamid = model.camera(camera).id
+            rgb = np.empty((h, w, 3), dtype=np.uint8)
+            z = np.empty((h, w), dtype=np.float32) if depth else None
+            self._views[view] = (cam, mujoco.MjrRect(0, 0, w, h), rgb, z)
+        extent = model.stat.extent
+        self._near = model.vis.map.znear * extent
+        self._far = model.vis.map.zfar * extent
+
+    def render(self, data: mujoco.MjData, views) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
+        """Returns {view: (rgb uint8 HxWx3, depth float32 HxW in metres or None)} (fresh copies)."""
+        self._gl.make_current()
+        first = True
+        out = {}
+        for name in views:
+            cam, viewport, rgb, z = self._views[name]
+            if first:
+                mujoco.mjv_updateScene(self._model, data, self._option, self._perturb, cam,
+                                       mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+                first = False
+            else:
+                mujoco.mjv_updateCamera(self._model, data, cam, self._scene)
+            mujoco.mjr_render(viewport, self._scene, self._context)
+            mujoco.mjr_readPixels(rgb, z, viewport, self._context)
+            depth = None
+            if z is not None:
+                # OpenGL depth buffer value -> distance along the view axis in metres.
+                depth = self._near / (1.0 - z[::-1] * (1.0 - self._near / self._far))
+            out[name] = (rgb[::-1].copy(), depth)
+        return out
+
+    def close(self) -> None:
+        if self._gl is not None:
+            self._context.free()
+            self._gl.free()
+            self._gl = None
