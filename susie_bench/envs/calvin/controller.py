@@ -3,64 +3,12 @@ least-squares inverse kinematics, with a null-space pull toward the neutral pose
 
 from __future__ import annotations
 
-import math
-
 import mujoco
 import numpy as np
 
 from susie_bench.envs.calvin import robot
+from susie_bench.envs.calvin.transforms import rotation_error
 from susie_bench.envs.calvin.scene import CalvinModel
-
-
-def mat_to_euler(mat: np.ndarray) -> np.ndarray:
-    """Rotation matrix -> extrinsic xyz euler (roll, pitch, yaw): R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    # Scalar math: this runs four times per env step, where numpy's per-call overhead dominates.
-    m00, m01, _, m10, m11, _, m20, m21, m22 = (float(v) for v in mat.ravel())
-    pitch = math.asin(min(1.0, max(-1.0, -m20)))
-    if abs(m20) < 1 - 1e-9:
-        roll = math.atan2(m21, m22)
-        yaw = math.atan2(m10, m00)
-    else:  # gimbal lock: put all rotation about z into yaw
-        roll = 0.0
-        yaw = math.atan2(-m01, m11)
-    return np.array([roll, pitch, yaw])
-
-
-def euler_to_mat(euler: np.ndarray) -> np.ndarray:
-    """Extrinsic xyz euler -> 3x3 rotation matrix (inverse of :func:`mat_to_euler`)."""
-    r, p, y = euler
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
-    return np.array([
-        [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
-        [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],
-        [-sp, cp * sr, cp * cr],
-    ])
-
-
-def euler_to_quat(euler: np.ndarray) -> np.ndarray:
-    quat = np.empty(4)
-    mujoco.mju_mat2Quat(quat, euler_to_mat(euler).ravel())
-    return quat
-
-
-def rotvec_to_mat(rotvec: np.ndarray) -> np.ndarray:
-    angle = float(np.linalg.norm(rotvec))
-    if angle < 1e-12:
-        return np.eye(3)
-    quat = np.empty(4)
-    mujoco.mju_axisAngle2Quat(quat, rotvec / angle, angle)
-    mat = np.empty(9)
-    mujoco.mju_quat2Mat(mat, quat)
-    return mat.reshape(3, 3)
-
-
-def rotation_error(target: np.ndarray, current: np.ndarray) -> np.ndarray:
-    """World-frame rotation vector that turns ``current`` into ``target`` (3x3 matrices)."""
-    qt, qc, err = np.empty(4), np.empty(4), np.empty(3)
-    mujoco.mju_mat2Quat(qt, target.ravel())
-    mujoco.mju_mat2Quat(qc, current.ravel())
-    mujoco.mju_subQuat(err, qt, qc)  # expressed in the current frame
-    return current.reshape(3, 3) @ err
 
 
 class CartesianController:
@@ -77,6 +25,10 @@ class CartesianController:
         self._damping_eye = damping * np.eye(6)
         self._null_gain = null_gain
         self._max_iterations = max_iterations
+        start = int(cm.arm_dof[0])
+        if not np.array_equal(cm.arm_dof, np.arange(start, start + 7)):
+            raise AssertionError("the arm's degrees of freedom must be contiguous")
+        self._arm_dofs = slice(start, start + 7)
         self._jacp = np.zeros((3, cm.model.nv))
         self._jacr = np.zeros((3, cm.model.nv))
 
@@ -93,19 +45,17 @@ class CartesianController:
         for _ in range(self._max_iterations):
             d.qpos[cm.arm_qpos] = q
             mujoco.mj_kinematics(cm.model, d)
-            mujoco.mj_comPos(cm.model, d)
-            err = np.concatenate([
-                pos - d.site_xpos[cm.tcp_site],
-                rotation_error(mat, d.site_xmat[cm.tcp_site]),
-            ])
+            tcp = d.site_xpos[cm.tcp_site]
+            err = np.concatenate([pos - tcp, rotation_error(mat, d.site_xmat[cm.tcp_site])])
             if np.abs(err[:3]).max() < 1e-4 and np.abs(err[3:]).max() < 1e-3:
                 break
+            mujoco.mj_comPos(cm.model, d)
             mujoco.mj_jacSite(cm.model, d, self._jacp, self._jacr, cm.tcp_site)
-            jac = np.vstack([self._jacp[:, cm.arm_dof], self._jacr[:, cm.arm_dof]])
-            # Damped pseudo-inverse J^T (J J^T + lambda I)^-1, plus a pull toward the neutral
-            # pose projected into the null space (I - J+ J) so it never moves the TCP.
-            pinv = np.linalg.solve(jac @ jac.T + self._damping_eye, jac).T
+            jac = np.vstack([self._jacp[:, self._arm_dofs], self._jacr[:, self._arm_dofs]])
+            # Damped least squares dq = J^T (J J^T + lambda I)^-1 err, plus a pull toward the
+            # neutral pose projected into the null space (I - J^+ J) so it never moves the TCP;
+            # one solve serves both right-hand sides.
             pull = self._null_gain * (robot.NEUTRAL_JOINTS - q)
-            dq = pinv @ err + pull - pinv @ (jac @ pull)
-            q = np.clip(q + dq, robot.JOINT_LOWER, robot.JOINT_UPPER)
+            x = np.linalg.solve(jac @ jac.T + self._damping_eye, np.stack([err, jac @ pull], axis=1))
+            q = np.clip(q + pull + jac.T @ (x[:, 0] - x[:, 1]), robot.JOINT_LOWER, robot.JOINT_UPPER)
         return q

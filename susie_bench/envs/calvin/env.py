@@ -44,8 +44,9 @@ import numpy as np
 from gymnasium import spaces
 
 from susie_bench.envs.calvin import furniture, layout as L, robot
-from susie_bench.envs.calvin.controller import (
-    CartesianController, euler_to_mat, euler_to_quat, mat_to_euler, rotation_error, rotvec_to_mat,
+from susie_bench.envs.calvin.controller import CartesianController
+from susie_bench.envs.calvin.transforms import (
+    euler_to_mat, euler_to_quat, mat_to_euler, rotation_error, rotvec_to_mat,
 )
 from susie_bench.envs.calvin.scene import STATIC_CAMERA, SUBSTEPS, CalvinModel, ROBOT_LABEL
 from susie_bench.envs.rendering import MultiCameraRenderer
@@ -61,6 +62,9 @@ SWITCH_ON = 0.044  # the lightbulb is on while the switch is past this
 OBS_MODES = ("rgb", "rgbd", "state")
 ACTION_MODES = ("relative", "absolute")
 RESET_OPTIONS = frozenset({"robot_obs", "scene_obs"})
+_INSTABILITY_WARNINGS = (
+    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC,
+)
 
 
 class PhysicsError(RuntimeError):
@@ -128,7 +132,7 @@ class CalvinEnv(gym.Env):
         self._gripper_action = 1.0
         self._led = 0
         self._button_was_pressed = False
-        self._bad_qacc_count = 0
+        self._bad_physics_count = 0
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -138,7 +142,7 @@ class CalvinEnv(gym.Env):
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected {sorted(RESET_OPTIONS)}")
         mujoco.mj_resetData(self.model, self.data)
-        self._bad_qacc_count = 0
+        self._bad_physics_count = 0
         if "robot_obs" in options:
             self._set_robot(_vector(options["robot_obs"], 15, "robot_obs"))
         else:
@@ -168,6 +172,10 @@ class CalvinEnv(gym.Env):
         d.ctrl[self._cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
         mujoco.mj_step(self.model, d, nstep=SUBSTEPS)
         self._check_physics()
+        # mj_step leaves positions and contacts as they were before its last integration;
+        # recompute them so observations, info and a reset from this state all agree exactly.
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_collision(self.model, d)
         self._update_lights()
         return self._observation(), 0.0, False, False, self._info()
 
@@ -282,13 +290,16 @@ class CalvinEnv(gym.Env):
         return pos, mat
 
     def _check_physics(self) -> None:
-        d = self.data
-        bad = d.warning[mujoco.mjtWarning.mjWARN_BADQACC].number
-        if bad > self._bad_qacc_count or not np.all(np.isfinite(d.qpos)) or not np.all(np.isfinite(d.qvel)):
-            self._bad_qacc_count = bad
+        # MuJoCo itself checks for non-finite positions, velocities and accelerations, and on
+        # finding one *resets the data and carries on* with only a warning counter to show
+        # for it; a rising counter is therefore the blow-up signal.
+        warnings = self.data.warning
+        bad = sum(warnings[w].number for w in _INSTABILITY_WARNINGS)
+        if bad > self._bad_physics_count:
+            self._bad_physics_count = bad
             raise PhysicsError(
-                f"simulation became unstable at t={d.time:.3f}s (non-finite state or bad "
-                "accelerations); reset the env"
+                f"simulation became unstable at t={self.data.time:.3f}s (MuJoCo found non-finite "
+                "or exploding positions, velocities or accelerations); reset the env"
             )
 
     def _update_lights(self) -> None:
@@ -337,15 +348,15 @@ class CalvinEnv(gym.Env):
         return obs
 
     def _contacts(self) -> dict[str, tuple[str, ...]]:
-        d, cm = self.data, self._cm
-        pairs = d.contact.geom[: d.ncon]
-        labels = cm.geom_label[pairs] if len(pairs) else np.empty((0, 2), dtype=object)
-        out = {}
-        for block in L.BLOCK_NAMES:
-            g = cm.block_geom[block]
-            touching = set(labels[pairs[:, 0] == g, 1]) | set(labels[pairs[:, 1] == g, 0])
-            out[block] = tuple(sorted(touching))
-        return out
+        label, block_of = self._cm.geom_label, self._cm.geom_block
+        touching: dict[str, set[str]] = {b: set() for b in L.BLOCK_NAMES}
+        # A plain loop: a step has a few dozen contacts, fewer than numpy's per-call overhead.
+        for g1, g2 in self.data.contact.geom[: self.data.ncon].tolist():
+            if block_of[g1] is not None:
+                touching[block_of[g1]].add(label[g2])
+            if block_of[g2] is not None:
+                touching[block_of[g2]].add(label[g1])
+        return {b: tuple(sorted(s)) for b, s in touching.items()}
 
     def _info(self) -> dict[str, Any]:
         d, cm = self.data, self._cm

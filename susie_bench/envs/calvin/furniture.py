@@ -86,7 +86,7 @@ def add_desk(spec: mujoco.MjSpec, scene: SceneLayout, wood: str) -> None:
     for x in (x0 + 0.03, x1 - 0.03):
         for y in (y0 + 0.03, y1 - 0.03):
             _box(world, (x - 0.025, y - 0.025, 0), (x + 0.025, y + 0.025, top - 0.04),
-                 material=wood, **STATIC)
+                 material=wood, **VISUAL)
     # Housing under the desk top that the drawer slides in (visual frame; blocks never reach it).
     dx = scene.drawer_x
     for side in (-1, 1):
@@ -112,11 +112,12 @@ def add_drawer(spec: mujoco.MjSpec, scene: SceneLayout, wood: str) -> None:
     _box(drawer, (-0.14, 0.15, -0.06), (0.14, 0.16, 0.05), material=wood, **MOVING)
     _box(drawer, (-0.15, -0.27, -0.09), (0.15, -0.25, 0.07), name="drawer_front",
          material=wood, **MOVING)
-    # Handle: a bar on two standoffs, wide enough for the open gripper to hook behind.
-    _box(drawer, (-0.07, -0.31, -0.012), (0.07, -0.295, 0.012), name="drawer_handle",
+    # Handle: a bar low on the front on two 7.5 cm standoffs, so closed fingers can dip behind
+    # it (at y ~ -0.32) and pull while the hand stays clear of the desk's front edge above.
+    _box(drawer, (-0.07, -0.36, -0.072), (0.07, -0.345, -0.048), name="drawer_handle",
          rgba=METAL, **MOVING)
     for x in (-0.06, 0.06):
-        _box(drawer, (x - 0.006, -0.295, -0.006), (x + 0.006, -0.27, 0.006), rgba=METAL, **MOVING)
+        _box(drawer, (x - 0.006, -0.345, -0.066), (x + 0.006, -0.27, -0.054), rgba=METAL, **MOVING)
 
 
 def add_cabinet(spec: mujoco.MjSpec, scene: SceneLayout, wood: str, door_wood: str) -> None:
@@ -180,7 +181,9 @@ def add_switch(spec: mujoco.MjSpec, scene: SceneLayout) -> None:
         range=[0, L.SWITCH_TRAVEL], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
         frictionloss=2.0, damping=10.0, armature=0.1,
     )
-    _box(switch, (-0.025, -0.035, -0.012), (0.025, -0.002, 0.012), name="switch_knob",
+    # The knob stands 5 cm proud of the cabinet face so the hand can pinch it without touching
+    # the face, then slide it up.
+    _box(switch, (-0.025, -0.05, -0.012), (0.025, -0.002, 0.012), name="switch_knob",
          rgba=WHITE_PLASTIC, mass=0.05, **MOVING)
     world.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[x, L.LIGHTBULB_Y, L.LIGHT_Z - 0.012],
                    size=[0.012, 0.006, 0], rgba=METAL, **VISUAL)

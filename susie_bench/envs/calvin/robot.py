@@ -16,6 +16,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from susie_bench.envs.calvin.transforms import camera_xyaxes
+
 NEUTRAL_JOINTS = np.array([-1.21779, 1.03988, 2.11978, -2.34205, -0.87016, 1.64119, 0.55345])
 JOINT_LOWER = np.array([-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973])
 JOINT_UPPER = np.array([2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973])
@@ -57,40 +59,29 @@ ROBOT_CONTYPE = 2
 ROBOT_CONAFFINITY = 1 | 4 | 8
 
 
-def _capsule(body: mujoco.MjsBody, a, b, radius: float, rgba, name: str | None = None) -> None:
-    body.add_geom(
-        name=name or "",
-        type=mujoco.mjtGeom.mjGEOM_CAPSULE,
-        fromto=[*a, *b],
-        size=[radius, 0, 0],
-        rgba=rgba,
-        contype=ROBOT_CONTYPE,
-        conaffinity=ROBOT_CONAFFINITY,
-        group=1,
-    )
+def _collision(collides: bool) -> dict:
+    return dict(contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY) if collides else dict(contype=0, conaffinity=0)
+
+
+def _capsule(body: mujoco.MjsBody, a, b, radius: float, collides: bool) -> None:
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[*a, *b], size=[radius, 0, 0],
+                  rgba=WHITE, group=1, **_collision(collides))
 
 
 def _hub(body: mujoco.MjsBody, radius: float, half_length: float) -> None:
-    """A dark cylinder along the body's local z: the joint housing."""
-    body.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-        size=[radius, half_length, 0],
-        rgba=DARK,
-        contype=ROBOT_CONTYPE,
-        conaffinity=ROBOT_CONAFFINITY,
-        group=1,
-    )
+    """A dark cylinder along the body's local z: the joint housing (visual; the link capsules
+    around it collide)."""
+    body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[radius, half_length, 0], rgba=DARK,
+                  group=1, **_collision(False))
 
 
 def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
     """Add the Panda, its servos and the TCP site to ``spec`` with its base at ``base_pos``."""
     world = spec.worldbody
     base = world.add_body(name=ROBOT_BODY_PREFIX + "link0", pos=list(base_pos))
-    base.add_geom(
-        type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.09, 0.05, 0], pos=[0, 0, 0.05], rgba=WHITE,
-        contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY,
-    )
-    _capsule(base, (0, 0, 0.08), (0, 0, 0.2), 0.07, WHITE)
+    base.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.09, 0.05, 0], pos=[0, 0, 0.05],
+                  rgba=WHITE, **_collision(False))
+    _capsule(base, (0, 0, 0.08), (0, 0, 0.2), 0.07, collides=False)
 
     parent = base
     for i, (pos, quat) in enumerate(_LINK_FRAMES):
@@ -105,14 +96,16 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
         _hub(link, 0.062 if i < 4 else 0.05, 0.065 if i < 4 else 0.05)
         # Shell from this joint to the next one (axis-aligned segments trace the real links'
         # offsets: the 0.0825 m elbow, the 0.088 m wrist).
+        # The base and shoulder (links 0-2) stay well above the desk and cabinet in every
+        # reachable pose, so they are visual only: a third less collision work per step.
         if i + 1 < len(_LINK_FRAMES):
             nx, ny, nz = _LINK_FRAMES[i + 1][0]
-            radius = 0.06 if i < 4 else 0.045
+            radius, collides = (0.06 if i < 4 else 0.045), i >= 2
             if abs(nx) > 0 and abs(ny) > 0:
-                _capsule(link, (0, 0, 0), (nx, 0, 0), radius, WHITE)
-                _capsule(link, (nx, 0, 0), (nx, ny, nz), radius, WHITE)
+                _capsule(link, (0, 0, 0), (nx, 0, 0), radius, collides)
+                _capsule(link, (nx, 0, 0), (nx, ny, nz), radius, collides)
             elif np.linalg.norm([nx, ny, nz]) > 0:
-                _capsule(link, (0, 0, 0), (nx, ny, nz), radius, WHITE)
+                _capsule(link, (0, 0, 0), (nx, ny, nz), radius, collides)
         parent = link
     _add_hand(parent)
 
@@ -147,13 +140,15 @@ def _add_hand(link7: mujoco.MjsBody) -> None:
     _hub(hand, 0.045, 0.012)
     hand.add_geom(  # the hand housing, long along the finger travel (local y)
         type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.028, 0.1, 0.028], pos=[0, 0, 0.035],
-        rgba=WHITE, contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, group=1,
+        rgba=WHITE, group=1, **_collision(True),
     )
     hand.add_site(name=TCP_SITE, pos=[0, 0, TCP_OFFSET], size=[0.005, 0, 0], rgba=[1, 0, 0, 0])
-    # The gripper camera sits on the hand 0.1 m behind the flange plane, off to the side so the
-    # hand does not block it, and looks along the gripper axis (a camera looks down its -z).
+    # The gripper camera sits on the side of the hand, clear of the housing, and looks along the
+    # gripper axis, tilted so the fingertips appear at the bottom of its image as in CALVIN.
+    eye = np.array([-0.07, 0.0, 0.03])
     hand.add_camera(
-        name=GRIPPER_CAMERA, pos=[0.0, 0.0, -0.1 + 0.1], quat=[0, 1, 0, 0], fovy=75,
+        name=GRIPPER_CAMERA, pos=list(eye), fovy=75,
+        xyaxes=camera_xyaxes(eye, lookat=[0.0, 0.0, 0.3], up=[-1.0, 0.0, 0.0]),
     )
     for name, quat in ((FINGER_JOINTS[0], [1, 0, 0, 0]), (FINGER_JOINTS[1], [0, 0, 0, 1])):
         finger = hand.add_body(
@@ -167,12 +162,12 @@ def _add_hand(link7: mujoco.MjsBody) -> None:
         )
         finger.add_geom(  # the finger body, set back from the pad
             type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.008, 0.03], pos=[0, 0.016, 0.03],
-            rgba=WHITE, contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, group=1,
+            rgba=WHITE, group=1, **_collision(True),
         )
         # The pad's inner face lies at local y = 0, so the opening width is exactly the sum of
         # both finger joints. Torsional friction (condim 4) stops a held block from spinning.
         finger.add_geom(
             name=f"{name}_pad", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.011, 0.007, 0.022],
             pos=[0, 0.007, 0.075], rgba=FINGER_PAD, friction=[1.5, 0.02, 0.001], condim=4,
-            contype=ROBOT_CONTYPE, conaffinity=ROBOT_CONAFFINITY, group=1,
+            group=1, **_collision(True),
         )

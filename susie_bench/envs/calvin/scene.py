@@ -14,6 +14,7 @@ import numpy as np
 
 from susie_bench.envs.calvin import furniture, layout as L, robot
 from susie_bench.envs.calvin.layout import SceneLayout
+from susie_bench.envs.calvin.transforms import camera_xyaxes
 
 CONTROL_HZ = 30
 PHYSICS_HZ = 240
@@ -28,15 +29,6 @@ STATIC_UP = np.array([0.40414, 0.22630, 0.88626])
 ROBOT_LABEL, FURNITURE_LABEL = "robot", "furniture"
 
 
-def _camera_xyaxes(eye: np.ndarray, lookat: np.ndarray, up: np.ndarray) -> list[float]:
-    """MuJoCo cameras look down their -z axis with +y up; return their x and y axes."""
-    back = eye - lookat
-    back /= np.linalg.norm(back)
-    right = np.cross(up, back)
-    right /= np.linalg.norm(right)
-    return [*right, *np.cross(back, right)]
-
-
 def build_spec(scene: SceneLayout) -> mujoco.MjSpec:
     spec = mujoco.MjSpec()
     spec.modelname = f"calvin_{scene.name}"
@@ -45,10 +37,11 @@ def build_spec(scene: SceneLayout) -> mujoco.MjSpec:
     opt.timestep = 1.0 / PHYSICS_HZ
     opt.gravity = [0, 0, -9.8]
     opt.integrator = mujoco.mjtIntegrator.mjINT_IMPLICITFAST
-    # Elliptic cones with a raised impedance ratio keep a pinched block from creeping out of
-    # the gripper (pyramidal cones let it slip a few mm per second).
+    # Elliptic cones with a high friction-to-normal impedance ratio keep a pinched block from
+    # creeping out of the gripper (pyramidal cones let it slip centimetres; impratio 10 still
+    # lets it creep 0.2 mm/s; 50 holds it to a few micrometres per second).
     opt.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
-    opt.impratio = 10
+    opt.impratio = 50
     # (Solver iterations stay at MuJoCo's defaults: capping them lets a squeezed block's
     # unconverged contact forces inject energy and eject it from the gripper.)
 
@@ -86,7 +79,7 @@ def build_spec(scene: SceneLayout) -> mujoco.MjSpec:
     )
     spec.worldbody.add_camera(
         name=STATIC_CAMERA, pos=list(STATIC_EYE),
-        xyaxes=_camera_xyaxes(STATIC_EYE, STATIC_LOOKAT, STATIC_UP), fovy=10,
+        xyaxes=camera_xyaxes(STATIC_EYE, STATIC_LOOKAT, STATIC_UP), fovy=10,
     )
     return spec
 
@@ -131,8 +124,9 @@ class CalvinModel:
                 labels.append(ROBOT_LABEL)
             else:
                 labels.append(FURNITURE_LABEL)
-        self.geom_label = np.array(labels, dtype=object)
-        self.block_geom = {b: m.geom(b).id for b in L.BLOCK_NAMES}
+        self.geom_label: list[str] = labels
+        # geom id -> block name, or None for geoms that are not a block
+        self.geom_block: list[str | None] = [lab if lab in L.BLOCK_NAMES else None for lab in labels]
 
     @classmethod
     def build(cls, scene: SceneLayout) -> "CalvinModel":
