@@ -1,0 +1,81 @@
+"""Env steps per second of the CALVIN envs: (a) both cameras at CALVIN's sizes, one process;
+(b) obs_mode="state"; (c) N processes through gymnasium's AsyncVectorEnv (both cameras).
+
+    python benchmarks/env_throughput.py [--steps 1000] [--env susie_bench/CalvinD-v0] [--workers 2]
+
+Actions are random in [-0.5, 0.5] (arm moving, gripper toggling now and then), seeded, the same
+for every configuration. The reference figures are CALVIN (PyBullet) on this kind of 2-core
+machine: about 10 steps/s with both cameras and 250 without (shared/spec/calvin.md).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+import gymnasium as gym
+import numpy as np
+
+import susie_bench  # noqa: F401  (registers the envs)
+
+CALVIN_RGB_STEPS_PER_S = 10.0
+CALVIN_STATE_STEPS_PER_S = 250.0
+
+
+def actions(n: int, num_envs: int | None = None) -> np.ndarray:
+    rng = np.random.default_rng(0)
+    shape = (n, 7) if num_envs is None else (n, num_envs, 7)
+    a = rng.uniform(-0.5, 0.5, shape)
+    a[..., 6] = np.where(rng.uniform(size=shape[:-1]) < 0.9, 1.0, -1.0)
+    return a
+
+
+def single(env_id: str, obs_mode: str, steps: int) -> float:
+    env = gym.make(env_id, obs_mode=obs_mode)
+    env.reset(seed=0)
+    acts = actions(steps)
+    for a in acts[:20]:  # warm-up (GL context, caches)
+        env.step(a)
+    start = time.perf_counter()
+    for a in acts:
+        env.step(a)
+    elapsed = time.perf_counter() - start
+    env.close()
+    return steps / elapsed
+
+
+def vector(env_id: str, workers: int, steps: int) -> float:
+    envs = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id) for _ in range(workers)])
+    envs.reset(seed=0)
+    acts = actions(steps // workers, workers)
+    for a in acts[:5]:
+        envs.step(a)
+    start = time.perf_counter()
+    for a in acts:
+        envs.step(a)
+    elapsed = time.perf_counter() - start
+    envs.close()
+    return len(acts) * workers / elapsed
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--env", default="susie_bench/CalvinD-v0")
+    parser.add_argument("--steps", type=int, default=1000)
+    parser.add_argument("--workers", type=int, default=2)
+    args = parser.parse_args()
+
+    rgb = single(args.env, "rgb", args.steps)
+    state = single(args.env, "state", args.steps * 3)
+    vec = vector(args.env, args.workers, args.steps)
+    print(f"{args.env}, {args.steps} steps per configuration")
+    print(f"(a) rgb_static 200x200 + rgb_gripper 84x84, 1 process: {rgb:8.1f} steps/s "
+          f"({rgb / CALVIN_RGB_STEPS_PER_S:5.1f}x CALVIN's ~10)")
+    print(f"(b) obs_mode='state', 1 process:                      {state:8.1f} steps/s "
+          f"({state / CALVIN_STATE_STEPS_PER_S:5.1f}x CALVIN's ~250)")
+    print(f"(c) both cameras, AsyncVectorEnv x{args.workers}:               {vec:8.1f} steps/s "
+          f"({vec / rgb:4.2f}x one process)")
+
+
+if __name__ == "__main__":
+    main()
