@@ -56,6 +56,7 @@ class MultiCameraRenderer:
                 f"image size {max_h}x{max_w} exceeds the model's offscreen buffer "
                 f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
             )
+        self._gl = None
         self._gl = create_gl_context(max_w, max_h)
         self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
@@ -97,7 +98,16 @@ class MultiCameraRenderer:
         return out
 
     def close(self) -> None:
+        # Free GL objects with this renderer's own context current: freeing them under another
+        # renderer's context would delete *that* context's buffers (GL object ids coincide).
         if self._gl is not None:
+            self._gl.make_current()
             self._context.free()
             self._gl.free()
             self._gl = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - at interpreter exit the EGL display is already gone
+            pass

@@ -46,22 +46,27 @@ def _box(body, lo, hi, name: str = "", material: str = "", rgba=(0.5, 0.5, 0.5, 
     )
 
 
+def _smooth_noise(rng: np.random.Generator, n: int, width: float) -> np.ndarray:
+    """1-D noise with unit standard deviation, smooth over about ``width`` samples (periodic)."""
+    kernel = np.exp(-0.5 * (np.arange(-3 * width, 3 * width + 1) / width) ** 2)
+    noise = rng.normal(size=n)
+    smooth = np.real(np.fft.ifft(np.fft.fft(noise) * np.fft.fft(kernel, n)))
+    return (smooth - smooth.mean()) / smooth.std()
+
+
 def wood_texture(wood: Wood, size: int = 256, seed: int = 0) -> np.ndarray:
-    """Procedural wood: rings of the grain colour, warped by low-frequency noise.
+    """Procedural wood: grain lines of the grain colour, gently meandering, with fine streaks.
 
     Returns a (size, size, 3) uint8 image whose grain lines run along the image's rows when
     ``wood.vertical`` is False and along its columns when True.
     """
     rng = np.random.default_rng(seed)
-    across = np.linspace(0, 1, size)[:, None]  # the coordinate the grain lines cross
-    along = np.linspace(0, 1, size)[None, :]
-    warp = sum(
-        rng.uniform(0.005, 0.02) * np.sin(2 * np.pi * (f * along + rng.uniform()))
-        for f in (1, 2, 5)
-    )
-    rings = 0.5 + 0.5 * np.sin(2 * np.pi * 38 * (across + warp))
-    streaks = rng.normal(0, 0.08, size=(size, 1)) * np.ones((1, size))
-    t = np.clip(rings**3 + streaks, 0, 1)[..., None]
+    across = np.linspace(0, 1, size, endpoint=False)[:, None]  # the coordinate the lines cross
+    meander = 0.012 * _smooth_noise(rng, size, size / 10)[None, :]
+    spacing = 0.004 * _smooth_noise(rng, size, size / 30)[:, None]  # uneven line spacing
+    rings = 0.5 + 0.5 * np.cos(2 * np.pi * 26 * (across + spacing + meander))
+    streaks = 0.12 * _smooth_noise(rng, size, 1.5)[:, None] + 0.04 * rng.normal(size=(size, size))
+    t = np.clip(rings**4 + streaks, 0, 1)[..., None]
     colour = (1 - t) * np.asarray(wood.base) + t * np.asarray(wood.grain)
     image = np.clip(colour * 255, 0, 255).astype(np.uint8)
     return image.transpose(1, 0, 2).copy() if wood.vertical else image
@@ -163,9 +168,10 @@ def add_button(spec: mujoco.MjSpec, scene: SceneLayout) -> None:
     )
     button.add_geom(name="button_cap", type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.026, 0.01, 0],
                     rgba=[0.1, 0.55, 0.15, 1], mass=0.05, friction=_FURNITURE_FRICTION, **MOVING)
-    world.add_geom(name=LED_GEOM, type=mujoco.mjtGeom.mjGEOM_CYLINDER,
-                   pos=[x, L.LED_Y, L.LIGHT_Z - 0.004], size=[0.018, 0.004, 0],
-                   rgba=list(LIGHT_OFF), **VISUAL)
+    world.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[x, L.LED_Y, L.LIGHT_Z - 0.01],
+                   size=[0.028, 0.004, 0], rgba=[0.15, 0.15, 0.15, 1], **VISUAL)
+    world.add_geom(name=LED_GEOM, type=mujoco.mjtGeom.mjGEOM_ELLIPSOID, pos=[x, L.LED_Y, L.LIGHT_Z - 0.006],
+                   size=[0.024, 0.024, 0.012], rgba=list(LIGHT_OFF), **VISUAL)
 
 
 def add_switch(spec: mujoco.MjSpec, scene: SceneLayout) -> None:

@@ -145,10 +145,10 @@ def _add_hand(link7: mujoco.MjsBody) -> None:
     hand.add_site(name=TCP_SITE, pos=[0, 0, TCP_OFFSET], size=[0.005, 0, 0], rgba=[1, 0, 0, 0])
     # The gripper camera sits on the side of the hand, clear of the housing, and looks along the
     # gripper axis, tilted so the fingertips appear at the bottom of its image as in CALVIN.
-    eye = np.array([-0.07, 0.0, 0.03])
+    eye = np.array([0.07, 0.0, 0.03])
     hand.add_camera(
         name=GRIPPER_CAMERA, pos=list(eye), fovy=75,
-        xyaxes=camera_xyaxes(eye, lookat=[0.0, 0.0, 0.3], up=[-1.0, 0.0, 0.0]),
+        xyaxes=camera_xyaxes(eye, lookat=[0.0, 0.0, 0.3], up=[1.0, 0.0, 0.0]),
     )
     for name, quat in ((FINGER_JOINTS[0], [1, 0, 0, 0]), (FINGER_JOINTS[1], [0, 0, 0, 1])):
         finger = hand.add_body(
