@@ -45,7 +45,8 @@ def single(env_id: str, obs_mode: str, steps: int) -> float:
 
 
 def vector(env_id: str, workers: int, steps: int) -> float:
-    envs = gym.vector.AsyncVectorEnv([lambda: gym.make(env_id) for _ in range(workers)])
+    envs = gym.make_vec(env_id, num_envs=workers, vectorization_mode="async",
+                        vector_kwargs={"context": "spawn"})  # this process already rendered
     envs.reset(seed=0)
     acts = actions(steps // workers, workers)
     for a in acts[:5]:

@@ -78,8 +78,44 @@ def test_depth_is_metric():
 
 def test_state_mode_renders_nothing(state_env):
     obs, _ = state_env.reset(seed=0)
+    obs, *_ = state_env.step(np.zeros(7))
     assert set(obs) == {"robot_obs", "scene_obs"}
-    assert state_env._renderer is None
+    assert state_env._renderer is None  # not even a GL context
+
+
+def test_async_vector_env_with_cameras():
+    envs = gym.make_vec("susie_bench/CalvinD-v0", num_envs=2, vectorization_mode="async",
+                        vector_kwargs={"context": "spawn"})
+    obs, info = envs.reset(seed=0)
+    assert obs["rgb_static"].shape == (2, 200, 200, 3)
+    obs, *_ = envs.step(np.zeros((2, 7)))
+    assert obs["rgb_static"].std() > 10
+    assert not np.array_equal(obs["scene_obs"][0], obs["scene_obs"][1])  # seeds 0 and 1
+    envs.close()
+
+
+def _render_in_forked_child(queue):
+    try:
+        env = gym.make("susie_bench/CalvinD-v0")
+        env.reset(seed=0)
+        queue.put("rendered")
+    except RuntimeError as err:
+        queue.put(str(err))
+
+
+def test_rendering_after_fork_fails_loudly_instead_of_hanging():
+    import multiprocessing
+
+    env = gym.make("susie_bench/CalvinD-v0")
+    env.reset(seed=0)  # this process now owns an OpenGL context
+    ctx = multiprocessing.get_context("fork")
+    queue = ctx.Queue()
+    child = ctx.Process(target=_render_in_forked_child, args=(queue,))
+    child.start()
+    message = queue.get(timeout=60)
+    child.join(timeout=60)
+    assert "spawn" in message
+    env.close()
 
 
 def test_render_rgb_array():
@@ -169,6 +205,7 @@ def test_grasp_lift_and_hold_without_slip(state_env):
     obs, info = drive_to(state_env, obs, [0.10, -0.10, 0.565], -1.0)
     obs, info = hold(state_env, -1.0, 30)  # let the arm and the block settle
     assert info["contacts"]["red_block"] == ("robot",)
+    assert info["robot_contacts"] == ("red_block",)
     assert obs["scene_obs"][8] - L.BLOCK_REST_Z > 0.09  # lifted about 0.1 m
     offset = obs["scene_obs"][6:9] - obs["robot_obs"][:3]
     obs, info = hold(state_env, -1.0, 150)  # 5 s at 30 Hz
@@ -333,7 +370,8 @@ def test_bad_constructor_arguments_raise():
         gym.make("susie_bench/CalvinE-v0")
 
 
-def test_physics_blow_up_is_reported(state_env):
+def test_physics_blow_up_is_reported(state_env, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # MuJoCo logs the warning to MUJOCO_LOG.TXT in the cwd
     state_env.reset(seed=0)
     state_env.data.qvel[:] = 1e12  # what an exploding contact looks like to the integrator
     with pytest.raises(PhysicsError, match="unstable"):

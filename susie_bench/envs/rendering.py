@@ -18,10 +18,20 @@ import mujoco
 import numpy as np
 
 HEADLESS_BACKENDS = ("egl", "osmesa")
+_gl_process: int | None = None  # pid of the process that initialised OpenGL here
 
 
 def create_gl_context(width: int, height: int):
     """An offscreen OpenGL context, made current. Raises RuntimeError if no backend works."""
+    global _gl_process
+    if _gl_process is not None and _gl_process != os.getpid():
+        # Mesa's driver threads do not survive fork(): a child that touches OpenGL after its
+        # parent did hangs forever. Fail loudly instead.
+        raise RuntimeError(
+            "this process was forked from one that had already initialised OpenGL, and Mesa "
+            "hangs when rendering after fork(); start worker processes with the 'spawn' or "
+            "'forkserver' method (e.g. gym.make_vec(..., vector_kwargs={'context': 'spawn'}))"
+        )
     requested = os.environ.get("MUJOCO_GL", "").strip().lower()
     backends = (requested,) if requested else HEADLESS_BACKENDS
     errors = []
@@ -30,6 +40,7 @@ def create_gl_context(width: int, height: int):
             module = importlib.import_module(f"mujoco.{backend}")
             context = module.GLContext(width, height)
             context.make_current()
+            _gl_process = os.getpid()
             return context
         except Exception as err:  # noqa: BLE001 - report every backend's failure below
             errors.append(f"{backend}: {type(err).__name__}: {err}")

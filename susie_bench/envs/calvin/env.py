@@ -25,7 +25,7 @@ picklable values:
 * ``contacts``: block name -> sorted tuple of what it touches: ``"table"``, ``"slider"``,
   ``"drawer"`` (the table top, the shelf surface behind the sliding door, the drawer bottom),
   ``"robot"``, another block's name, or ``"furniture"`` (any other fixed or moving part).
-* ``robot_contacts``: sorted tuple of the blocks the robot touches.
+* ``robot_contacts``: sorted tuple of what the robot touches, with the same names.
 * ``joints``: ``{"slider", "drawer", "button", "switch"}`` joint values.
 * ``lights``: ``{"lightbulb", "led"}`` as 0/1.
 * ``blocks``: block name -> ``{"pos", "quat" (wxyz), "lin_vel", "ang_vel"}`` (world frame).
@@ -124,7 +124,8 @@ class CalvinEnv(gym.Env):
             low = np.concatenate([WORKSPACE_LOW, [-np.pi] * 3, [-1.0]])
             high = np.concatenate([WORKSPACE_HIGH, [np.pi] * 3, [1.0]])
             self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
-        self._renderer = MultiCameraRenderer(self.model, views, depth=obs_mode == "rgbd") if views else None
+        self._views = views
+        self._renderer: MultiCameraRenderer | None = None  # created on first use, see _render
 
         self._target_pos = np.zeros(3)
         self._target_mat = np.eye(3)
@@ -183,12 +184,20 @@ class CalvinEnv(gym.Env):
         if self.render_mode is None:
             gym.logger.warn('render() called without render_mode; create the env with render_mode="rgb_array"')
             return None
-        return self._renderer.render(self.data, ("render",))["render"][0]
+        return self._render(("render",))["render"][0]
 
     def close(self):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+    def _render(self, views):
+        # The GL context is made on first use, not in __init__: gymnasium's AsyncVectorEnv
+        # builds a throwaway env in the parent before forking its workers, and a GL context
+        # alive across fork() deadlocks Mesa in the children.
+        if self._renderer is None:
+            self._renderer = MultiCameraRenderer(self.model, self._views, depth=self.obs_mode == "rgbd")
+        return self._renderer.render(self.data, views)
 
     # -- state -----------------------------------------------------------------------------
     def _set_robot_neutral(self) -> None:
@@ -339,7 +348,7 @@ class CalvinEnv(gym.Env):
     def _observation(self) -> dict[str, np.ndarray]:
         obs = {"robot_obs": self._robot_obs(), "scene_obs": self._scene_obs()}
         if self.obs_mode != "state":
-            images = self._renderer.render(self.data, ("static", "gripper"))
+            images = self._render(("static", "gripper"))
             for view in ("static", "gripper"):
                 rgb, depth = images[view]
                 obs[f"rgb_{view}"] = rgb
@@ -348,19 +357,22 @@ class CalvinEnv(gym.Env):
         return obs
 
     def _contacts(self) -> dict[str, tuple[str, ...]]:
-        label, block_of = self._cm.geom_label, self._cm.geom_block
-        touching: dict[str, set[str]] = {b: set() for b in L.BLOCK_NAMES}
+        """What each block and the robot touch: {block or "robot": sorted labels}."""
+        label = self._cm.geom_label
+        touching: dict[str, set[str]] = {b: set() for b in (*L.BLOCK_NAMES, ROBOT_LABEL)}
         # A plain loop: a step has a few dozen contacts, fewer than numpy's per-call overhead.
         for g1, g2 in self.data.contact.geom[: self.data.ncon].tolist():
-            if block_of[g1] is not None:
-                touching[block_of[g1]].add(label[g2])
-            if block_of[g2] is not None:
-                touching[block_of[g2]].add(label[g1])
-        return {b: tuple(sorted(s)) for b, s in touching.items()}
+            a, b = label[g1], label[g2]
+            if a in touching:
+                touching[a].add(b)
+            if b in touching:
+                touching[b].add(a)
+        return {name: tuple(sorted(s)) for name, s in touching.items()}
 
     def _info(self) -> dict[str, Any]:
         d, cm = self.data, self._cm
         contacts = self._contacts()
+        robot_contacts = contacts.pop(ROBOT_LABEL)
         blocks = {}
         for block in L.BLOCK_NAMES:
             body, dof = cm.block_body[block], cm.block_dof[block]
@@ -374,7 +386,7 @@ class CalvinEnv(gym.Env):
         q = cm.furniture_qpos
         return {
             "contacts": contacts,
-            "robot_contacts": tuple(b for b in L.BLOCK_NAMES if ROBOT_LABEL in contacts[b]),
+            "robot_contacts": robot_contacts,
             "joints": {key: float(d.qpos[q[key]]) for key in ("slider", "drawer", "button", "switch")},
             "lights": {"lightbulb": self._lightbulb(), "led": self._led},
             "blocks": blocks,

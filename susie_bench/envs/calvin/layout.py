@@ -109,30 +109,22 @@ class SceneLayout:
         return np.asarray(BLOCK_SIZES[self.block_sizes[block]])
 
     # -- block slots for the evaluation's symbolic starts --------------------------------------
+    # CALVIN hard-codes scene D's spots for every scene, which hides blocks in A, B and C. Here
+    # each spot sits at a fixed offset from the low-x edge of its spawn box, with offsets taken
+    # from CALVIN's D numbers, so scene D gets exactly CALVIN's spots and the others the
+    # corresponding ones.
     @property
     def slider_left_slot(self) -> np.ndarray:
-        """Centre of the slider-left spawn box: the spot a block on the left shelf half sits."""
-        return np.array([np.mean(self.slider_left_spawn_x), 0.0924, BLOCK_REST_Z + 0.001])
+        return np.array([self.slider_left_spawn_x[0] + 0.0791, 0.0924, BLOCK_REST_Z + 0.001])
 
     @property
     def slider_right_slot(self) -> np.ndarray:
-        return np.array([np.mean(self.slider_right_spawn_x), 0.0924, BLOCK_REST_Z + 0.001])
+        return np.array([self.slider_right_spawn_x[0] + 0.1203, 0.0924, BLOCK_REST_Z + 0.001])
 
     @property
     def table_slots(self) -> tuple[np.ndarray, np.ndarray]:
-        """Two table spots 0.18 m apart, inside the table spawn box and clear of the button.
-
-        CALVIN hard-codes scene D's (0.05, -0.12) and (0.23, -0.12) for every scene, which hides
-        blocks in A, B and C; here they are placed at the box's quarter points instead.
-        """
-        lo, hi = self.table_spawn_x
-        span = hi - lo
-        centre = lo + span / 2
-        half_gap = min(0.09, span / 4)
-        return (
-            np.array([centre - half_gap, -0.12, BLOCK_REST_Z]),
-            np.array([centre + half_gap, -0.12, BLOCK_REST_Z]),
-        )
+        lo = self.table_spawn_x[0]
+        return (np.array([lo + 0.05, -0.12, BLOCK_REST_Z]), np.array([lo + 0.23, -0.12, BLOCK_REST_Z]))
 
 
 SCENES: dict[str, SceneLayout] = {

@@ -125,8 +125,6 @@ class CalvinModel:
             else:
                 labels.append(FURNITURE_LABEL)
         self.geom_label: list[str] = labels
-        # geom id -> block name, or None for geoms that are not a block
-        self.geom_block: list[str | None] = [lab if lab in L.BLOCK_NAMES else None for lab in labels]
 
     @classmethod
     def build(cls, scene: SceneLayout) -> "CalvinModel":

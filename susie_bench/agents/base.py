@@ -1,0 +1,102 @@
+"""The agent protocol: what ``susie_bench.evaluation`` needs from a policy.
+
+An agent is any object with two methods::
+
+    class MyAgent:
+        def reset(self, instruction: str) -> None:
+            '''A new instruction starts (the env is *not* reset between a chain's instructions).'''
+
+        def act(self, obs: dict[str, np.ndarray]) -> np.ndarray:
+            '''One observation in, one 7-d action in [-1, 1] out.'''
+
+``obs`` is the env's observation dict (``rgb_static`` (200, 200, 3) uint8, ``rgb_gripper``
+(84, 84, 3) uint8, ``robot_obs`` (15,), ``scene_obs`` (24,); see :mod:`susie_bench.envs`), and
+the action is CALVIN's relative action ``(dx, dy, dz, droll, dpitch, dyaw, gripper)`` whose
+gripper component opens when > 0. The env clips; the harness only checks the shape and that the
+values are finite, and reports anything else as an agent error.
+
+Optional members, used when present (``obs_mode`` and ``batch_size`` are read from the class
+when the agent is given by name, so declare them as class attributes):
+
+``obs_mode: str``
+    ``"rgb"`` (default), ``"rgbd"`` or ``"state"``; the harness makes the env with it, so an
+    agent that needs no images (the random agent) skips rendering entirely.
+
+``seed(seed: int) -> None``
+    Called at the start of every chain, before its first ``reset``, with a seed derived from
+    ``(run seed, chain index)`` only. Draw all of the agent's randomness from it and a run gives the same numbers with any
+    number of workers, after a resume, and in lockstep.
+
+``act_batch(observations, slots) -> np.ndarray`` (shape ``(len(observations), 7)``)
+    For agents that batch (one forward pass of a network for many chains). The harness then
+    steps up to ``batch_size`` chains in lockstep in one process (attribute ``batch_size``,
+    default 8; ``evaluate(batch_size=...)`` overrides). Each chain occupies a *slot*
+    ``0 <= slot < batch_size`` for its whole run, and the agent keeps its per-chain state
+    (instruction, subgoal, action buffers) per slot: a batching agent's ``reset`` and ``seed``
+    take a ``slot`` keyword (``reset(instruction, slot=0)``, ``seed(seed, slot=0)``), and
+    ``act_batch`` gets the slot of every observation, since chains end at different times and
+    the batch shrinks at the end of a run. The harness then never calls ``act``.
+
+Plugging in your own agent: ``susie-bench run --agent my_pkg.my_module:MyAgent`` (any importable
+``module:Class``), with constructor arguments as ``--agent-kwarg key=value`` pairs, or register a
+name in your package's ``pyproject.toml``::
+
+    [project.entry-points."susie_bench.agents"]
+    my_agent = "my_pkg.my_module:MyAgent"
+
+An exception raised by any agent method ends the run with an ``agent_error`` record naming the
+chain and instruction; it is never counted as a failed instruction.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Protocol, runtime_checkable
+
+import numpy as np
+
+Observation = dict[str, np.ndarray]
+OBS_MODES = ("rgb", "rgbd", "state")
+DEFAULT_OBS_MODE = "rgb"
+DEFAULT_BATCH_SIZE = 8
+
+
+@runtime_checkable
+class Agent(Protocol):
+    """The required part of the protocol (see the module docstring for the optional members)."""
+
+    def reset(self, instruction: str) -> None: ...
+
+    def act(self, obs: Observation) -> np.ndarray: ...
+
+
+@runtime_checkable
+class BatchAgent(Protocol):
+    """An agent that steps several chains at once; each chain is identified by its slot."""
+
+    def reset(self, instruction: str, slot: int = 0) -> None: ...
+
+    def act_batch(self, observations: Sequence[Observation], slots: Sequence[int]) -> np.ndarray: ...
+
+
+def is_batch_agent(agent: object) -> bool:
+    return callable(getattr(agent, "act_batch", None))
+
+
+def agent_obs_mode(agent: object) -> str:
+    """The observation mode the agent (or agent class) asks for, validated."""
+    obs_mode = getattr(agent, "obs_mode", DEFAULT_OBS_MODE)
+    if obs_mode not in OBS_MODES:
+        name = agent.__name__ if isinstance(agent, type) else type(agent).__name__
+        raise ValueError(f"agent {name} has obs_mode {obs_mode!r}; expected one of {OBS_MODES}")
+    return obs_mode
+
+
+def check_agent(agent: object) -> None:
+    """Raise a TypeError naming what is missing if ``agent`` does not follow the protocol."""
+    name = type(agent).__name__
+    if not callable(getattr(agent, "reset", None)):
+        raise TypeError(f"agent {name} has no reset(instruction) method")
+    if not (callable(getattr(agent, "act", None)) or is_batch_agent(agent)):
+        raise TypeError(f"agent {name} has neither act(obs) nor act_batch(observations, slots)")
+    agent_obs_mode(agent)

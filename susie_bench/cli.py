@@ -1,0 +1,169 @@
+"""susie-bench: run the CALVIN evaluation, print its table, list its tasks.
+
+    susie-bench run --agent random --env calvin-D --num-chains 1000 --workers 2 --out results/random
+    susie-bench run ... --out results/random --resume       # continue a killed run
+    susie-bench table results/random results/susie           # Markdown + LaTeX, paper rows beside
+    susie-bench tasks [--instructions train]
+
+Agent constructor arguments: ``--agent-kwarg key=value`` (repeatable); a value that parses as
+JSON is used as such (``steps=20``, ``ckpt=null``, ``sizes=[1,2]``), anything else is a string.
+
+Exit status: 0 done; 1 the agent (or a worker) failed, the run is incomplete: fix the cause and
+``--resume``; 2 bad arguments or settings; 130 interrupted (resumable).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from collections.abc import Sequence
+from typing import Any
+
+from susie_bench.evaluation.chains import DEFAULT_TASK_SUITE
+
+EXIT_FAILED = 1
+EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+
+
+class UsageError(Exception):
+    """Bad input to a subcommand: printed without a traceback, exit status 2."""
+
+
+def _positive_int(text: str) -> int:
+    value = int(text)
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
+    return value
+
+
+def _non_negative_int(text: str) -> int:
+    value = int(text)
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
+    return value
+
+
+def _agent_kwarg(text: str) -> tuple[str, Any]:
+    key, sep, value = text.partition("=")
+    if not sep or not key.isidentifier():
+        raise argparse.ArgumentTypeError(f"expected key=value with key a Python identifier, got {text!r}")
+    try:
+        return key, json.loads(value)
+    except json.JSONDecodeError:
+        return key, value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    summary, examples = __doc__.split("\n\n")[:2]
+    parser = argparse.ArgumentParser(prog="susie-bench", description=summary, epilog="examples:\n" + examples,
+                                     formatter_class=argparse.RawDescriptionHelpFormatter)
+    commands = parser.add_subparsers(dest="command", required=True)
+
+    run = commands.add_parser("run", help="evaluate an agent on CALVIN's long-horizon chains")
+    run.add_argument("--agent", required=True, help="registered agent name or module:Class")
+    run.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
+                     help="agent constructor argument (repeatable; JSON values, else strings)")
+    run.add_argument("--env", required=True, help="calvin-A..calvin-D, or a registered gymnasium id")
+    run.add_argument("--num-chains", type=_positive_int, required=True)
+    run.add_argument("--workers", type=_positive_int, default=1, help="processes running chains (default 1)")
+    run.add_argument("--ep-len", type=_positive_int, default=360, help="steps per instruction (default 360)")
+    run.add_argument("--seed", type=_non_negative_int, default=0)
+    run.add_argument("--instructions", default="eval", metavar="eval|train|FILE",
+                     help="held-out phrasings (default), training paraphrases, or an instruction file")
+    run.add_argument("--video", type=_non_negative_int, default=0, metavar="K",
+                     help="write mp4s of the first K chains to OUT/videos")
+    run.add_argument("--batch-size", type=_positive_int, default=None,
+                     help="chains stepped in lockstep for agents with act_batch (default: the agent's)")
+    run.add_argument("--out", required=True, help="output directory (must be new or empty unless --resume)")
+    run.add_argument("--resume", action="store_true", help="continue the run in --out")
+    run.add_argument("--no-progress", action="store_true", help="no progress bar")
+    run.add_argument("--task-suite", default=DEFAULT_TASK_SUITE, help=argparse.SUPPRESS)
+    run.set_defaults(func=_run)
+
+    table = commands.add_parser("table", help="print the CALVIN table of results.json files")
+    table.add_argument("results", nargs="+", help="results.json files or run directories")
+    table.add_argument("--format", choices=("markdown", "latex", "both"), default="both")
+    table.add_argument("--no-paper", action="store_true", help="leave out the paper's Table 1 rows")
+    table.set_defaults(func=_table)
+
+    tasks = commands.add_parser("tasks", help="list the tasks and their instructions")
+    tasks.add_argument("--instructions", default="eval", metavar="eval|train|FILE")
+    tasks.add_argument("--task-suite", default=DEFAULT_TASK_SUITE, help=argparse.SUPPRESS)
+    tasks.set_defaults(func=_tasks)
+    return parser
+
+
+def _run(args: argparse.Namespace) -> int:
+    from susie_bench.evaluation import AgentError, WorkerError, evaluate
+    from susie_bench.tables import markdown_table, results_row
+
+    try:
+        result = evaluate(
+            args.agent, args.env, args.num_chains, ep_len=args.ep_len, seed=args.seed,
+            workers=args.workers, agent_kwargs=dict(args.agent_kwarg), out_dir=args.out,
+            resume=args.resume, instructions=args.instructions, video=args.video,
+            batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
+        )
+    except (AgentError, WorkerError) as e:
+        print(f"susie-bench: {e}", file=sys.stderr)
+        print(f"susie-bench: the run in {args.out} is incomplete; fix the cause and add --resume",
+              file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("\nsusie-bench: interrupted; continue with the same command and --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    print(markdown_table([results_row(result.out_dir)]))
+    print(f"\nresults: {result.out_dir}")
+    return 0
+
+
+def _table(args: argparse.Namespace) -> int:
+    from susie_bench.tables import calvin_table, latex_table, markdown_table
+
+    try:
+        rows = calvin_table(args.results, include_paper=not args.no_paper)
+    except (OSError, ValueError, KeyError) as e:  # missing, unreadable or not a results.json
+        raise UsageError(f"cannot read results: {e!r}") from e
+    blocks = []
+    if args.format in ("markdown", "both"):
+        blocks.append(markdown_table(rows))
+    if args.format in ("latex", "both"):
+        blocks.append(latex_table(rows))
+    print("\n\n".join(blocks))
+    return 0
+
+
+def _tasks(args: argparse.Namespace) -> int:
+    from susie_bench.evaluation.chains import load_task_suite
+
+    try:
+        suite = load_task_suite(args.task_suite)
+        phrasings = suite.instructions(args.instructions)
+    except (OSError, ValueError, ImportError) as e:
+        raise UsageError(str(e)) from e
+    width = max(len(task.name) for task in suite.TASKS)
+    print(f"{'category':>8}  {'task':<{width}}  instructions ({args.instructions})")
+    for task in suite.TASKS:
+        sentences = phrasings.get(task.name, [])
+        first, *rest = sentences or ["(none)"]
+        print(f"{task.category!s:>8}  {task.name:<{width}}  {first}")
+        for sentence in rest:
+            print(f"{'':>8}  {'':<{width}}  {sentence}")
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    from susie_bench.evaluation import RunConfigError
+
+    try:
+        return args.func(args)
+    except (RunConfigError, UsageError) as e:
+        print(f"susie-bench: error: {e}", file=sys.stderr)
+        return EXIT_USAGE
+
+
+if __name__ == "__main__":
+    sys.exit(main())

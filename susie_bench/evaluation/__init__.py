@@ -1,0 +1,32 @@
+"""CALVIN's long-horizon evaluation (``susie-bench run``).
+
+>>> from susie_bench.evaluation import evaluate
+>>> result = evaluate("random", "calvin-D", num_chains=10, out_dir="results/random")  # doctest: +SKIP
+>>> result.chain_sr  # doctest: +SKIP
+{'1': 0.0, '2': 0.0, '3': 0.0, '4': 0.0, '5': 0.0}
+
+An output directory holds ``results.json`` (CALVIN's ``avg_seq_len``, ``chain_sr``,
+``task_info``, the run's settings and versions, ``complete``) and ``chains.jsonl`` (one record
+per finished chain); ``evaluate(..., resume=True)`` continues a killed run from them.
+"""
+
+from susie_bench.evaluation.chains import CHAIN_SEED_RULE, ChainSeeds
+from susie_bench.evaluation.errors import AgentError, EvaluationError, RunConfigError, WorkerError
+from susie_bench.evaluation.harness import EvaluationResult, evaluate, resolve_env_id
+from susie_bench.evaluation.metrics import summarize
+from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE
+
+__all__ = [
+    "CHAINS_FILE",
+    "CHAIN_SEED_RULE",
+    "RESULTS_FILE",
+    "AgentError",
+    "ChainSeeds",
+    "EvaluationError",
+    "EvaluationResult",
+    "RunConfigError",
+    "WorkerError",
+    "evaluate",
+    "resolve_env_id",
+    "summarize",
+]

@@ -1,0 +1,321 @@
+"""Running chains in one process: one at a time, or several in lockstep for a batching agent.
+
+One chain, following CALVIN's protocol: reset the env once to the chain's start; for each of its
+5 instructions reset the agent, snapshot the env's ``info``, then step up to ``ep_len`` times,
+testing the subtask's success against the snapshot after every step. A success starts the next
+instruction at once, from where the robot is; the first failure ends the chain.
+
+Everything random in a chain derives from ``(seed, chain index)`` alone (:class:`ChainSeeds`),
+so a chain gives the same record in any process, after a resume, and in any lockstep slot.
+"""
+
+from __future__ import annotations
+
+import copy
+import importlib
+import traceback
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import ModuleType
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from susie_bench.agents.base import is_batch_agent
+from susie_bench.agents.registry import load_object
+from susie_bench.envs.calvin.env import PhysicsError
+from susie_bench.evaluation import video as video_lib
+
+DEFAULT_TASK_SUITE = "susie_bench.tasks.calvin"
+CHAIN_SEED_RULE = (
+    "np.random.SeedSequence([seed, chain]).spawn(4) -> start layout rng, env seed, agent seed, "
+    "instruction-choice rng"
+)
+
+
+# -- task suites --------------------------------------------------------------------------------
+def load_task_suite(target: str) -> Any:
+    """A module (``"susie_bench.tasks.calvin"``) or ``"module:object"`` providing ``TASKS``,
+    ``TASKS_BY_NAME``, ``instructions(which)``, ``eval_sequences(n)`` and ``initial_obs(state,
+    scene, rng)``; the CALVIN suite is the default, the hook exists for other chain sets."""
+    suite: ModuleType | Any = load_object(target) if ":" in target else importlib.import_module(target)
+    missing = [
+        name for name in ("TASKS", "TASKS_BY_NAME", "instructions", "eval_sequences", "initial_obs")
+        if not hasattr(suite, name)
+    ]
+    if missing:
+        raise ValueError(f"task suite {target!r} lacks {missing}")
+    return suite
+
+
+# -- what a chain needs -------------------------------------------------------------------------
+@dataclass(frozen=True)
+class ChainJob:
+    index: int
+    start_state: Mapping[str, Any]  # symbolic start state
+    tasks: tuple[str, ...]
+
+
+@dataclass(frozen=True)
+class ChainSeeds:
+    layout: np.random.SeedSequence  # block yaw and table-slot order of the physical start
+    env: int
+    agent: int
+    instruction: np.random.SeedSequence  # which paraphrase, when a task has several
+
+    @classmethod
+    def derive(cls, seed: int, chain: int) -> ChainSeeds:
+        layout, env, agent, instruction = np.random.SeedSequence([seed, chain]).spawn(4)
+        return cls(layout, int(env.generate_state(1)[0]), int(agent.generate_state(1)[0]), instruction)
+
+
+@dataclass(frozen=True)
+class ChainSettings:
+    """The run's settings as every process needs them (picklable)."""
+
+    env_id: str
+    scene: str
+    obs_mode: str
+    ep_len: int
+    seed: int
+    task_suite: str
+    instructions: Mapping[str, Sequence[str]]  # task -> phrasings
+    batch_size: int = 1  # lockstep slots, for batching agents
+    video_dir: str | None = None
+    video_chains: int = 0  # chains with index < this are filmed
+
+
+class _AgentFailure(Exception):
+    """An agent method raised or returned something unusable."""
+
+    def __init__(self, where: str, message: str, tb: str) -> None:
+        super().__init__(message)
+        self.where, self.message, self.traceback = where, message, tb
+
+
+@dataclass
+class _Chain:
+    job: ChainJob
+    slot: int
+    seeds: ChainSeeds
+    env: gym.Env
+    instruction_rng: np.random.Generator
+    obs: Any
+    info: dict
+    video: video_lib.ChainVideo | None
+    subtask: int = 0
+    instruction: str = ""
+    start_info: dict = field(default_factory=dict)
+    steps: int = 0  # steps taken in the current subtask
+    subtasks: list[dict] = field(default_factory=list)
+
+    @property
+    def task(self) -> str:
+        return self.job.tasks[self.subtask]
+
+    @property
+    def caption(self) -> str:
+        return f"{self.subtask + 1}/{len(self.job.tasks)}: {self.instruction}"
+
+
+def _jsonable(obj: Any) -> Any:
+    if isinstance(obj, Mapping):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return obj.tolist()
+    if isinstance(obj, np.generic):
+        return obj.item()
+    return obj
+
+
+class ChainStepper:
+    """Steps chains in this process with one agent; envs are made once per slot and reused."""
+
+    def __init__(self, agent: Any, settings: ChainSettings) -> None:
+        self.agent = agent
+        self.settings = settings
+        self.suite = load_task_suite(settings.task_suite)
+        self.batched = is_batch_agent(agent)
+        self.num_slots = settings.batch_size if self.batched else 1
+        self._envs: list[gym.Env | None] = [None] * self.num_slots
+
+    def close(self) -> None:
+        for env in self._envs:
+            if env is not None:
+                env.close()
+        self._envs = [None] * self.num_slots
+
+    def _env(self, slot: int) -> gym.Env:
+        if self._envs[slot] is None:
+            render_mode = "rgb_array" if self.settings.video_chains > 0 else None
+            self._envs[slot] = gym.make(
+                self.settings.env_id, obs_mode=self.settings.obs_mode, render_mode=render_mode
+            )
+        return self._envs[slot]
+
+    # -- agent calls: every failure becomes an _AgentFailure ---------------------------------
+    def _call_agent(self, where: str, *args: Any, **kwargs: Any) -> Any:
+        try:
+            return getattr(self.agent, where)(*args, **kwargs)
+        except Exception as e:
+            raise _AgentFailure(where, f"{type(e).__name__}: {e}", traceback.format_exc()) from e
+
+    def _slot_kwargs(self, chain: _Chain) -> dict[str, int]:
+        return {"slot": chain.slot} if self.batched else {}
+
+    def _actions(self, active: Sequence[_Chain]) -> np.ndarray:
+        action_shape = active[0].env.action_space.shape
+        if self.batched:
+            raw = self._call_agent("act_batch", [c.obs for c in active], [c.slot for c in active])
+            expected = (len(active), *action_shape)
+        else:
+            raw = self._call_agent("act", active[0].obs)
+            expected = action_shape
+        actions = np.asarray(raw, dtype=np.float32)
+        if actions.shape != expected or not np.isfinite(actions).all():
+            where = "act_batch" if self.batched else "act"
+            problem = f"shape {actions.shape}" if actions.shape != expected else "non-finite values"
+            raise _AgentFailure(where, f"{where} returned {problem}; expected finite values of shape {expected}", "")
+        return actions if self.batched else actions[None]
+
+    # -- one chain -------------------------------------------------------------------------------
+    def _start(self, job: ChainJob, slot: int) -> _Chain | dict:
+        """Reset the env to the chain's start and the agent to its first instruction; returns
+        the chain, or its error record if the agent failed already."""
+        seeds = ChainSeeds.derive(self.settings.seed, job.index)
+        env = self._env(slot)
+        start = self.suite.initial_obs(job.start_state, self.settings.scene, np.random.default_rng(seeds.layout))
+        obs, info = env.reset(seed=seeds.env, options=start)
+        video = None
+        if job.index < self.settings.video_chains:
+            video = video_lib.ChainVideo(Path(self.settings.video_dir) / f"chain_{job.index:04d}.mp4")
+        chain = _Chain(job, slot, seeds, env, np.random.default_rng(seeds.instruction), obs, info, video)
+        try:
+            if callable(getattr(self.agent, "seed", None)):
+                self._call_agent("seed", seeds.agent, **self._slot_kwargs(chain))
+            self._begin_subtask(chain)
+        except _AgentFailure as failure:
+            return self._agent_error(chain, failure)
+        return chain
+
+    def _begin_subtask(self, chain: _Chain) -> None:
+        phrasings = self.settings.instructions[chain.task]
+        chain.instruction = phrasings[int(chain.instruction_rng.integers(len(phrasings)))]
+        chain.steps = 0
+        chain.start_info = copy.deepcopy(chain.info)
+        if chain.video is not None:
+            chain.video.add(chain.env.render(), chain.caption, f"step 0/{self.settings.ep_len}")
+        self._call_agent("reset", chain.instruction, **self._slot_kwargs(chain))
+
+    def _advance(self, chain: _Chain, action: np.ndarray) -> dict | None:
+        """One step; returns the chain's record when this step ended it."""
+        chain.steps += 1
+        try:
+            # terminated/truncated are ignored: the protocol's step budget is the harness's.
+            chain.obs, _, _, _, chain.info = chain.env.step(action)
+        except PhysicsError as e:  # the simulation blew up: the instruction failed, the chain ends
+            chain.subtasks.append(self._subtask_result(chain, success=False))
+            error = {"subtask": chain.subtask, "step": chain.steps, "message": f"{type(e).__name__}: {e}"}
+            return self._finish(chain, "physics_error", error)
+        success = bool(self.suite.TASKS_BY_NAME[chain.task].success(chain.start_info, chain.info))
+        if chain.video is not None:
+            self._film_step(chain, success)
+        if success:
+            chain.subtasks.append(self._subtask_result(chain, success=True))
+            chain.subtask += 1
+            if chain.subtask == len(chain.job.tasks):
+                return self._finish(chain, "ok")
+            try:
+                self._begin_subtask(chain)
+            except _AgentFailure as failure:
+                return self._agent_error(chain, failure)
+        elif chain.steps >= self.settings.ep_len:
+            chain.subtasks.append(self._subtask_result(chain, success=False))
+            return self._finish(chain, "ok")
+        return None
+
+    def _film_step(self, chain: _Chain, success: bool) -> None:
+        frame, ep_len = chain.env.render(), self.settings.ep_len
+        if success:
+            chain.video.add(frame, chain.caption, f"SUCCESS after {chain.steps} steps", video_lib.GREEN, video_lib.HOLD_FRAMES)
+        elif chain.steps >= ep_len:
+            chain.video.add(frame, chain.caption, f"FAILED: no success in {ep_len} steps", video_lib.RED, video_lib.HOLD_FRAMES)
+        else:
+            chain.video.add(frame, chain.caption, f"step {chain.steps}/{ep_len}")
+
+    @staticmethod
+    def _subtask_result(chain: _Chain, success: bool) -> dict:
+        return {"task": chain.task, "instruction": chain.instruction, "success": success, "steps": chain.steps}
+
+    def _finish(self, chain: _Chain, status: str, error: dict | None = None) -> dict:
+        if chain.video is not None:
+            chain.video.close()
+        record = {
+            "chain": chain.job.index,
+            "status": status,
+            "tasks": list(chain.job.tasks),
+            "start_state": _jsonable(chain.job.start_state),
+            "env_seed": chain.seeds.env,
+            "agent_seed": chain.seeds.agent,
+            "num_successes": sum(s["success"] for s in chain.subtasks),
+            "subtasks": chain.subtasks,
+        }
+        if error is not None:
+            record["error"] = error
+        return record
+
+    def _agent_error(self, chain: _Chain, failure: _AgentFailure) -> dict:
+        error = {
+            "where": failure.where,
+            "subtask": chain.subtask,
+            "task": chain.task,
+            "instruction": chain.instruction,
+            "step": chain.steps,
+            "message": failure.message,
+            "traceback": failure.traceback,
+        }
+        return self._finish(chain, "agent_error", error)
+
+    # -- many chains -----------------------------------------------------------------------------
+    def run(self, jobs: Iterable[ChainJob], should_stop: Callable[[], bool] | None = None) -> Iterator[dict]:
+        """Yield each chain's record as it finishes. After an ``agent_error`` record nothing more
+        is run (chains in flight are dropped: they were not finished)."""
+        pending = deque(jobs)
+        slots: list[_Chain | None] = [None] * self.num_slots
+        try:
+            while True:
+                for slot in range(self.num_slots):
+                    if slots[slot] is None and pending:
+                        if should_stop is not None and should_stop():
+                            return
+                        started = self._start(pending.popleft(), slot)
+                        if isinstance(started, dict):  # the agent failed in seed() or reset()
+                            yield started
+                            return
+                        slots[slot] = started
+                active = [c for c in slots if c is not None]
+                if not active:
+                    return
+                try:
+                    actions = self._actions(active)
+                except _AgentFailure as failure:
+                    for chain in active:
+                        slots[chain.slot] = None
+                        yield self._agent_error(chain, failure)
+                    return
+                for chain, action in zip(active, actions):
+                    record = self._advance(chain, action)
+                    if record is not None:
+                        slots[chain.slot] = None
+                        yield record
+                        if record["status"] == "agent_error":
+                            return
+        finally:
+            for chain in slots:
+                if chain is not None and chain.video is not None:
+                    chain.video.abort()

@@ -1,0 +1,380 @@
+"""``evaluate()``: CALVIN's long-horizon evaluation of one agent, resumable and parallel."""
+
+from __future__ import annotations
+
+import datetime
+import hashlib
+import importlib
+import inspect
+import json
+import logging
+import os
+import pickle
+import platform
+import subprocess
+import time
+from collections.abc import Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+from susie_bench.agents.base import DEFAULT_BATCH_SIZE, agent_obs_mode, check_agent, is_batch_agent
+from susie_bench.agents.registry import agent_target, load_agent_class
+from susie_bench.envs import calvin_env_id
+from susie_bench.evaluation.chains import (
+    CHAIN_SEED_RULE,
+    DEFAULT_TASK_SUITE,
+    ChainJob,
+    ChainSettings,
+    ChainStepper,
+    load_task_suite,
+)
+from susie_bench.evaluation.errors import AgentError, RunConfigError
+from susie_bench.evaluation.metrics import SCORED_STATUSES, format_rates, summarize
+from susie_bench.evaluation.rundir import RunDirectory
+from susie_bench.evaluation.workers import AgentRecipe, run_in_workers
+
+INSTRUCTION_SETS = ("eval", "train")
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class EvaluationResult:
+    results: dict[str, Any]  # the content of results.json
+    chains: list[dict[str, Any]]  # one record per chain, in chain order
+    out_dir: Path | None
+
+    @property
+    def avg_seq_len(self) -> float:
+        return self.results["avg_seq_len"]
+
+    @property
+    def chain_sr(self) -> dict[str, float]:
+        return self.results["chain_sr"]
+
+
+# -- resolving the run's settings ----------------------------------------------------------------
+def resolve_env_id(env: str) -> str:
+    """A gymnasium id (``"module:Id"`` imports the module first) or a CALVIN scene alias
+    (``"calvin-D"``, ``"D"``) -> the id to ``gym.make``."""
+    module, _, name = env.rpartition(":")
+    if module:
+        importlib.import_module(module)
+    if name in gym.registry:
+        return env
+    try:
+        return calvin_env_id(env)
+    except ValueError:
+        raise ValueError(
+            f"unknown env {env!r}: neither a registered gymnasium id nor a CALVIN scene "
+            "(calvin-A, calvin-B, calvin-C, calvin-D)"
+        ) from None
+
+
+def env_scene(env_id: str) -> str:
+    """The CALVIN scene an env id was registered with (its ``scene`` kwarg)."""
+    spec = gym.spec(env_id.rpartition(":")[2])
+    scene = spec.kwargs.get("scene")
+    if scene is None:
+        raise ValueError(f"env {env_id!r} has no 'scene' kwarg; the harness needs it to lay out chain starts")
+    return scene
+
+
+def _load_instructions(suite: Any, which: str) -> tuple[dict[str, list[str]], dict[str, str]]:
+    """The phrasings per task and how results.json names them (set name and content hash)."""
+    phrasings = {task: list(sentences) for task, sentences in sorted(suite.instructions(which).items())}
+    for task, sentences in phrasings.items():
+        if not sentences or not all(isinstance(s, str) and s for s in sentences):
+            raise ValueError(f"instruction set {which!r} has no usable phrasing for task {task!r}")
+    label = which if which in INSTRUCTION_SETS else f"file:{Path(which).name}"
+    digest = hashlib.sha256(json.dumps(phrasings, sort_keys=True).encode()).hexdigest()
+    return phrasings, {"set": label, "sha256": digest}
+
+
+def _chain_jobs(suite: Any, num_chains: int, phrasings: Mapping[str, list[str]]) -> list[ChainJob]:
+    sequences = suite.eval_sequences(num_chains)
+    if len(sequences) != num_chains:
+        raise ValueError(f"the task suite gave {len(sequences)} chains, {num_chains} asked for")
+    jobs = [ChainJob(i, state, tuple(tasks)) for i, (state, tasks) in enumerate(sequences)]
+    for task in {t for job in jobs for t in job.tasks}:
+        if task not in suite.TASKS_BY_NAME:
+            raise ValueError(f"chain task {task!r} is not a task of the suite")
+        if task not in phrasings:
+            raise ValueError(f"the instruction set has no phrasing for task {task!r}")
+    return jobs
+
+
+def _versions() -> dict[str, str]:
+    import mujoco
+
+    import susie_bench
+
+    return {
+        "susie_bench": susie_bench.__version__,
+        "mujoco": mujoco.__version__,
+        "gymnasium": gym.__version__,
+        "numpy": np.__version__,
+        "python": platform.python_version(),
+    }
+
+
+def _git_revision() -> dict[str, Any]:
+    """HEAD and whether tracked files differ from it, if susie_bench runs from a git checkout."""
+    package_root = Path(__file__).resolve().parents[2]
+
+    def git(*args: str) -> str:
+        return subprocess.run(
+            ["git", *args], cwd=package_root, capture_output=True, text=True, check=True, timeout=10
+        ).stdout.strip()
+
+    try:
+        # An installed copy inside some other repository (a venv in a checkout) must not
+        # report that repository's revision.
+        if Path(git("rev-parse", "--show-toplevel")).resolve() != package_root:
+            return {"git_revision": None, "git_dirty": None}
+        return {
+            "git_revision": git("rev-parse", "HEAD"),
+            "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
+        }
+    except (OSError, subprocess.SubprocessError):
+        return {"git_revision": None, "git_dirty": None}
+
+
+def source_fingerprint() -> str:
+    """sha256 over susie_bench's own files (code and bundled data), to tell a resumed run whether
+    the code changed under it; the git revision alone misses uncommitted edits."""
+    package_dir = Path(__file__).resolve().parents[1]
+    digest = hashlib.sha256()
+    for path in sorted(package_dir.rglob("*")):
+        if path.is_file() and path.suffix in (".py", ".json", ".npz", ".txt"):
+            digest.update(str(path.relative_to(package_dir)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def _now() -> str:
+    return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+
+
+@dataclass
+class _Plan:
+    recipe: AgentRecipe
+    agent_label: str
+    settings: ChainSettings
+    jobs: list[ChainJob]
+    run_settings: dict[str, Any]  # what results.json records and --resume checks
+
+
+def _plan(
+    agent: Any, env_id: str, num_chains: int, ep_len: int, seed: int, workers: int,
+    agent_kwargs: Mapping[str, Any] | None, instructions: str, video: int, video_dir: Path | None,
+    batch_size: int | None, task_suite: str,
+) -> _Plan:
+    for name, value, minimum in (("num_chains", num_chains, 1), ("ep_len", ep_len, 1), ("seed", seed, 0),
+                                 ("workers", workers, 1), ("video", video, 0)):
+        if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
+            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if video > num_chains:
+        raise ValueError(f"video={video} asks to film more chains than the run has ({num_chains})")
+    if video and video_dir is None:
+        raise ValueError("videos need an output directory (out_dir)")
+
+    if isinstance(agent, str):
+        agent_cls = load_agent_class(agent)
+        kwargs = dict(agent_kwargs or {})
+        try:
+            inspect.signature(agent_cls).bind(**kwargs)
+        except TypeError as e:
+            raise TypeError(f"agent {agent!r} does not take these arguments {kwargs}: {e}") from None
+        except ValueError:  # no signature to check (a builtin); construction will tell
+            pass
+        # Optional attributes are read from the class, so every process agrees on them.
+        recipe, described = AgentRecipe(name=agent, kwargs=kwargs), agent_cls
+        agent_meta = {"name": agent, "target": agent_target(agent), "kwargs": kwargs}
+    else:
+        if agent_kwargs:
+            raise ValueError("agent_kwargs only apply to an agent given by name")
+        check_agent(agent)
+        if workers > 1:
+            try:
+                pickle.dumps(agent)
+            except Exception as e:
+                raise TypeError(
+                    f"workers > 1 sends the agent to each worker, but it cannot be pickled ({e}); "
+                    "pass the agent by name (or 'module:Class') so each worker builds its own"
+                ) from None
+        recipe, described = AgentRecipe(instance=agent), agent
+        target = f"{type(agent).__module__}:{type(agent).__qualname__}"
+        agent_meta = {"name": target, "target": target, "kwargs": None}
+
+    obs_mode = agent_obs_mode(described)
+    if is_batch_agent(described):
+        batch_size = batch_size if batch_size is not None else getattr(described, "batch_size", DEFAULT_BATCH_SIZE)
+        if not isinstance(batch_size, int) or batch_size < 1:
+            raise ValueError(f"batch_size must be an integer >= 1, got {batch_size!r}")
+    elif batch_size not in (None, 1):
+        raise ValueError(f"batch_size={batch_size} needs an agent with act_batch(observations, slots)")
+    else:
+        batch_size = 1
+
+    suite = load_task_suite(task_suite)
+    env_id = resolve_env_id(env_id)
+    scene = env_scene(env_id)
+    phrasings, instruction_meta = _load_instructions(suite, instructions)
+    jobs = _chain_jobs(suite, num_chains, phrasings)
+    settings = ChainSettings(
+        env_id=env_id, scene=scene, obs_mode=obs_mode, ep_len=ep_len, seed=seed, task_suite=task_suite,
+        instructions=phrasings, batch_size=batch_size,
+        video_dir=str(video_dir) if video_dir is not None else None, video_chains=video,
+    )
+    run_settings = {
+        "agent": agent_meta, "env": env_id, "scene": scene, "seed": seed, "ep_len": ep_len,
+        "num_chains": num_chains, "instructions": instruction_meta, "task_suite": task_suite,
+        "obs_mode": obs_mode,
+    }
+    return _Plan(recipe, agent_meta["name"], settings, jobs, run_settings)
+
+
+# -- the run -------------------------------------------------------------------------------------
+def evaluate(
+    agent: Any,
+    env_id: str,
+    num_chains: int,
+    ep_len: int = 360,
+    seed: int = 0,
+    workers: int = 1,
+    *,
+    agent_kwargs: Mapping[str, Any] | None = None,
+    out_dir: str | os.PathLike | None = None,
+    resume: bool = False,
+    instructions: str = "eval",
+    video: int = 0,
+    batch_size: int | None = None,
+    task_suite: str = DEFAULT_TASK_SUITE,
+    progress: bool = True,
+) -> EvaluationResult:
+    """Run CALVIN's long-horizon evaluation: ``num_chains`` chains of 5 instructions each.
+
+    Args:
+        agent: a registered agent name or ``"module:Class"`` (built with ``agent_kwargs``, one
+            per worker), or an agent object (see :mod:`susie_bench.agents.base`).
+        env_id: ``"calvin-D"`` (any scene alias) or a registered gymnasium id.
+        num_chains: how many of CALVIN's evaluation chains (CALVIN's sampling for that count).
+        ep_len: steps allowed per instruction (CALVIN and SuSIE: 360).
+        seed: the run seed; every chain's randomness derives from (seed, chain index).
+        workers: processes that run chains; the numbers do not depend on it.
+        out_dir: where ``results.json``, ``chains.jsonl`` and ``videos/`` go; ``None`` keeps
+            the run in memory. Must be empty or missing unless ``resume``.
+        resume: continue the run in ``out_dir`` (same settings), skipping its finished chains.
+        instructions: ``"eval"`` (one held-out phrasing per task), ``"train"`` (a paraphrase
+            drawn per instruction) or the path of an instruction file.
+        video: film the first ``video`` chains into ``out_dir/videos/chain_XXXX.mp4``.
+        batch_size: lockstep slots for an agent with ``act_batch`` (default: its
+            ``batch_size`` attribute, else 8).
+        task_suite: the module that defines tasks and chains (default: CALVIN's).
+        progress: show a progress bar with the running 1/5..5/5 success rates.
+
+    Returns the metrics (CALVIN's ``avg_seq_len``, ``chain_sr``, ``task_info``) with the run's
+    metadata, and the chain records. Raises :class:`AgentError` when the agent fails (the run
+    is then left incomplete and resumable), :class:`RunConfigError` for bad settings.
+    """
+    run_dir = RunDirectory(out_dir) if out_dir is not None else None
+    try:
+        plan = _plan(agent, env_id, num_chains, ep_len, seed, workers, agent_kwargs, instructions, video,
+                     run_dir.videos_path if run_dir else None, batch_size, task_suite)
+    except (ValueError, TypeError, ImportError, OSError, gym.error.Error) as e:
+        if isinstance(e, RunConfigError):
+            raise
+        raise RunConfigError(str(e)) from e
+
+    records: dict[int, dict[str, Any]] = {}
+    started_at, elapsed_before = _now(), 0.0
+    if run_dir is not None:
+        if resume and run_dir.has_run():
+            stored, old_records = run_dir.load_for_resume(plan.run_settings)
+            for record in old_records:
+                _check_stored_record(record, plan.jobs, run_dir)
+                if record["status"] in SCORED_STATUSES:
+                    records[record["chain"]] = record
+            started_at, elapsed_before = stored["started_at"], stored["elapsed_s"]
+            if stored.get("source_sha256") != source_fingerprint():
+                logger.warning(
+                    "susie_bench's sources changed since this run started (git revision %s, now %s); "
+                    "its finished chains ran on the old code", stored.get("git_revision"),
+                    _git_revision()["git_revision"],
+                )
+        else:
+            if resume:
+                logger.warning("no run in %s to resume; starting a new one", run_dir.path)
+            run_dir.create()
+
+    session_start = time.monotonic()
+    provenance = {
+        "seeds": {"run": seed, "per_chain": CHAIN_SEED_RULE},  # each chain record has its seeds too
+        "versions": _versions(),
+        **_git_revision(),
+        "source_sha256": source_fingerprint(),
+    }
+
+    def results_json(agent_error: Mapping[str, Any] | None = None) -> dict[str, Any]:
+        ordered = [records[i] for i in sorted(records)]
+        results = summarize(ordered)
+        results["complete"] = len(records) == num_chains and agent_error is None
+        results.update(plan.run_settings)
+        results.update(provenance)
+        results.update(
+            workers=workers, batch_size=plan.settings.batch_size, started_at=started_at,
+            updated_at=_now(), elapsed_s=round(elapsed_before + time.monotonic() - session_start, 3),
+        )
+        if agent_error is not None:
+            results["agent_error"] = dict(agent_error)
+        return results
+
+    def save(agent_error: Mapping[str, Any] | None = None) -> None:
+        if run_dir is not None:
+            run_dir.write_results(results_json(agent_error))
+
+    todo = [job for job in plan.jobs if job.index not in records]
+    save()
+    # The agent is built only now that the run is known to go ahead (it may load a model).
+    stepper = ChainStepper(plan.recipe.build(), plan.settings) if todo and workers == 1 else None
+    bar = tqdm(total=num_chains, initial=len(records), unit="chain", disable=not progress,
+               desc=f"{plan.agent_label} on {plan.settings.env_id}", dynamic_ncols=True)
+    try:
+        if stepper is not None:
+            source = stepper.run(todo)
+        else:
+            source = run_in_workers(plan.recipe, plan.settings, todo, workers) if todo else iter(())
+        for record in source:
+            if run_dir is not None:
+                run_dir.append_chain(record)
+            if record["status"] == "agent_error":
+                save(agent_error={"chain": record["chain"], **record["error"]})
+                raise AgentError(plan.agent_label, record)
+            records[record["chain"]] = record
+            save()
+            bar.set_postfix_str(format_rates(summarize(records.values())["chain_sr"]), refresh=False)
+            bar.update(1)
+    finally:
+        bar.close()
+        if stepper is not None:
+            stepper.close()
+
+    chains = [records[i] for i in sorted(records)]
+    results = results_json()
+    if run_dir is not None:
+        run_dir.rewrite_chains(chains)  # the final file: one record per chain, in chain order
+        run_dir.write_results(results)
+    return EvaluationResult(results, chains, run_dir.path if run_dir else None)
+
+
+def _check_stored_record(record: Mapping[str, Any], jobs: list[ChainJob], run_dir: RunDirectory) -> None:
+    index = record.get("chain")
+    if not isinstance(index, int) or not 0 <= index < len(jobs) or record.get("tasks") != list(jobs[index].tasks):
+        raise RunConfigError(
+            f"{run_dir.chains_path} has a record for chain {index!r} with tasks {record.get('tasks')} "
+            "that is not a chain of this run; the run directory is not this run's"
+        )

@@ -1,0 +1,53 @@
+"""CALVIN's long-horizon metrics from chain records.
+
+A chain record (one line of ``chains.jsonl``) lists the subtasks it attempted, in order, each
+``{"task", "instruction", "success", "steps"}``; the chain stopped at its first failure, so
+``num_successes`` is the length of its run of successes.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable, Mapping
+from typing import Any
+
+CHAIN_LENGTH = 5
+# Records that count towards the metrics. An agent error is not a failed instruction: such a
+# chain is redone on resume and never enters the numbers.
+SCORED_STATUSES = ("ok", "physics_error")
+
+
+def summarize(records: Iterable[Mapping[str, Any]], chain_length: int = CHAIN_LENGTH) -> dict[str, Any]:
+    """``avg_seq_len``, ``chain_sr`` ("1".."5": share of chains with at least i successes in a
+    row) and ``task_info`` (task -> {"success", "total"}), CALVIN's ``results.json`` keys.
+
+    Rates are ``None`` when there are no chains yet (a run that has just started).
+    """
+    scored = [r for r in records if r["status"] in SCORED_STATUSES]
+    lengths = [int(r["num_successes"]) for r in scored]
+    n = len(lengths)
+    chain_sr = {
+        str(i): (sum(length >= i for length in lengths) / n if n else None)
+        for i in range(1, chain_length + 1)
+    }
+    task_info: dict[str, dict[str, int]] = {}
+    for record in scored:
+        for subtask in record["subtasks"]:
+            counts = task_info.setdefault(subtask["task"], {"success": 0, "total": 0})
+            counts["total"] += 1
+            counts["success"] += int(bool(subtask["success"]))
+    return {
+        "avg_seq_len": sum(lengths) / n if n else None,
+        "chain_sr": chain_sr,
+        "task_info": dict(sorted(task_info.items())),
+        "num_chains_scored": n,
+        "num_physics_errors": sum(r["status"] == "physics_error" for r in scored),
+    }
+
+
+def format_rates(chain_sr: Mapping[str, float | None]) -> str:
+    """``"1/5 0.80 | 2/5 0.50 | ..."``: the progress-bar postfix."""
+    n = len(chain_sr)
+    return " | ".join(
+        f"{i}/{n} " + ("-" if rate is None else f"{rate:.2f}") for i, rate in
+        ((int(k), v) for k, v in chain_sr.items())
+    )

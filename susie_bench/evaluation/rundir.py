@@ -1,0 +1,124 @@
+"""A run's output directory: ``results.json``, ``chains.jsonl`` and ``videos/``.
+
+Crash safety: ``chains.jsonl`` gets one line per finished chain, flushed and fsynced before the
+run moves on, so a killed run loses at most the chains that were in flight. ``results.json``
+is replaced atomically (write a temporary file, then ``os.replace``) and says
+``"complete": false`` until the last chain is in.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Mapping
+from pathlib import Path
+from typing import Any
+
+from susie_bench.evaluation.errors import RunConfigError
+
+RESULTS_FILE = "results.json"
+CHAINS_FILE = "chains.jsonl"
+VIDEOS_DIR = "videos"
+# The run settings that must match for --resume to continue a run: everything that changes
+# what a chain does. Workers, batch size and videos do not, by construction.
+RESUME_KEYS = ("agent", "env", "seed", "ep_len", "num_chains", "instructions", "task_suite", "obs_mode")
+
+
+class RunDirError(RunConfigError):
+    """The output directory cannot be used as asked (not empty, or a run that does not match)."""
+
+
+def write_json_atomic(path: Path, obj: Any) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump(obj, f, indent=2)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _normalised(obj: Any) -> Any:
+    """The value as it reads back from JSON (tuples become lists, keys strings)."""
+    return json.loads(json.dumps(obj))
+
+
+class RunDirectory:
+    def __init__(self, path: str | os.PathLike) -> None:
+        self.path = Path(path)
+        self.results_path = self.path / RESULTS_FILE
+        self.chains_path = self.path / CHAINS_FILE
+        self.videos_path = self.path / VIDEOS_DIR
+
+    # -- opening ---------------------------------------------------------------------------
+    def create(self) -> None:
+        """Start a new run here; refuses a directory that already has anything in it."""
+        if self.path.exists() and any(self.path.iterdir()):
+            raise RunDirError(
+                f"output directory {self.path} is not empty; pass --resume (resume=True) to "
+                "continue the run in it, or choose a new directory"
+            )
+        self.path.mkdir(parents=True, exist_ok=True)
+
+    def has_run(self) -> bool:
+        return self.results_path.exists()
+
+    def load_for_resume(self, run_settings: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """The stored results and chain records, after checking the run settings match.
+
+        A last line cut short by a kill is dropped (and cut from the file, so appending
+        continues cleanly); a broken line anywhere else means the file is corrupt.
+        """
+        with open(self.results_path) as f:
+            stored = json.load(f)
+        mismatched = [
+            key for key in RESUME_KEYS
+            if _normalised(stored.get(key)) != _normalised(run_settings[key])
+        ]
+        if mismatched:
+            details = "; ".join(
+                f"{key}: stored {stored.get(key)!r}, now {run_settings[key]!r}" for key in mismatched
+            )
+            raise RunDirError(
+                f"cannot resume the run in {self.path}: its settings differ ({details}). "
+                "Use the original settings, or a new output directory."
+            )
+        return stored, self._read_chain_records()
+
+    def _read_chain_records(self) -> list[dict[str, Any]]:
+        if not self.chains_path.exists():
+            return []
+        data = self.chains_path.read_bytes()
+        complete_end = data.rfind(b"\n") + 1  # lines are written whole, "\n" last
+        if complete_end < len(data):
+            with open(self.chains_path, "r+b") as f:
+                f.truncate(complete_end)
+                f.flush()
+                os.fsync(f.fileno())
+        records = []
+        for line_no, line in enumerate(data[:complete_end].splitlines(), start=1):
+            try:
+                records.append(json.loads(line))
+            except json.JSONDecodeError as e:
+                raise RunDirError(f"{self.chains_path}:{line_no} is not valid JSON ({e})") from None
+        return records
+
+    # -- writing ---------------------------------------------------------------------------
+    def append_chain(self, record: Mapping[str, Any]) -> None:
+        with open(self.chains_path, "a") as f:
+            f.write(json.dumps(record) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+
+    def rewrite_chains(self, records: Iterable[Mapping[str, Any]]) -> None:
+        """Replace chains.jsonl by ``records`` (the final file: one record per chain, in order)."""
+        tmp = self.chains_path.with_name(self.chains_path.name + ".tmp")
+        with open(tmp, "w") as f:
+            for record in records:
+                f.write(json.dumps(record) + "\n")
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, self.chains_path)
+
+    def write_results(self, results: Mapping[str, Any]) -> None:
+        write_json_atomic(self.results_path, results)
