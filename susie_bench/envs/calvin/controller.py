@@ -15,11 +15,18 @@ class CartesianController:
     """Solves for arm joint targets that put the TCP at a target pose.
 
     IK runs on a private MjData (the simulation state is never touched), warm-started from the
-    previous solution so one or two damped Gauss-Newton iterations suffice per 30 Hz step.
+    previous solution. A relative action moves the target by at most 2 cm, where one damped
+    Gauss-Newton step is already accurate to a fraction of a millimetre, so further iterations
+    run only for larger jumps (absolute actions).
     """
 
+    # Within this distance of the target, one linearised step lands close enough that another
+    # forward-kinematics pass would cost more than it corrects.
+    LINEAR_POS = 0.021
+    LINEAR_ROT = 0.06
+
     def __init__(self, cm: CalvinModel, damping: float = 1e-3, null_gain: float = 0.05,
-                 max_iterations: int = 2):
+                 max_iterations: int = 4):
         self._cm = cm
         self._data = mujoco.MjData(cm.model)
         self._damping_eye = damping * np.eye(6)
@@ -58,4 +65,6 @@ class CartesianController:
             pull = self._null_gain * (robot.NEUTRAL_JOINTS - q)
             x = np.linalg.solve(jac @ jac.T + self._damping_eye, np.stack([err, jac @ pull], axis=1))
             q = np.clip(q + pull + jac.T @ (x[:, 0] - x[:, 1]), robot.JOINT_LOWER, robot.JOINT_UPPER)
+            if np.abs(err[:3]).max() < self.LINEAR_POS and np.abs(err[3:]).max() < self.LINEAR_ROT:
+                break
         return q

@@ -205,5 +205,5 @@ def add_blocks(spec: mujoco.MjSpec, scene: SceneLayout) -> None:
         block.add_freejoint(name=name)
         block.add_geom(
             name=name, type=_BOX, size=list(scene.block_extent(name) / 2), mass=1.0,
-            rgba=[*L.BLOCK_COLORS[name], 1.0], friction=[0.7, 0.005, 0.0001], condim=4, **BLOCK,
+            rgba=[*L.BLOCK_COLORS[name], 1.0], friction=[0.7, 0.005, 0.0001], **BLOCK,
         )

@@ -12,7 +12,7 @@ import numpy as np
 def mat_to_euler(mat: np.ndarray) -> np.ndarray:
     """Rotation matrix -> extrinsic xyz euler (roll, pitch, yaw): R = Rz(yaw) Ry(pitch) Rx(roll)."""
     # Scalar math: this runs four times per env step, where numpy's per-call overhead dominates.
-    m00, m01, _, m10, m11, _, m20, m21, m22 = (float(v) for v in mat.ravel())
+    m00, m01, _, m10, m11, _, m20, m21, m22 = mat.ravel().tolist()
     pitch = math.asin(min(1.0, max(-1.0, -m20)))
     if abs(m20) < 1 - 1e-9:
         roll = math.atan2(m21, m22)
