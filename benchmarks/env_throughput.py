@@ -4,7 +4,7 @@
     python benchmarks/env_throughput.py [--steps 1000] [--env susie_bench/CalvinD-v0] [--workers 2]
 
 Actions are random in [-0.5, 0.5] (arm moving, gripper toggling now and then), seeded, the same
-for every configuration. The reference figures are CALVIN (PyBullet) on this kind of 2-core
+for every configuration; single-process figures are the median of ``--repeats`` runs. The reference figures are CALVIN (PyBullet) on this kind of 2-core
 machine: about 10 steps/s with both cameras and 250 without (shared/spec/calvin.md).
 """
 
@@ -30,18 +30,20 @@ def actions(n: int, num_envs: int | None = None) -> np.ndarray:
     return a
 
 
-def single(env_id: str, obs_mode: str, steps: int) -> float:
+def single(env_id: str, obs_mode: str, steps: int, repeats: int) -> float:
+    """Median steps/s over ``repeats`` runs of ``steps`` steps, each from the same reset."""
     env = gym.make(env_id, obs_mode=obs_mode)
-    env.reset(seed=0)
     acts = actions(steps)
-    for a in acts[:20]:  # warm-up (GL context, caches)
-        env.step(a)
-    start = time.perf_counter()
-    for a in acts:
-        env.step(a)
-    elapsed = time.perf_counter() - start
+    rates = []
+    for _ in range(repeats):
+        env.reset(seed=0)
+        env.step(acts[0])  # warm-up (GL context on first render)
+        start = time.perf_counter()
+        for a in acts:
+            env.step(a)
+        rates.append(steps / (time.perf_counter() - start))
     env.close()
-    return steps / elapsed
+    return float(np.median(rates))
 
 
 def vector(env_id: str, workers: int, steps: int) -> float:
@@ -64,12 +66,13 @@ def main() -> None:
     parser.add_argument("--env", default="susie_bench/CalvinD-v0")
     parser.add_argument("--steps", type=int, default=1000)
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3, help="median of this many runs (noisy machines)")
     args = parser.parse_args()
 
-    rgb = single(args.env, "rgb", args.steps)
-    state = single(args.env, "state", args.steps * 3)
+    rgb = single(args.env, "rgb", args.steps, args.repeats)
+    state = single(args.env, "state", args.steps, args.repeats)
     vec = vector(args.env, args.workers, args.steps)
-    print(f"{args.env}, {args.steps} steps per configuration")
+    print(f"{args.env}, {args.steps} steps per configuration, median of {args.repeats} runs")
     print(f"(a) rgb_static 200x200 + rgb_gripper 84x84, 1 process: {rgb:8.1f} steps/s "
           f"({rgb / CALVIN_RGB_STEPS_PER_S:5.1f}x CALVIN's ~10)")
     print(f"(b) obs_mode='state', 1 process:                      {state:8.1f} steps/s "

@@ -138,7 +138,7 @@ def test_same_seed_same_actions_same_observations():
             trace.append(obs)
         rollouts.append(trace)
         env.close()
-    for a, b in zip(*rollouts):
+    for a, b in zip(*rollouts, strict=True):
         for key in a:
             np.testing.assert_array_equal(a[key], b[key])
 
