@@ -32,6 +32,7 @@ LED_ON = (0.0, 1.0, 0.0, 1.0)
 LIGHTBULB_ON = (1.0, 1.0, 0.0, 1.0)
 
 _BOX = mujoco.mjtGeom.mjGEOM_BOX
+CONTACT_TOLERANCE = 0.0005
 _FURNITURE_FRICTION = [0.7, 0.005, 0.0001]
 METAL = (0.55, 0.56, 0.58, 1.0)
 WHITE_PLASTIC = (0.92, 0.92, 0.9, 1.0)
@@ -206,4 +207,8 @@ def add_blocks(spec: mujoco.MjSpec, scene: SceneLayout) -> None:
         block.add_geom(
             name=name, type=_BOX, size=list(scene.block_extent(name) / 2), mass=1.0,
             rgba=[*L.BLOCK_COLORS[name], 1.0], friction=[0.7, 0.005, 0.0001], **BLOCK,
+            # Report contacts from 0.5 mm apart without pushing (margin = gap makes them
+            # inactive until they penetrate): a block set down exactly on a surface "touches"
+            # it from the first step, not only once it has sunk in under gravity.
+            margin=CONTACT_TOLERANCE, gap=CONTACT_TOLERANCE,
         )
