@@ -1,9 +1,11 @@
-"""susie-bench: run the CALVIN evaluation, print its table, list its tasks.
+"""susie-bench: run the CALVIN evaluation, print its table, list its tasks, collect play data.
 
     susie-bench run --agent random --env calvin-D --num-chains 1000 --workers 2 --out results/random
     susie-bench run ... --out results/random --resume       # continue a killed run
     susie-bench table results/random results/susie           # Markdown + LaTeX, paper rows beside
     susie-bench tasks [--instructions train]
+    susie-bench collect --env calvin-D --frames 100000 --workers 2 --out data/D   # CALVIN's layout
+    susie-bench collect --zero-shot --frames 300000 --out data/abc_d            # ABC -> D split
 
 Agent constructor arguments: ``--agent-kwarg key=value`` (repeatable); a value that parses as
 JSON is used as such (``steps=20``, ``ckpt=null``, ``sizes=[1,2]``), anything else is a string.
@@ -92,7 +94,72 @@ def build_parser() -> argparse.ArgumentParser:
     tasks.add_argument("--instructions", default="eval", metavar="eval|train|FILE")
     tasks.add_argument("--task-suite", default=DEFAULT_TASK_SUITE, help=argparse.SUPPRESS)
     tasks.set_defaults(func=_tasks)
+
+    collect = commands.add_parser("collect", help="record scripted play data in CALVIN's dataset layout")
+    collect.add_argument("--env", help="calvin-A..calvin-D (not with --zero-shot)")
+    collect.add_argument("--frames", type=_positive_int, required=True,
+                         help="frames to record (with --zero-shot: training frames, split evenly over A, B, C)")
+    collect.add_argument("--out", required=True, help="dataset root: writes OUT/training or OUT/validation")
+    collect.add_argument("--split", choices=("training", "validation"), default="training")
+    collect.add_argument("--zero-shot", action="store_true",
+                         help="CALVIN's ABC->D split: training from A, B, C and validation from D")
+    collect.add_argument("--val-frames", type=_positive_int, default=None,
+                         help="with --zero-shot: validation frames from D (default frames // 10)")
+    collect.add_argument("--workers", type=_positive_int, default=1, help="processes recording episodes (default 1)")
+    collect.add_argument("--seed", type=_non_negative_int, default=0)
+    collect.add_argument("--episode-len", type=_positive_int, default=1000, help="frames per recording (default 1000)")
+    collect.add_argument("--task-steps", type=_positive_int, default=360, help="step budget per task (default 360)")
+    collect.add_argument("--first-index", type=_non_negative_int, default=0, help="global index of the first frame")
+    collect.add_argument("--depth", action="store_true", help="also record depth_static and depth_gripper")
+    collect.add_argument("--no-variation", action="store_true", help="the expert without natural variation")
+    collect.add_argument("--resume", action="store_true", help="continue the collection in --out")
+    collect.add_argument("--no-progress", action="store_true", help="no progress bar")
+    collect.add_argument("--expert", default="susie_bench.agents.scripted", help=argparse.SUPPRESS)
+    collect.set_defaults(func=_collect)
     return parser
+
+
+def _collect(args: argparse.Namespace) -> int:
+    from susie_bench.data.collect import (
+        CollectConfig,
+        CollectionError,
+        OutputDirError,
+        collect_split,
+        parse_scene,
+        zero_shot_configs,
+    )
+
+    settings = {"seed": args.seed, "episode_len": args.episode_len, "depth": args.depth,
+                "variation": not args.no_variation, "task_steps": args.task_steps, "expert": args.expert}
+    try:
+        if args.zero_shot:
+            if args.env or args.split != "training":
+                raise UsageError("--zero-shot chooses the scenes and splits itself: drop --env and --split")
+            configs = zero_shot_configs(args.frames, args.val_frames or max(1, args.frames // 10),
+                                        first_index=args.first_index, **settings)
+        else:
+            if not args.env:
+                raise UsageError("collect needs --env calvin-A..calvin-D (or --zero-shot)")
+            configs = (CollectConfig(split=args.split, parts=((parse_scene(args.env), args.frames),),
+                                     first_index=args.first_index, **settings),)
+    except ValueError as e:
+        raise UsageError(str(e)) from e
+    try:
+        for config in configs:
+            split_dir = collect_split(args.out, config, workers=args.workers, resume=args.resume,
+                                      progress=not args.no_progress)
+            print(f"{config.split}: {config.frames} frames in {split_dir}")
+    except OutputDirError as e:
+        raise UsageError(str(e)) from e
+    except CollectionError as e:
+        print(f"susie-bench: {e}", file=sys.stderr)
+        print(f"susie-bench: the collection in {args.out} is incomplete; fix the cause and add --resume",
+              file=sys.stderr)
+        return EXIT_FAILED
+    except KeyboardInterrupt:
+        print("\nsusie-bench: interrupted; continue with the same command and --resume", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    return 0
 
 
 def _run(args: argparse.Namespace) -> int:

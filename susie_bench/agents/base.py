@@ -27,6 +27,12 @@ when the agent is given by name, so declare them as class attributes):
     ``(run seed, chain index)`` only. Draw all of the agent's randomness from it and a run gives the same numbers with any
     number of workers, after a resume, and in lockstep.
 
+``attach(env) -> None`` (privileged agents only)
+    Called with the *unwrapped* env every time a chain (re)starts in it, after the env's reset
+    and before ``seed`` and the first ``reset``; a batching agent's ``attach`` takes the
+    ``slot`` keyword too. Scripted experts and oracles use it to plan from the simulator's
+    state (``env.layout``, ``env.current_info()``); a policy under evaluation must not.
+
 ``act_batch(observations, slots) -> np.ndarray`` (shape ``(len(observations), 7)``)
     For agents that batch (one forward pass of a network for many chains). The harness then
     steps up to ``batch_size`` chains in lockstep in one process (attribute ``batch_size``,

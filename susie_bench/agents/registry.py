@@ -13,6 +13,7 @@ ENTRY_POINT_GROUP = "susie_bench.agents"
 # that a source checkout that was never pip-installed (no entry-point metadata) still finds them.
 BUILTIN_AGENTS: dict[str, str] = {
     "random": "susie_bench.agents.random_agent:RandomAgent",
+    "scripted": "susie_bench.agents.scripted:ScriptedAgent",
 }
 
 

@@ -196,6 +196,8 @@ class ChainStepper:
             video = video_lib.ChainVideo(Path(self.settings.video_dir) / f"chain_{job.index:04d}.mp4")
         chain = _Chain(job, slot, seeds, env, np.random.default_rng(seeds.instruction), obs, info, video)
         try:
+            if callable(getattr(self.agent, "attach", None)):  # privileged agents read the env
+                self._call_agent("attach", env.unwrapped, **self._slot_kwargs(chain))
             if callable(getattr(self.agent, "seed", None)):
                 self._call_agent("seed", seeds.agent, **self._slot_kwargs(chain))
             self._begin_subtask(chain)

@@ -369,6 +369,11 @@ class CalvinEnv(gym.Env):
                 touching[b].add(a)
         return {name: tuple(sorted(s)) for name, s in touching.items()}
 
+    def current_info(self) -> dict[str, Any]:
+        """The ``info`` of the current state, as ``reset`` and ``step`` return it (for privileged
+        agents and tools that need it between steps)."""
+        return self._info()
+
     def _info(self) -> dict[str, Any]:
         d, cm = self.data, self._cm
         contacts = self._contacts()

@@ -135,7 +135,7 @@ def add_cabinet(spec: mujoco.MjSpec, scene: SceneLayout, wood: str, door_wood: s
     _box(world, (sx0, L.SLIDER_Y[0], base - 0.01), (sx1, L.SLIDER_Y[1], L.SLIDER_SURFACE_Z),
          name="slider_surface", material=wood, **STATIC)
     _box(world, (cx0, cy1 - 0.02, base), (cx1, cy1, top), material=wood, **STATIC)  # back
-    _box(world, (cx0, cy0, top), (cx1, cy1, top + 0.02), material=wood, **STATIC)  # top plate
+    _box(world, (cx0, cy0, top), (cx1, cy1, top + 0.01), material=wood, **STATIC)  # top plate
     _box(world, (cx0, cy0, base), (cx0 + 0.02, cy1, top), material=wood, **STATIC)  # sides
     _box(world, (cx1 - 0.02, cy0, base), (cx1, cy1, top), material=wood, **STATIC)
     # Solid section on the switch side, between the shelf and the side wall.

@@ -34,10 +34,16 @@ BLOCK_SIZES: dict[str, tuple[float, float, float]] = {
 TABLE_TOP_Z = 0.44
 BLOCK_REST_Z = TABLE_TOP_Z + 0.02  # centre height of a block lying on the desk
 SLIDER_SURFACE_Z = TABLE_TOP_Z + 0.001  # the shelf plank is 1 mm proud of the desk top
+# Centre height of a block placed on the shelf by the evaluation's starts: 0.1 mm into the plank,
+# so the contact exists (and success tests see it) from the reset on; exactly touching, MuJoCo
+# reports no contact until the block has settled.
+SLIDER_REST_Z = SLIDER_SURFACE_Z + 0.02 - 1e-4
 DESK_X = (-0.62, 0.62)
 DESK_Y = (-0.28, 0.20)  # front (robot side) to back
 CABINET_Y = (0.02, 0.20)  # front face to back wall
-CABINET_TOP_Z = 0.63  # underside of the cabinet's top plate
+# Underside of the cabinet's top plate, which is 1 cm thick (its top, where the lights sit, is at
+# 0.65): high enough for the hand to lift a block off the shelf by the 3 cm lift_*_slider needs.
+CABINET_TOP_Z = 0.64
 SLIDER_Y = (0.035, 0.165)  # usable depth of the shelf behind the door
 DOOR_Y = 0.012  # centre plane of the sliding door, just in front of the shelf
 LIGHT_Z = 0.648  # LED and lightbulb centres, on top of the cabinet
@@ -115,11 +121,11 @@ class SceneLayout:
     # corresponding ones.
     @property
     def slider_left_slot(self) -> np.ndarray:
-        return np.array([self.slider_left_spawn_x[0] + 0.0791, 0.0924, BLOCK_REST_Z + 0.001])
+        return np.array([self.slider_left_spawn_x[0] + 0.0791, 0.0924, SLIDER_REST_Z])
 
     @property
     def slider_right_slot(self) -> np.ndarray:
-        return np.array([self.slider_right_spawn_x[0] + 0.1203, 0.0924, BLOCK_REST_Z + 0.001])
+        return np.array([self.slider_right_spawn_x[0] + 0.1203, 0.0924, SLIDER_REST_Z])
 
     @property
     def table_slots(self) -> tuple[np.ndarray, np.ndarray]:

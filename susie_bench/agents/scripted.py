@@ -1,0 +1,856 @@
+"""A scripted expert for the 34 CALVIN tasks, planning from the simulator's privileged state.
+
+The expert is an ordinary agent (``reset(instruction)``, ``act(obs)``) that acts only through
+the env's relative actions, but it also reads the env it was ``attach``-ed to: the scene
+geometry (``env.layout``) and the current physical state (``env.current_info()``). It works out
+the task from the instruction with :func:`task_from_instruction`, checks the task's symbolic
+precondition against :func:`symbolic_state` and then runs a short script of Cartesian moves.
+
+A script is a Python generator of actions. It reads the latest observation and ``info`` while
+it runs, so pushes track the block and placements use where the block really sits in the hand.
+Scripts are parametrised by block, direction and surface; there is one per kind of task.
+
+Motion: a proportional controller on the measured TCP (gain <= 0.5; higher gains oscillate
+against the env's commanded-pose servo) for position, and on the rotation error to the wanted
+gripper orientation (pointing straight down, a chosen yaw) for orientation.
+
+``variation=True`` draws gains, speed limits, approach offsets, pauses and small recoveries (a
+missed approach point, corrected) from the agent's seed, so repeated runs of one task are not
+one fixed trajectory. Without it the expert is deterministic.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterator, Mapping
+from typing import Any
+
+import mujoco
+import numpy as np
+
+from susie_bench.envs.calvin import layout as L
+from susie_bench.envs.calvin.transforms import euler_to_mat, rotation_error
+from susie_bench.tasks.calvin import TASKS, get_task, task_from_instruction
+from susie_bench.tasks.calvin.start import NEUTRAL_TCP_EULER
+
+Action = np.ndarray
+Script = Iterator[Action]
+
+OPEN, CLOSED = 1.0, -1.0
+POS_STEP, ROT_STEP = 0.02, 0.05  # the env's scale of one unit of relative action
+LOW_TRAVEL_Z = 0.53  # clears blocks standing on the table, not stacks
+SAFE_Z = 0.60  # travel height: clears stacked blocks, stays under the arm's comfortable reach
+# The gripper pointing straight down at the neutral yaw. Level rather than CALVIN's neutral
+# roll/pitch (3.09, -0.03): the hand housing is 0.2 m long, and a tilt of 0.03 rad lifts its
+# ends 3 mm, which matters under the cabinet's top plate.
+LEVEL_MAT = euler_to_mat(np.array([np.pi, 0.0, NEUTRAL_TCP_EULER[2]]))
+DRAWER_OPEN_JOINT = L.DRAWER_TRAVEL / 2  # symbolic "open" past half travel
+DESK_FRONT_Y = L.DESK_Y[0]
+# The hand housing spans +-0.028 m in y around the TCP and starts 0.077 m above it: below the
+# desk top the TCP must stay this far in front of the desk edge.
+UNDER_DESK_MAX_Y = DESK_FRONT_Y - 0.035
+IN_DRAWER_Z = L.TABLE_TOP_Z - 0.04  # a block whose centre is below this is in the drawer
+DOOR_PUSH_Y = L.DOOR_Y - 0.005 - 0.029  # TCP y pushing the door handle: housing clears the door
+DOOR_PUSH_Z = 0.53
+CLEAR_OF_HANDLE_Y = -0.09  # a hand this far out passes the door's handle (front at y -0.023)
+DOOR_SETTLED = 0.02  # a door this close to either end of its travel is left as it is
+# Push tasks need 0.10 m; not much more, or a block pushed toward the button lands on it.
+PUSH_DISTANCE = 0.11
+BUTTON_RADIUS = 0.035  # its base plate; the cap is 0.026
+PUSH_INTO_DRAWER_Y = -0.14  # where push_into_drawer starts its push toward the desk's edge
+PUSH_STEER = 0.1  # m of contact offset per radian the block has turned
+# Lifting from the shelf: the hand housing's top is 0.133 m above the TCP and the underside of
+# the cabinet's top plate is at 0.64, so the TCP can rise to about 0.507; the pads reach 0.015 m
+# below the TCP, so it grips no lower than about 0.457. That leaves ~0.04 m of lift (with a
+# margin kept from the plate) for the success test's 0.03.
+SHELF_GRIP_DZ = -0.002  # TCP height relative to the block centre when gripping on the shelf
+SHELF_MAX_TCP_Z = L.CABINET_TOP_Z - 0.133 - 0.006  # stop short of touching the plate
+SHELF_DESCENT_Y = L.CABINET_Y[0] - 0.14
+SHELF_PLACE_Y = 0.07  # with the fingers along y the housing reaches 0.1 m further in (wall 0.18)
+
+
+class PreconditionError(ValueError):
+    """The task's symbolic precondition does not hold in the current physical state (or the
+    expert cannot reach what the task needs), so the expert refuses instead of flailing."""
+
+
+# -- physical -> symbolic -------------------------------------------------------------------------
+def _unwrapped(env: Any) -> Any:
+    return getattr(env, "unwrapped", env)
+
+
+def _yaw(quat: np.ndarray) -> float:
+    w, x, y, z = quat
+    return float(np.arctan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z)))
+
+
+def _held_block(info: Mapping[str, Any]) -> str | None:
+    """The block the robot holds in the air (it touches the robot and nothing else)."""
+    for block in L.BLOCK_NAMES:
+        if info["contacts"][block] == ("robot",):
+            return block
+    return None
+
+
+def _block_places(layout: L.SceneLayout, info: Mapping[str, Any]) -> dict[str, str]:
+    places: dict[str, str] = {}
+    pos = {b: np.asarray(info["blocks"][b]["pos"]) for b in L.BLOCK_NAMES}
+    for block in L.BLOCK_NAMES:
+        contacts = set(info["contacts"][block])
+        x, y, z = pos[block]
+        if contacts == {"robot"}:
+            places[block] = "grasped"
+        elif z < IN_DRAWER_Z or "drawer" in contacts:
+            places[block] = "drawer"
+        elif "slider" in contacts or (y > L.SLIDER_Y[0] - 0.01 and z < L.BLOCK_REST_Z + 0.03):
+            places[block] = "slider_left" if x < layout.door_origin_x else "slider_right"
+        else:
+            places[block] = "table"
+    # A block resting on another block (higher, touching it, off the surfaces) is stacked.
+    for top in L.BLOCK_NAMES:
+        contacts = set(info["contacts"][top])
+        for bottom in L.BLOCK_NAMES:
+            if (bottom in contacts and pos[top][2] > pos[bottom][2] + 0.02
+                    and not contacts & {"table", "slider", "drawer", "robot"}):
+                places[top], places[bottom] = "stacked_top", "stacked_bottom"
+    return places
+
+
+def symbolic_state(env: Any) -> dict[str, Any]:
+    """CALVIN's symbolic state of the env's current physical state (keys as in
+    :mod:`susie_bench.tasks.calvin`): lights, door and drawer halves, where each block is."""
+    env = _unwrapped(env)
+    info, layout = env.current_info(), env.layout
+    places = _block_places(layout, info)
+    return {
+        "led": int(info["lights"]["led"]),
+        "lightbulb": int(info["lights"]["lightbulb"]),
+        "slider": "left" if info["joints"]["slider"] > layout.slider_travel / 2 else "right",
+        "drawer": "open" if info["joints"]["drawer"] > DRAWER_OPEN_JOINT else "closed",
+        **places,
+        "grasped": int("grasped" in places.values()),
+    }
+
+
+def _unreachable(task_name: str, env: Any, state: Mapping[str, Any]) -> str | None:
+    """Why the expert cannot do a symbolically possible task here, or None."""
+    info = env.current_info()
+    if task_name.startswith("lift_") and task_name.endswith("_drawer"):
+        block = task_name.removeprefix("lift_").removesuffix("_drawer")
+        y = info["blocks"][block]["pos"][1]
+        reach = UNDER_DESK_MAX_Y + _half_extent(env.layout, info, block)[1] - 0.01
+        if y > reach:
+            return f"{block} lies too far under the desk (y {y:.3f}) to grasp"
+    if task_name == "push_into_drawer":
+        block = next(b for b in L.BLOCK_NAMES if state[b] == "table")
+        if info["blocks"][block]["pos"][1] < DESK_FRONT_Y + 0.05:
+            return f"{block} is too close to the desk edge to get behind"
+    return None
+
+
+def _precondition_problem(task_name: str, env: Any) -> str | None:
+    state = symbolic_state(env)
+    task = get_task(task_name)
+    if not task.next_states(state) and state["grasped"]:
+        # A task that ends on a lift (unstack_block, lift_*) leaves the block in the hand; a
+        # next task that does not use it starts by putting it down on the table.
+        released = {**state, "grasped": 0}
+        released.update({b: "table" for b in L.BLOCK_NAMES if state[b] == "grasped"})
+        if task.next_states(released):
+            state = released
+    if not task.next_states(state):
+        return f"{task_name}: its symbolic precondition does not hold in {state}"
+    return _unreachable(task_name, env, state)
+
+
+def feasible_tasks(env: Any) -> list[str]:
+    """The tasks (CALVIN's order) whose symbolic precondition holds now and that the expert can
+    do from here."""
+    env = _unwrapped(env)
+    return [task.name for task in TASKS if _precondition_problem(task.name, env) is None]
+
+
+def _half_extent(layout: L.SceneLayout, info: Mapping[str, Any], block: str) -> np.ndarray:
+    """Half the block's axis-aligned world extent in x and y (it lies flat)."""
+    lx, ly, _ = layout.block_extent(block) / 2
+    yaw = _yaw(info["blocks"][block]["quat"])
+    c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
+    return np.array([c * lx + s * ly, s * lx + c * ly])
+
+
+def _wrap(angle: float) -> float:
+    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+
+
+# -- the agent ------------------------------------------------------------------------------------
+class ScriptedAgent:
+    """Privileged scripted expert: does any of the 34 tasks from a state where it is feasible.
+
+    Call :meth:`attach` with the env (the harness does this when a chain starts), then
+    :meth:`reset` with an instruction and :meth:`act` every step; :attr:`done` says the script
+    has finished (it then holds still).
+    """
+
+    obs_mode = "state"
+
+    def __init__(self, seed: int | None = None, variation: bool = False) -> None:
+        self.variation = variation
+        self._rng = np.random.default_rng(seed)
+        self._env: Any = None
+        self._script: Script | None = None
+        self._task: str | None = None
+        self._obs: dict[str, np.ndarray] | None = None
+        self._yaw_target = 0.0  # gripper yaw relative to neutral, radians
+        self._gripper = OPEN
+        self._done = True
+        self.failure: str | None = None  # why the last script gave up, if it did
+        self._draw_style()
+
+    # -- protocol ----------------------------------------------------------------------------------
+    def seed(self, seed: int) -> None:
+        self._rng = np.random.default_rng(seed)
+
+    def attach(self, env: Any) -> None:
+        """Privileged access: the env whose state the expert plans from."""
+        self._env = _unwrapped(env)
+
+    @property
+    def task(self) -> str | None:
+        return self._task
+
+    @property
+    def done(self) -> bool:
+        """Whether the current script has finished."""
+        return self._done
+
+    def reset(self, instruction: str) -> None:
+        task_name = task_from_instruction(instruction)  # ValueError for an unknown sentence
+        if self._env is None:
+            raise RuntimeError("ScriptedAgent needs the env: call attach(env) before reset()")
+        problem = _precondition_problem(task_name, self._env)
+        if problem is not None:
+            raise PreconditionError(problem)
+        self._task = task_name
+        self._draw_style()
+        self._script = self._task_script(task_name)
+        self._done, self.failure = False, None
+        self._obs = None
+
+    def act(self, obs: Mapping[str, np.ndarray]) -> Action:
+        self._obs = obs
+        if self._script is not None and not self._done:
+            try:
+                return next(self._script)
+            except StopIteration:
+                self._done = True
+            except PreconditionError as error:  # the world changed under the plan: stop, say why
+                self._done, self.failure = True, str(error)
+        return self._action(np.zeros(3), self._gripper)
+
+    # -- style (natural variation) ---------------------------------------------------------------
+    def _draw_style(self) -> None:
+        rng, vary = self._rng, self.variation
+        self._gain = rng.uniform(0.3, 0.5) if vary else 0.4
+        self._max_speed = rng.uniform(0.6, 1.0) if vary else 1.0
+        self._offset_scale = 0.01 if vary else 0.0
+
+    def _offset(self) -> np.ndarray:
+        """A small random xy offset for approach waypoints (zero without variation)."""
+        return self._rng.uniform(-1, 1, 2) * self._offset_scale
+
+    def _maybe_pause(self) -> Script:
+        if self.variation and self._rng.random() < 0.2:
+            yield from self._hold(int(self._rng.integers(2, 9)))
+
+    def _maybe_recover(self, x: float, y: float, z: float) -> Script:
+        """Now and then (with variation) miss the approach point a little and correct, as a
+        teleoperator does."""
+        if self.variation and self._rng.random() < 0.15:
+            miss = np.array([x, y, z + 0.02]) + np.append(self._rng.uniform(-0.02, 0.02, 2), 0.0)
+            yield from self._move(miss, tol=0.006, max_steps=30)
+            yield from self._move((x, y, z), tol=0.006, max_steps=40)
+
+    # -- reading the state -------------------------------------------------------------------------
+    @property
+    def _info(self) -> dict[str, Any]:
+        return self._env.current_info()
+
+    @property
+    def _layout(self) -> L.SceneLayout:
+        return self._env.layout
+
+    def _tcp(self) -> np.ndarray:
+        if self._obs is not None:
+            return np.asarray(self._obs["robot_obs"][:3], dtype=float)
+        return self._env._robot_obs()[:3]
+
+    def _block_pos(self, block: str) -> np.ndarray:
+        return np.asarray(self._info["blocks"][block]["pos"], dtype=float)
+
+    # -- primitive motions ------------------------------------------------------------------------
+    def _action(self, pos_error: np.ndarray, gripper: float, speed: float = 1.0) -> Action:
+        action = np.zeros(7)
+        limit = self._max_speed * speed
+        action[:3] = np.clip(self._gain * pos_error / POS_STEP, -limit, limit)
+        if self._obs is not None:
+            wanted = self._wanted_mat()
+            current = euler_to_mat(np.asarray(self._obs["robot_obs"][3:6], dtype=float))
+            rot_error = rotation_error(wanted, current)
+            action[3:6] = np.clip(0.5 * rot_error / ROT_STEP, -1.0, 1.0)
+        action[6] = gripper
+        return action.astype(np.float32)
+
+    def _wanted_mat(self) -> np.ndarray:
+        """The gripper pointing straight down, turned by the wanted yaw."""
+        return _yaw_mat(self._yaw_target) @ LEVEL_MAT
+
+    def _yaw_error(self) -> float:
+        wanted = self._wanted_mat()
+        current = euler_to_mat(np.asarray(self._obs["robot_obs"][3:6], dtype=float))
+        return float(np.linalg.norm(rotation_error(wanted, current)))
+
+    def _move(self, target, tol: float = 0.006, max_steps: int = 120, yaw_tol: float = 0.08,
+              speed: float = 1.0) -> Script:
+        """Drive the TCP to ``target`` (and the gripper to the wanted yaw); ``speed`` scales
+        the largest step, for careful moves among obstacles."""
+        target = np.asarray(target, dtype=float)
+        for _ in range(max_steps):
+            if self._obs is None:
+                yield self._action(np.zeros(3), self._gripper)
+                continue
+            error = target - self._tcp()
+            if np.abs(error).max() < tol and self._yaw_error() < yaw_tol:
+                return
+            yield self._action(error, self._gripper, speed)
+
+    def _hold(self, steps: int) -> Script:
+        for _ in range(steps):
+            yield self._action(np.zeros(3), self._gripper)
+
+    def _grip(self, gripper: float, steps: int) -> Script:
+        self._gripper = gripper
+        yield from self._hold(steps)
+
+    def _travel(self, x: float, y: float, z: float = SAFE_Z, tol: float = 0.015) -> Script:
+        """Rise to ``z`` where the hand is, then move across at that height."""
+        tcp = self._tcp() if self._obs is not None else None
+        if tcp is None:
+            yield self._action(np.zeros(3), self._gripper)
+            tcp = self._tcp()
+        if tcp[2] < z - 0.02:
+            yield from self._move((tcp[0], tcp[1], z), tol=0.02)
+        yield from self._move((x, y, z), tol=tol)
+
+    # -- getting clear at the start of a task -----------------------------------------------------
+    def _get_clear(self, keep_block: bool) -> Script:
+        """From wherever the last task left the hand: let go of what it holds (unless the task
+        needs the held block), back out from under the desk or out of the cabinet, rise."""
+        if self._obs is None:
+            yield self._action(np.zeros(3), self._gripper)
+        held = _held_block(self._info)
+        if held is None:
+            touched = [b for b in L.BLOCK_NAMES if b in self._info["robot_contacts"]]
+            gripping = self._obs["robot_obs"][14] < 0 and self._obs["robot_obs"][6] > 0.015
+            if touched and not gripping:
+                # pushed it: back away before opening, or the opening fingers shove it
+                tcp = self._tcp()
+                away = tcp[:2] - self._block_pos(touched[0])[:2]
+                away = away / max(np.linalg.norm(away), 1e-6) * 0.03
+                yield from self._move((*(tcp[:2] + away), tcp[2]), tol=0.008, max_steps=30)
+            self._gripper = OPEN
+            if self._info["robot_contacts"] or self._obs["robot_obs"][14] < 0:
+                yield from self._hold(6)
+        x, y, z = self._tcp()
+        if z < L.TABLE_TOP_Z + 0.02 and y > UNDER_DESK_MAX_Y - 0.02:  # at the drawer front
+            yield from self._move((x, UNDER_DESK_MAX_Y - 0.06, z), tol=0.01)
+        elif y > -0.045 and z < L.CABINET_TOP_Z:  # at the shelf, door, or switch
+            # far enough out that the 0.2 m hand housing, whichever way it points, clears the
+            # cabinet's front before rising
+            yaw = float(self._obs["robot_obs"][5]) - NEUTRAL_TCP_EULER[2]
+            reach = 0.1 * abs(np.sin(yaw)) + 0.028 * abs(np.cos(yaw))
+            out_y = min(-0.05, L.CABINET_Y[0] - reach - 0.015)
+            yield from self._move((x, out_y, max(z, L.BLOCK_REST_Z + 0.01)), tol=0.01)
+        if held is not None and not keep_block:
+            yield from self._put_down_on_table(held)
+            return
+        x, y, z = self._tcp()
+        if z < SAFE_Z - 0.03:
+            yield from self._move((x, y, SAFE_Z), tol=0.02)
+        yaw = float(self._obs["robot_obs"][5]) - NEUTRAL_TCP_EULER[2]
+        if abs(_wrap(yaw)) > 0.6 and y > SHELF_DESCENT_Y - 0.05 and held is None:
+            # turn the hand back before moving on: turned, it reaches over the cabinet's top
+            self._yaw_target = 0.0
+            yield from self._move((x, min(y, SHELF_DESCENT_Y), SAFE_Z), tol=0.02, yaw_tol=0.3)
+
+    def _free_table_spot(self, block: str) -> np.ndarray:
+        """A spot on the table for ``block``, near the hand, clear of the other blocks."""
+        lay, info, tcp = self._layout, self._info, self._tcp()
+        others = [np.asarray(info["blocks"][b]["pos"][:2]) for b in L.BLOCK_NAMES if b != block]
+        xs = np.linspace(*lay.table_spawn_x, 12)
+        ys = np.linspace(L.TABLE_SPAWN_Y[0], L.TABLE_SPAWN_Y[1] - 0.02, 4)
+        best, best_cost = None, np.inf
+        for x in xs:
+            for y in ys:
+                spot = np.array([x, y])
+                clear = min((np.linalg.norm(spot - o) for o in others), default=1.0)
+                if clear < 0.11 or np.linalg.norm(spot - (lay.button_x, L.BUTTON_Y)) < 0.09:
+                    continue
+                cost = np.linalg.norm(spot - tcp[:2])
+                if cost < best_cost:
+                    best, best_cost = spot, cost
+        if best is None:
+            raise PreconditionError(f"no free spot on the table to put {block} down")
+        return best
+
+    def _put_down_on_table(self, block: str) -> Script:
+        spot = self._free_table_spot(block)
+        yield from self._travel(*spot)
+        yield from self._lower_held(block, L.BLOCK_REST_Z + 0.004)
+        yield from self._release()
+
+    def _lower_held(self, block: str, block_z: float) -> Script:
+        """Lower the hand until the held block's centre is at ``block_z``."""
+        grip_offset = self._tcp()[2] - self._block_pos(block)[2]
+        x, y, _ = self._tcp()
+        yield from self._move((x, y, block_z + grip_offset), tol=0.004)
+
+    def _release(self, rise_to: float = SAFE_Z) -> Script:
+        yield from self._grip(OPEN, 8)
+        x, y, _ = self._tcp()
+        yield from self._move((x, y, rise_to), tol=0.02)
+
+    # -- blocks -----------------------------------------------------------------------------------
+    def _grasp_yaw(self, block: str, preferred: float = 0.0) -> float:
+        """Gripper yaw (relative to neutral, where the fingers close along world x) that closes
+        across one of the block's 0.04 m sides, whichever way up it lies, choosing among the
+        symmetric options the one nearest ``preferred``."""
+        mat = np.empty(9)
+        mujoco.mju_quat2Mat(mat, np.asarray(self._info["blocks"][block]["quat"], dtype=float))
+        axes = mat.reshape(3, 3)  # columns: the block's local axes in the world
+        extent = self._layout.block_extent(block)
+        vertical = int(np.argmax(np.abs(axes[2])))
+        candidates = []
+        for i in range(3):
+            if i != vertical and extent[i] <= min(extent) + 1e-9:
+                closing = float(np.arctan2(axes[1, i], axes[0, i]))
+                candidates.append(preferred + _wrap(2 * (closing - preferred)) / 2)  # mod pi
+        return min(candidates, key=lambda yaw: abs(yaw - preferred))
+
+    def _grasp_from_above(self, block: str, lift_to: float, preferred_yaw: float = 0.0) -> Script:
+        """Open, come down on the block from above, close, lift the hand to ``lift_to``."""
+        self._yaw_target = self._grasp_yaw(block, preferred_yaw)
+        x, y, z = self._block_pos(block)
+        approach = np.array([x, y]) + self._offset()
+        self._gripper = OPEN
+        yield from self._travel(*approach, z=max(SAFE_Z - 0.05, z + 0.09))
+        yield from self._maybe_pause()
+        x, y, z = self._block_pos(block)
+        yield from self._move((x, y, z + 0.03), tol=0.006)
+        yield from self._maybe_recover(x, y, z + 0.03)
+        yield from self._move((x, y, z + 0.005), tol=0.004, max_steps=40)
+        yield from self._grip(CLOSED, 15)
+        x, y, _ = self._tcp()
+        yield from self._move((x, y, lift_to), tol=0.01)
+
+    def _lift(self, block: str, surface: str) -> Script:
+        yield from self._get_clear(keep_block=False)
+        if surface == "slider":
+            yield from self._finish_door()
+            yield from self._lift_from_shelf(block)
+        elif surface == "drawer":
+            yield from self._lift_from_drawer(block)
+        else:
+            z = self._block_pos(block)[2]
+            yield from self._grasp_from_above(block, lift_to=z + 0.10)
+        yield from self._hold(10)
+
+    def _lift_from_shelf(self, block: str) -> Script:
+        """The cabinet's top plate leaves little room above the shelf: come in low from the
+        front with the fingers open either side of the block, grip it low, lift it the few
+        centimetres there are, back out."""
+        self._yaw_target = self._grasp_yaw(block)
+        x, y, z = self._block_pos(block)
+        # slide in between the fingers' planes, along the block's axis, not straight along y
+        along = np.array([-np.sin(self._yaw_target), np.cos(self._yaw_target)])
+        start = np.array([x, y]) - along * (y + 0.05) / along[1]
+        self._gripper = OPEN
+        # low over the table (the far corners of the shelf are at the edge of the arm's reach),
+        # clear of the door's handle, then in
+        yield from self._travel(start[0], min(start[1], CLEAR_OF_HANDLE_Y), z=LOW_TRAVEL_Z, tol=0.01)
+        yield from self._move((*start, LOW_TRAVEL_Z), tol=0.01)
+        above = z + SHELF_GRIP_DZ + 0.02
+        yield from self._move((*start, above), tol=0.006, yaw_tol=0.03)
+        yield from self._maybe_pause()
+        x, y, z = self._block_pos(block)
+        yield from self._move((x, y, above), tol=0.005, speed=0.5)
+        x, y, z = self._block_pos(block)
+        self._yaw_target = self._grasp_yaw(block, self._yaw_target)
+        yield from self._move((x, y, z + SHELF_GRIP_DZ), tol=0.0015, max_steps=40)
+        yield from self._grip(CLOSED, 15)
+        yield from self._move((x, y, SHELF_MAX_TCP_Z), tol=0.002, max_steps=60)
+        yield from self._move((x, -0.06, SHELF_MAX_TCP_Z), tol=0.01)
+
+    def _lift_from_drawer(self, block: str) -> Script:
+        x, y, z = self._block_pos(block)
+        # grasp off-centre rather than let the hand hit the desk edge
+        y = min(y, UNDER_DESK_MAX_Y)
+        self._yaw_target = self._grasp_yaw(block)
+        self._gripper = OPEN
+        yield from self._travel(x, y, tol=0.01)
+        yield from self._move((x, y, z + 0.04), tol=0.006)
+        yield from self._move((x, y, z + 0.005), tol=0.004, max_steps=40)
+        yield from self._grip(CLOSED, 15)
+        yield from self._move((x, y, z + 0.15), tol=0.01)
+
+    def _rotate(self, block: str, direction: str) -> Script:
+        """Pick the block up a little, turn it a quarter turn and a bit, set it down."""
+        turn = np.pi / 2 + 0.2 if direction == "left" else -(np.pi / 2 + 0.2)
+        # start the grasp on the side that keeps the wrist within its joint range after the turn
+        preferred = -np.pi / 4 if direction == "left" else np.pi / 4
+        yield from self._get_clear(keep_block=False)
+        z = self._block_pos(block)[2]
+        yield from self._grasp_from_above(block, lift_to=z + 0.025, preferred_yaw=preferred)
+        self._yaw_target += turn
+        x, y, _ = self._tcp()
+        yield from self._move((x, y, z + 0.025), tol=0.01, max_steps=80, yaw_tol=0.05)
+        yield from self._lower_held(block, z + 0.002)
+        yield from self._release()
+
+    def _slide(self, block: str, axis: int, sign: float, done, steer: bool = False) -> Script:
+        """Push ``block`` along world ``axis`` (0: x, 1: y) in direction ``sign`` with the
+        closed fingers against its side at mid height until ``done(block position)``.
+
+        The pusher tracks the block's centre across the push. With ``steer`` it also pushes
+        off-centre against any turn: an offset e from the centre turns the block at a rate
+        proportional to -sign * e (for x; the opposite for y), so e = k * turn undoes the turn,
+        at the price of some sideways drift.
+        """
+        self._yaw_target = 0.0
+        self._gripper = CLOSED
+        across = 1 - axis
+        start = self._block_pos(block)
+        half = _half_extent(self._layout, self._info, block)
+        contact = start[:2].copy()
+        contact[axis] -= sign * (half[axis] + 0.03)
+        z = start[2] + 0.01  # pads from 0.015 below the TCP up: they meet the block's side
+        yield from self._travel(*contact)
+        yield from self._move((*contact, z + 0.02), tol=0.008)
+        yield from self._move((*contact, z), tol=0.005)
+        yield from self._maybe_pause()
+        start_yaw = _yaw(self._info["blocks"][block]["quat"])
+        gain = (sign if axis == 0 else -sign) * PUSH_STEER * steer
+        for _ in range(150):
+            now = self._block_pos(block)
+            if done(now):
+                break
+            turn = _wrap(_yaw(self._info["blocks"][block]["quat"]) - start_yaw)
+            goal = self._tcp().copy()
+            goal[axis] += sign * 0.03
+            goal[across] = now[across] + float(np.clip(gain * turn, -0.015, 0.015))
+            goal[2] = z
+            yield self._action(goal - self._tcp(), self._gripper)
+        # back off before rising: fingers dragged up the block's side would tip it over
+        back = self._tcp().copy()
+        back[axis] -= sign * 0.025
+        yield from self._move(back, tol=0.008, max_steps=30)
+        yield from self._move((back[0], back[1], SAFE_Z), tol=0.02)
+
+    def _carry_on_table(self, block: str, x: float, y: float) -> Script:
+        """Pick the block up just off the table, set it down at (x, y), let go."""
+        z = self._block_pos(block)[2]
+        yield from self._grasp_from_above(block, lift_to=z + 0.02)
+        yield from self._move((x, y, z + 0.02), tol=0.005)
+        yield from self._lower_held(block, L.BLOCK_REST_Z + 0.003)
+        yield from self._release()
+
+    def _push(self, block: str, direction: str) -> Script:
+        """Slide the block a little over 0.1 m along x; first sideways (y) if it would
+        otherwise end up on the button (pressing it) or against another block."""
+        sign = 1.0 if direction == "right" else -1.0
+        yield from self._get_clear(keep_block=False)
+        lay, info, start = self._layout, self._info, self._block_pos(block)
+        half = _half_extent(lay, info, block)
+        # What the block must not end up against: the button (it would press it) and the other
+        # blocks on the table, as (x, y, half extent x, half extent y).
+        obstacles = [(lay.button_x, L.BUTTON_Y, BUTTON_RADIUS, BUTTON_RADIUS)] + [
+            (*info["blocks"][b]["pos"][:2], *_half_extent(lay, info, b))
+            for b in L.BLOCK_NAMES
+            if b != block and info["blocks"][b]["pos"][1] < L.CABINET_Y[0]
+        ]
+        lo_x, hi_x = sorted((start[0], start[0] + sign * (PUSH_DISTANCE + 0.01)))
+        in_the_way = [
+            (oy, oh_y) for ox, oy, oh_x, oh_y in obstacles
+            if ox + oh_x + half[0] + 0.01 > lo_x and ox - oh_x - half[0] - 0.01 < hi_x
+            and abs(start[1] - oy) < oh_y + half[1] + 0.012
+        ]
+        if in_the_way:
+            # Set it aside toward the robot first (there is more table that way). Carried, not
+            # pushed: a pusher behind it, toward the cabinet, would run into the door's handle.
+            target_y = min(oy - oh_y - half[1] - 0.035 for oy, oh_y in in_the_way)  # pushes drift
+            yield from self._carry_on_table(block, start[0], target_y)
+        yield from self._slide(block, 0, sign, lambda now: sign * (now[0] - start[0]) > PUSH_DISTANCE,
+                               steer=True)
+
+    def _push_into_drawer(self, block: str) -> Script:
+        """Line the block up with the drawer (push along x), then push it off the desk's front
+        edge into the open drawer below."""
+        yield from self._get_clear(keep_block=False)
+        drawer_x = self._layout.drawer_x
+        x, y, z = self._block_pos(block)
+        # Centred on the drawer it lands clear of the drawer's side walls, where a later lift
+        # can reach it; and the pusher needs room between the block and the cabinet. A push
+        # along x drifts in y, so carry it there instead (the other blocks are on the shelf).
+        if abs(x - drawer_x) > 0.03 or y > PUSH_INTO_DRAWER_Y + 0.02:
+            yield from self._carry_on_table(block, drawer_x, PUSH_INTO_DRAWER_Y)
+        yield from self._slide(block, 1, -1.0, lambda now: now[2] < L.TABLE_TOP_Z - 0.01)  # fell
+        yield from self._hold(10)
+
+    def _held_or_fail(self) -> str:
+        held = _held_block(self._info)
+        if held is None:
+            raise PreconditionError(f"{self._task}: the robot holds no block")
+        return held
+
+    def _place(self, surface: str) -> Script:
+        block = self._held_or_fail()
+        yield from self._get_clear(keep_block=True)
+        if surface == "drawer":
+            x = self._layout.drawer_x
+            y = DESK_FRONT_Y - 0.11  # the part of the open drawer in front of the desk
+            yield from self._travel(x, y)
+            yield from self._lower_held(block, L.TABLE_TOP_Z - 0.13)
+            yield from self._release()
+            return
+        # Fingers along y: the 0.2 m hand housing then points into the cabinet instead of
+        # sideways into the door or the side walls.
+        yaw = float(self._obs["robot_obs"][5]) - NEUTRAL_TCP_EULER[2]
+        self._yaw_target = min((np.pi / 2, -np.pi / 2), key=lambda target: abs(_wrap(target - yaw)))
+        x = self._free_shelf_x(block)
+        z_in = SHELF_MAX_TCP_Z - 0.008
+        # come down where the housing, now along y, is still in front of the top plate
+        yield from self._travel(x, SHELF_DESCENT_Y, tol=0.01)
+        yield from self._move((x, SHELF_DESCENT_Y, z_in), tol=0.003, yaw_tol=0.05)
+        yield from self._move((x, SHELF_PLACE_Y, z_in), tol=0.006)
+        yield from self._lower_held(block, L.BLOCK_REST_Z + 0.004)
+        yield from self._grip(OPEN, 8)
+        # lift the fingers over the block before backing out: the far finger would drag it
+        x, y, _ = self._tcp()
+        yield from self._move((x, y, SHELF_MAX_TCP_Z), tol=0.003, max_steps=40)
+        yield from self._move((x, SHELF_DESCENT_Y, SHELF_MAX_TCP_Z), tol=0.01)
+        yield from self._move((x, SHELF_DESCENT_Y, SAFE_Z), tol=0.02)
+
+    def _free_shelf_x(self, block: str) -> float:
+        """x on the uncovered half of the shelf, as far as possible from blocks already there
+        (the held block lies along x, the hand across it)."""
+        lay, info = self._layout, self._info
+        # the door covers [origin - joint, origin + travel - joint]; take the wider open part
+        # (a door left half-way by a previous push leaves less than half the shelf open)
+        shelf_lo, shelf_hi = lay.slider_x
+        door_lo = lay.door_origin_x - info["joints"]["slider"]
+        lo, hi = max([(shelf_lo, door_lo), (door_lo + lay.slider_travel, shelf_hi)],
+                     key=lambda part: part[1] - part[0])
+        margin = max(lay.block_extent(block)[0] / 2 + 0.03, 0.07)  # the hand is 0.056 m wide
+        if hi - lo < 2 * margin:
+            raise PreconditionError("place_in_slider: the sliding door leaves no room on the shelf")
+        xs = np.linspace(lo + margin, hi - margin, 25)
+        others = [b for b in L.BLOCK_NAMES if b != block]
+
+        def clearance(x: float) -> float:
+            """Room beside shelf blocks, and above table blocks near where the hand comes down."""
+            room = [1.0]
+            for b in others:
+                bx, by, _ = info["blocks"][b]["pos"]
+                if by > L.SLIDER_Y[0] - 0.01:
+                    room.append(abs(x - bx) - _half_extent(lay, info, b)[0])
+                elif abs(by - SHELF_DESCENT_Y) < 0.08:
+                    room.append(abs(x - bx) - 0.03)
+            return min(room)
+
+        centre = (lo + hi) / 2
+        return float(max(xs, key=lambda x: (min(clearance(x), 0.12), -abs(x - centre))))
+
+    def _stack(self) -> Script:
+        block = self._held_or_fail()
+        yield from self._get_clear(keep_block=True)
+        places = _block_places(self._layout, self._info)
+        bases = [b for b in L.BLOCK_NAMES if b != block and places[b] == "table"]
+        if not bases:
+            raise PreconditionError("stack_block: no block on the table to stack on")
+        tcp = self._tcp()
+        base = min(bases, key=lambda b: np.linalg.norm(self._block_pos(b)[:2] - tcp[:2]))
+        z = self._block_pos(base)[2]
+
+        def hand_over_base() -> np.ndarray:
+            # line up the held block, not the hand: a grasp can hold it off-centre
+            return self._block_pos(base)[:2] + self._tcp()[:2] - self._block_pos(block)[:2]
+
+        yield from self._travel(*hand_over_base())
+        for tol in (0.004, 0.003):  # once more after the swing has settled
+            yield from self._move((*hand_over_base(), SAFE_Z - 0.02), tol=tol)
+        yield from self._lower_held(block, z + 0.04 + 0.006)
+        yield from self._release()
+
+    def _unstack(self) -> Script:
+        yield from self._get_clear(keep_block=False)
+        places = _block_places(self._layout, self._info)
+        top = next(b for b in L.BLOCK_NAMES if places[b] == "stacked_top")
+        z = self._block_pos(top)[2]
+        yield from self._grasp_from_above(top, lift_to=z + 0.08)
+        yield from self._put_down_on_table(top)
+
+    # -- furniture --------------------------------------------------------------------------------
+    def _open_drawer(self) -> Script:
+        x, joint = self._layout.drawer_x, self._info["joints"]["drawer"]
+        yield from self._get_clear(keep_block=False)
+        self._yaw_target = 0.0
+        self._gripper = CLOSED
+        yield from self._travel(x, -0.40, z=0.58)
+        behind_handle = -0.32 - joint  # between the handle bar and the drawer front
+        yield from self._move((x, behind_handle, 0.40), tol=0.01)
+        yield from self._move((x, behind_handle, 0.27), tol=0.006)
+        yield from self._maybe_pause()
+        yield from self._move((x, -0.55, 0.27), tol=0.01, max_steps=150)
+        yield from self._move((x, -0.55, 0.45), tol=0.02)
+
+    def _close_drawer(self) -> Script:
+        x = self._layout.drawer_x
+        yield from self._get_clear(keep_block=False)
+        self._yaw_target = 0.0
+        self._gripper = CLOSED
+        front = -0.27 - self._info["joints"]["drawer"]
+        yield from self._travel(x, front - 0.06)  # high over the table's blocks, then down
+        yield from self._move((x, front - 0.06, 0.31), tol=0.008)
+        yield from self._move((x, UNDER_DESK_MAX_Y + 0.005, 0.31), tol=0.008, max_steps=150)
+        yield from self._move((x, UNDER_DESK_MAX_Y - 0.06, 0.31), tol=0.01)
+        yield from self._move((x, UNDER_DESK_MAX_Y - 0.06, 0.50), tol=0.02)
+
+    def _move_door(self, direction: str) -> Script:
+        yield from self._get_clear(keep_block=False)
+        yield from self._push_door(direction)
+
+    def _finish_door(self) -> Script:
+        """Push a door left part-way (a move_slider task succeeds after 0.15 m of its travel) to
+        the end it is nearer, so it is out of the hand's way on the shelf."""
+        joint, travel = self._info["joints"]["slider"], self._layout.slider_travel
+        if DOOR_SETTLED < joint <= travel / 2:
+            yield from self._push_door("right")
+        elif travel / 2 < joint < travel - DOOR_SETTLED:
+            yield from self._push_door("left")
+
+    def _push_door(self, direction: str) -> Script:
+        """Push the sliding door's handle sideways with the closed fingers."""
+        lay = self._layout
+        sign = -1.0 if direction == "left" else 1.0
+        handle_x = lay.door_origin_x + lay.slider_travel / 2 - self._info["joints"]["slider"]
+        self._yaw_target = 0.0
+        self._gripper = CLOSED
+        # Everything of the hand stays in front of the door's plane (the housing reaches 0.028 m
+        # behind the TCP), so only the finger pads meet the handle, never the cabinet.
+        start_x, y, z = handle_x - sign * 0.045, DOOR_PUSH_Y, DOOR_PUSH_Z
+        yield from self._travel(start_x, -0.06, z=z + 0.03)
+        yield from self._move((start_x, y, z), tol=0.006)
+        yield from self._maybe_pause()
+        joint, travel = self._info["joints"]["slider"], lay.slider_travel
+        room = joint if direction == "right" else travel - joint  # how far the door can go
+        # pushing, the pads' centre trails the handle's by 0.019 m
+        end_x = handle_x + sign * (min(room, 0.24) - 0.019 - 0.01)
+        yield from self._move((end_x, y, z), tol=0.01, max_steps=150)
+        x, _, _ = self._tcp()
+        yield from self._move((x, CLEAR_OF_HANDLE_Y, 0.56), tol=0.015)
+
+    def _switch(self, on: bool) -> Script:
+        """Pinch the switch knob and slide it up (on) or down (off)."""
+        x = self._layout.switch_x
+        knob_z = 0.47 + self._info["joints"]["switch"]
+        yield from self._get_clear(keep_block=False)
+        self._yaw_target = 0.0
+        self._gripper = OPEN
+        yield from self._travel(x, -0.05, z=knob_z + 0.06)
+        yield from self._move((x, -0.015, knob_z), tol=0.005)
+        yield from self._grip(CLOSED, 10)
+        end_z = 0.47 + (L.SWITCH_TRAVEL + 0.004 if on else -0.004)
+        yield from self._move((x, -0.015, end_z), tol=0.006, max_steps=120)
+        yield from self._grip(OPEN, 8)
+        yield from self._move((x, -0.06, end_z + 0.02), tol=0.015)
+
+    def _press_button(self) -> Script:
+        x, y = self._layout.button_x, L.BUTTON_Y
+        yield from self._get_clear(keep_block=False)
+        self._yaw_target = 0.0
+        self._gripper = CLOSED
+        yield from self._travel(x, y, z=0.53)
+        yield from self._move((x, y, 0.455), tol=0.004, max_steps=30)
+        yield from self._move((x, y, 0.53), tol=0.015)
+
+    # -- dispatch ---------------------------------------------------------------------------------
+    def _task_script(self, name: str) -> Script:
+        parts = name.split("_")
+        if parts[0] in ("rotate", "push") and name != "push_into_drawer":
+            block, direction = f"{parts[1]}_block", parts[3]
+            return self._rotate(block, direction) if parts[0] == "rotate" else self._push(block, direction)
+        if parts[0] == "lift":
+            return self._lift(f"{parts[1]}_block", parts[3])
+        if name in ("move_slider_left", "move_slider_right"):
+            return self._move_door(parts[2])
+        if name == "open_drawer":
+            return self._open_drawer()
+        if name == "close_drawer":
+            return self._close_drawer()
+        if name in ("place_in_slider", "place_in_drawer"):
+            return self._place(parts[2])
+        if name == "stack_block":
+            return self._stack()
+        if name == "unstack_block":
+            return self._unstack()
+        if name in ("turn_on_lightbulb", "turn_off_lightbulb"):
+            return self._switch(on=parts[1] == "on")
+        if name in ("turn_on_led", "turn_off_led"):
+            return self._press_button()
+        if name == "push_into_drawer":
+            places = _block_places(self._layout, self._info)
+            block = next(b for b in L.BLOCK_NAMES if places[b] == "table")
+            return self._push_into_drawer(block)
+        raise ValueError(f"no script for task {name!r}")
+
+
+def _yaw_mat(yaw: float) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+# -- rollouts -------------------------------------------------------------------------------------
+def start_for_task(task_name: str, rng: np.random.Generator) -> tuple[dict[str, Any], tuple[str, ...]]:
+    """A random evaluation start state (one of CALVIN's 192) from which ``task_name`` can run,
+    and the shortest prefix of tasks that leads there (empty when the task applies at once;
+    e.g. ``("lift_red_block_table",)`` before ``place_in_slider``)."""
+    from susie_bench.tasks.calvin import apply, initial_states
+
+    starts = initial_states()
+    frontier: list[tuple[dict[str, Any], dict[str, Any], tuple[str, ...]]] = [(s, s, ()) for s in starts]
+    for _ in range(3):
+        found = [(s, p) for s, now, p in frontier if get_task(task_name).next_states(now)]
+        if found:
+            state, prefix = found[int(rng.integers(len(found)))]
+            return dict(state), prefix
+        frontier = [
+            (s, apply(t.name, now), (*p, t.name))
+            for s, now, p in frontier for t in TASKS
+            if len(t.next_states(now)) == 1 and t.name not in p
+        ]
+    raise ValueError(f"no start within 2 tasks of CALVIN's start states allows {task_name}")
+
+
+def run_task(env: Any, agent: ScriptedAgent, task_name: str, max_steps: int = 360,
+             instruction: str | None = None) -> tuple[bool, int]:
+    """Let the expert do one task from the env's current state, testing the task's success
+    after every step as the evaluation does. Returns (success, steps taken)."""
+    env = _unwrapped(env)
+    task = get_task(task_name)
+    agent.attach(env)
+    agent.reset(instruction or task.instruction_eval)
+    start_info = env.current_info()
+    obs = {"robot_obs": env._robot_obs(), "scene_obs": env._scene_obs()}
+    for step in range(1, max_steps + 1):
+        obs, _, _, _, info = env.step(agent.act(obs))
+        if task.success(start_info, info):
+            return True, step
+    return False, max_steps

@@ -1,0 +1,495 @@
+"""Play data from the scripted expert, written in CALVIN's dataset layout.
+
+An *episode* is one long contiguous recording (``episode_len`` frames) in one scene: the expert
+does random feasible tasks one after another, each named by a random training paraphrase,
+until the task's success test fires, its step budget runs out, or the expert gives up. Each
+completed task gives a candidate language window (at most ``window`` frames, from the task's
+start to its success frame); a seeded subset of the split's windows is labelled so that about
+``coverage`` (35%) of the frames lie in some window, as in CALVIN (fewer if the expert
+completes too few tasks).
+
+Reproducibility: everything an episode does is drawn from ``SeedSequence([seed, split,
+episode])`` and its frame indices are fixed in advance, so episodes can be collected in any
+order, in any number of processes, and after a resume, with the same bytes on disk.
+
+Exact replay: every episode starts with ``env.reset(options={"robot_obs", "scene_obs"})`` on the
+state stored in its first frame, and ``rel_actions[t]`` is exactly the (clipped, gripper
+binarised) action applied at ``t``; resetting to the first frame and stepping the recorded
+``rel_actions`` reproduces the recording bit for bit.
+
+Crash safety: frames are written atomically; ``collection.json`` (the manifest, fsynced)
+records each finished episode; the index files are rewritten atomically for the contiguous
+prefix of finished episodes; ``"complete": true`` only once every episode is in.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import multiprocessing as mp
+import os
+import queue
+import signal
+import traceback
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import asdict, dataclass, field
+from importlib import import_module
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from susie_bench.data import layout
+from susie_bench.envs import calvin_env_id
+from susie_bench.envs.calvin import layout as scene_layout
+from susie_bench.envs.calvin.env import CalvinEnv, PhysicsError
+from susie_bench.tasks.calvin import TASKS_BY_NAME, embed, get_task, instructions
+
+MANIFEST_VERSION = 1
+SPLIT_CODES = {"training": 0, "validation": 1}  # seeds of the two splits never coincide
+DEFAULT_EPISODE_LEN = 1000
+DEFAULT_TASK_STEPS = 360  # CALVIN's per-instruction budget
+DEFAULT_COVERAGE = 0.35
+DEFAULT_WINDOW = 64
+DEFAULT_EXPERT = "susie_bench.agents.scripted"
+MAX_ATTEMPTS = 5  # recordings of one episode before a physics blow-up ends the collection
+PROGRESS_EVERY = 25  # frames between progress messages from a worker
+POLL_SECONDS = 1.0
+
+
+class CollectionError(RuntimeError):
+    """A collection did not finish (a worker failed): fix the cause and resume."""
+
+
+class OutputDirError(CollectionError):
+    """The output directory cannot be used as asked (not empty, or other settings)."""
+
+
+@dataclass(frozen=True)
+class CollectConfig:
+    """Everything that decides a split's bytes (``workers`` and progress do not)."""
+
+    split: str
+    parts: tuple[tuple[str, int], ...]  # (scene letter, frames) in recording order
+    seed: int = 0
+    episode_len: int = DEFAULT_EPISODE_LEN
+    first_index: int = 0  # global index of the split's first frame
+    depth: bool = False
+    variation: bool = True
+    task_steps: int = DEFAULT_TASK_STEPS
+    coverage: float = DEFAULT_COVERAGE
+    window: int = DEFAULT_WINDOW
+    expert: str = DEFAULT_EXPERT  # module with ScriptedAgent and feasible_tasks
+
+    def __post_init__(self) -> None:
+        if self.split not in layout.SPLITS:
+            raise ValueError(f"unknown split {self.split!r}; expected one of {layout.SPLITS}")
+        for scene, frames in self.parts:
+            if scene not in layout.SCENE_NAMES:
+                raise ValueError(f"unknown CALVIN scene {scene!r}; expected one of {sorted(layout.SCENE_NAMES)}")
+            if frames < 1:
+                raise ValueError(f"scene {scene}: frames must be >= 1, got {frames}")
+        if self.episode_len < 2 or self.task_steps < 1 or self.window < 1:
+            raise ValueError("episode_len must be >= 2, task_steps and window >= 1")
+        if not 0.0 <= self.coverage <= 1.0:
+            raise ValueError(f"coverage must lie in [0, 1], got {self.coverage}")
+
+    @property
+    def frames(self) -> int:
+        return sum(frames for _, frames in self.parts)
+
+    def to_json(self) -> dict[str, Any]:
+        return json.loads(json.dumps(asdict(self)))
+
+
+@dataclass(frozen=True)
+class EpisodeJob:
+    episode: int  # index within the split: seeds and the manifest key
+    scene: str
+    start: int  # global index of the first frame
+    length: int
+
+
+def plan_episodes(config: CollectConfig) -> list[EpisodeJob]:
+    """The split's episodes: each part cut into ``episode_len`` pieces (the last one shorter),
+    frame indices contiguous from ``first_index``."""
+    jobs, start = [], config.first_index
+    for scene, frames in config.parts:
+        for k in range(math.ceil(frames / config.episode_len)):
+            length = min(config.episode_len, frames - k * config.episode_len)
+            jobs.append(EpisodeJob(len(jobs), scene, start, length))
+            start += length
+    return jobs
+
+
+def parse_scene(env: str) -> str:
+    """``"calvin-A"``, ``"A"`` or ``"susie_bench/CalvinA-v0"`` -> ``"A"``."""
+    for scene in layout.SCENE_NAMES:
+        if env.lower() in (scene.lower(), f"calvin-{scene}".lower(), calvin_env_id(scene).lower()):
+            return scene
+    raise ValueError(f"unknown CALVIN scene {env!r}; expected calvin-A .. calvin-D")
+
+
+# -- one episode --------------------------------------------------------------------------------
+def _episode_seeds(config: CollectConfig, episode: int, attempt: int = 0) -> tuple[int, int, np.random.Generator]:
+    """(env reset seed, expert seed, rng for the collector's own choices) of one episode."""
+    key = [config.seed, SPLIT_CODES[config.split], episode] + ([attempt] if attempt else [])
+    env_seq, agent_seq, choice_seq = np.random.SeedSequence(key).spawn(3)
+    return int(env_seq.generate_state(1)[0]), int(agent_seq.generate_state(1)[0]), np.random.default_rng(choice_seq)
+
+
+def _start_state(env, env_seed: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """CALVIN's random block placement, with the door, drawer, switch and LED at random ends of
+    their travel, so play starts from every combination the evaluation uses."""
+    obs, _ = env.reset(seed=env_seed)
+    scene_obs = obs["scene_obs"].copy()
+    scene_obs[0] = env.layout.slider_travel * rng.integers(2)
+    scene_obs[1] = scene_layout.DRAWER_TRAVEL * rng.integers(2)
+    bulb = rng.integers(2)
+    scene_obs[2] = 0.0
+    scene_obs[3] = scene_layout.SWITCH_TRAVEL * bulb
+    scene_obs[4] = bulb
+    scene_obs[5] = rng.integers(2)
+    return {"robot_obs": obs["robot_obs"].copy(), "scene_obs": scene_obs}
+
+
+def _frame_arrays(obs: dict[str, np.ndarray], applied: np.ndarray, next_obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    arrays = {
+        # CALVIN's absolute action at t is the TCP pose reached at t+1, plus the gripper command.
+        "actions": np.concatenate([next_obs["robot_obs"][:6], applied[6:]]),
+        "rel_actions": applied,
+        "robot_obs": obs["robot_obs"],
+        "scene_obs": obs["scene_obs"],
+        "rgb_static": obs["rgb_static"],
+        "rgb_gripper": obs["rgb_gripper"],
+    }
+    if "depth_static" in obs:
+        arrays["depth_static"] = obs["depth_static"]
+        arrays["depth_gripper"] = obs["depth_gripper"]
+    return arrays
+
+
+def _applied_action(action: np.ndarray) -> np.ndarray:
+    """The action exactly as the env applies it: clipped, gripper binarised to +-1."""
+    applied = np.clip(np.asarray(action, dtype=np.float64).reshape(7), -1.0, 1.0)
+    applied[6] = 1.0 if applied[6] > 0 else -1.0
+    return applied
+
+
+def choose_windows(windows: Sequence[tuple[int, int]], frame_ids: np.ndarray, coverage: float,
+                   rng: np.random.Generator) -> list[int]:
+    """Indices of the windows (inclusive global frame ranges) to label: visited in a seeded
+    random order, each taken if it brings the labelled fraction of ``frame_ids`` closer to
+    ``coverage``. Chosen over the whole split, so recordings where the expert completed many
+    tasks make up for those where it completed few."""
+    first = int(frame_ids.min()) if len(frame_ids) else 0
+    covered = np.zeros(int(frame_ids.max()) - first + 1 if len(frame_ids) else 0, dtype=bool)
+    target, count, chosen = coverage * len(frame_ids), 0, []
+    for k in rng.permutation(len(windows)):
+        start, end = windows[k][0] - first, windows[k][1] - first
+        gain = int((~covered[start:end + 1]).sum())
+        if abs(count + gain - target) < abs(count - target):
+            covered[start:end + 1] = True
+            count, chosen = count + gain, chosen + [int(k)]
+    return sorted(chosen)
+
+
+def record_episode(env, job: EpisodeJob, config: CollectConfig, split_dir: Path,
+                   on_frames: Callable[[int], None] = lambda n: None) -> dict[str, Any]:
+    """Record one episode into ``split_dir``; returns its manifest record. A physics blow-up
+    (rare; deterministic, so it would recur on every resume) re-records the episode from the
+    next attempt's seeds."""
+    for attempt in range(MAX_ATTEMPTS):
+        try:
+            return run_episode(env, job, config, split_dir, on_frames, attempt)
+        except PhysicsError as e:
+            error = e
+    raise CollectionError(f"episode {job.episode}: the physics blew up in {MAX_ATTEMPTS} attempts ({error})")
+
+
+def run_episode(env, job: EpisodeJob, config: CollectConfig, split_dir: Path,
+                on_frames: Callable[[int], None] = lambda n: None, attempt: int = 0) -> dict[str, Any]:
+    """Record one attempt at an episode's frames into ``split_dir``; returns its record."""
+    expert = import_module(config.expert)
+    env_seed, agent_seed, rng = _episode_seeds(config, job.episode, attempt)
+    paraphrases = instructions("train")
+    start = _start_state(env, env_seed, rng)
+    obs, info = env.reset(options=start)
+    # The env turns each block's euler angles into a quaternion and reports them back through
+    # a matrix, which moves them by ~1e-16; recording the exact reset input as the first frame
+    # makes "reset to frame 0, step rel_actions" reproduce the recording bit for bit.
+    obs["scene_obs"] = start["scene_obs"]
+    agent = expert.ScriptedAgent(seed=agent_seed, variation=config.variation)
+    agent.attach(env)
+
+    task = instruction = start_info = None
+    task_start = task_steps = 0
+    completed, failed, idle, reported = [], 0, 0, 0
+    for t in range(job.length):
+        if task is None:
+            task, instruction = _next_task(agent, expert.feasible_tasks(env), paraphrases, rng,
+                                           getattr(expert, "PreconditionError", ValueError))
+            start_info, task_start, task_steps = info, t, 0
+        if task is None:  # nothing feasible: hold still and look again next step
+            action, idle = np.array([0, 0, 0, 0, 0, 0, obs["robot_obs"][14]]), idle + 1
+        else:
+            action = agent.act(obs)
+        applied = _applied_action(action)
+        next_obs, _, _, _, next_info = env.step(applied)
+        layout.save_frame(layout.frame_path(split_dir, job.start + t), _frame_arrays(obs, applied, next_obs))
+        obs, info = next_obs, next_info
+        if task is not None:
+            task_steps += 1
+            if TASKS_BY_NAME[task].success(start_info, info):
+                completed.append({"task": task, "ann": instruction, "start": task_start, "success": t + 1})
+                task = None
+            elif agent.done or task_steps >= config.task_steps:
+                failed, task = failed + 1, None
+        if t + 1 - reported >= PROGRESS_EVERY:
+            on_frames(t + 1 - reported)
+            reported = t + 1
+    on_frames(job.length - reported)
+
+    # The success frame must be recorded to end a window (a success on the very last step
+    # is seen only by the observation after the episode).
+    windows = [
+        {"start": job.start + max(c["start"], c["success"] - config.window + 1), "end": job.start + c["success"],
+         "task": c["task"], "ann": c["ann"]}
+        for c in completed if c["success"] < job.length
+    ]
+    return {
+        "episode": job.episode, "scene": job.scene, "start": job.start, "end": job.start + job.length - 1,
+        "attempt": attempt, "tasks_completed": len(completed), "tasks_failed": failed, "idle_frames": idle,
+        "windows": windows,  # every completed task's window; write_index_files labels a subset
+    }
+
+
+def _next_task(agent, feasible: Sequence[str], paraphrases: dict[str, list[str]], rng: np.random.Generator,
+               precondition_error: type[Exception]) -> tuple[str | None, str | None]:
+    """A random feasible task the expert accepts, with a random training paraphrase."""
+    for k in rng.permutation(len(feasible)):
+        task = get_task(feasible[k]).name  # ValueError naming an unknown task
+        sentences = paraphrases[task]
+        instruction = sentences[rng.integers(len(sentences))]
+        try:
+            agent.reset(instruction)
+        except precondition_error:  # the expert disagrees that the task is feasible now
+            continue
+        return task, instruction
+    return None, None
+
+
+def make_env(scene: str, depth: bool) -> CalvinEnv:
+    return CalvinEnv(scene=scene, obs_mode="rgbd" if depth else "rgb")
+
+
+# -- running episodes, in this process or in workers ------------------------------------------------
+def _episodes_here(jobs: Sequence[EpisodeJob], config: CollectConfig, split_dir: Path,
+                   on_frames: Callable[[int], None]) -> Iterator[dict[str, Any]]:
+    envs: dict[str, Any] = {}
+    try:
+        for job in jobs:
+            if job.scene not in envs:
+                envs[job.scene] = make_env(job.scene, config.depth)
+            yield record_episode(envs[job.scene], job, config, split_dir, on_frames)
+    finally:
+        for env in envs.values():
+            env.close()
+
+
+def _parent_gone() -> bool:
+    parent = mp.parent_process()
+    return parent is not None and not parent.is_alive()
+
+
+def _worker_main(config: CollectConfig, split_dir: Path, jobs: mp.Queue, results: mp.Queue) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends workers
+    try:
+        def next_jobs() -> Iterator[EpisodeJob]:
+            while not _parent_gone():
+                job = jobs.get()
+                if job is None:
+                    return
+                yield job
+
+        for record in _episodes_here(next_jobs(), config, split_dir, lambda n: results.put(("frames", n))):
+            results.put(("episode", record))
+        results.put(("done", None))
+    except BaseException:  # noqa: BLE001 - the parent gets the traceback and raises
+        results.put(("crash", traceback.format_exc()))
+
+
+def _episodes_in_workers(jobs: Sequence[EpisodeJob], config: CollectConfig, split_dir: Path, workers: int,
+                         on_frames: Callable[[int], None]) -> Iterator[dict[str, Any]]:
+    # "spawn": a forked copy of a process that has rendered would inherit its GL context and
+    # hang in Mesa; spawned workers start clean. Episodes are handed out one at a time, which
+    # balances the load and does not change any episode's bytes.
+    ctx = mp.get_context("spawn")
+    job_queue, results = ctx.Queue(), ctx.Queue()
+    for job in jobs:
+        job_queue.put(job)
+    processes = [ctx.Process(target=_worker_main, args=(config, split_dir, job_queue, results),
+                             daemon=True, name=f"susie-bench-collect-{w}")
+                 for w in range(min(workers, len(jobs)))]
+    for _ in processes:
+        job_queue.put(None)
+    for process in processes:
+        process.start()
+    try:
+        running = len(processes)
+        while running:
+            try:
+                kind, payload = results.get(timeout=POLL_SECONDS)
+            except queue.Empty:
+                dead = [p for p in processes if p.exitcode not in (None, 0)]
+                if dead:
+                    raise CollectionError(f"worker {dead[0].name} died with exit code {dead[0].exitcode}") from None
+                continue
+            if kind == "frames":
+                on_frames(payload)
+            elif kind == "episode":
+                yield payload
+            elif kind == "done":
+                running -= 1
+            else:
+                raise CollectionError(f"a collection worker failed:\n{payload}")
+    finally:
+        for process in processes:
+            if process.is_alive():
+                process.terminate()
+            process.join(timeout=10)
+
+
+# -- the split directory ------------------------------------------------------------------------
+@dataclass
+class Manifest:
+    """``collection.json``: the config, each finished episode's record, and the complete flag."""
+
+    config: dict[str, Any]
+    episodes: dict[str, dict[str, Any]] = field(default_factory=dict)  # "0000012" -> record
+    complete: bool = False
+
+    def to_json(self) -> dict[str, Any]:
+        done = sorted(self.episodes.values(), key=lambda r: r["episode"])
+        return {
+            "format": "calvin", "version": MANIFEST_VERSION, "complete": self.complete,
+            "block_order": list(layout.OUR_BLOCK_ORDER), "config": self.config,
+            "frames_done": sum(r["end"] - r["start"] + 1 for r in done), "episodes": self.episodes,
+        }
+
+
+def _write_manifest(split_dir: Path, manifest: Manifest) -> None:
+    path = split_dir / layout.MANIFEST_FILE
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w") as f:
+        json.dump(manifest.to_json(), f, indent=1, sort_keys=True)
+        f.write("\n")
+        f.flush()
+        os.fsync(f.fileno())
+    os.replace(tmp, path)
+
+
+def _open_split(split_dir: Path, config: CollectConfig, resume: bool) -> Manifest:
+    path = split_dir / layout.MANIFEST_FILE
+    if resume and path.exists():
+        stored = json.loads(path.read_text())
+        if stored.get("version") != MANIFEST_VERSION or stored.get("config") != config.to_json():
+            raise OutputDirError(
+                f"cannot resume {split_dir}: it was collected with different settings "
+                f"({stored.get('config')}); use the original settings or a new --out"
+            )
+        for tmp in split_dir.rglob("*.tmp"):  # a kill can leave a temporary file behind
+            tmp.unlink()
+        return Manifest(stored["config"], stored["episodes"], stored["complete"])
+    if split_dir.exists() and any(split_dir.iterdir()):
+        raise OutputDirError(f"{split_dir} is not empty; pass --resume to continue it, or choose a new --out")
+    split_dir.mkdir(parents=True, exist_ok=True)
+    manifest = Manifest(config.to_json())
+    _write_manifest(split_dir, manifest)
+    return manifest
+
+
+def label_seed(config: CollectConfig) -> np.random.SeedSequence:
+    # spawn_key keeps this stream apart from every episode's SeedSequence([seed, split, episode])
+    return np.random.SeedSequence([config.seed, SPLIT_CODES[config.split]], spawn_key=(1,))
+
+
+def write_index_files(split_dir: Path, config: CollectConfig, records: Sequence[dict[str, Any]],
+                      embed_fn: Callable[[list[str]], np.ndarray] = embed) -> None:
+    """ep_start_end_ids.npy, scene_info.npy and the language annotations of ``records``
+    (finished episodes, in order): a seeded subset of their windows covering about
+    ``config.coverage`` of their frames."""
+    ep_start_end = np.array([[r["start"], r["end"]] for r in records], dtype=np.int64).reshape(-1, 2)
+    scene_info: dict[str, list[int]] = {}
+    for r in records:
+        name = layout.SCENE_NAMES[r["scene"]]
+        first, _ = scene_info.get(name, [r["start"], r["end"]])
+        scene_info[name] = [first, r["end"]]  # parts are contiguous, so a scene is one range
+    candidates = [w for r in records for w in r["windows"]]
+    frame_ids = np.concatenate([np.arange(s, e + 1) for s, e in ep_start_end]) if len(records) else np.zeros(0, int)
+    chosen = choose_windows([(w["start"], w["end"]) for w in candidates], frame_ids, config.coverage,
+                            np.random.default_rng(label_seed(config)))
+    annotations = [candidates[k] for k in chosen]
+    sentences = [a["ann"] for a in annotations]
+    embeddings = embed_fn(sentences) if sentences else np.zeros((0, 384), np.float32)
+    lang = layout.language_annotations([(a["start"], a["end"]) for a in annotations], sentences,
+                                       [a["task"] for a in annotations], embeddings)
+    # Language first and the episode list last: a reader that sees an episode range sees the
+    # annotations inside it.
+    layout.save_npy(split_dir / layout.LANG_DIR / layout.LANG_FILE, lang)
+    layout.save_npy(split_dir / layout.SCENE_INFO_FILE, scene_info)
+    layout.save_npy(split_dir / layout.EP_START_END_FILE, ep_start_end)
+
+
+def collect_split(root: str | os.PathLike, config: CollectConfig, *, workers: int = 1, resume: bool = False,
+                  progress: bool = True, embed_fn: Callable[[list[str]], np.ndarray] = embed) -> Path:
+    """Collect (or finish collecting) ``<root>/<config.split>``; returns the split directory."""
+    from tqdm import tqdm
+
+    split_dir = Path(root) / config.split
+    manifest = _open_split(split_dir, config, resume)
+    jobs = plan_episodes(config)
+    todo = [job for job in jobs if f"{job.episode:07d}" not in manifest.episodes]
+    done_frames = sum(r["end"] - r["start"] + 1 for r in manifest.episodes.values())
+    bar = tqdm(total=config.frames, initial=done_frames, unit="frame", disable=not progress,
+               desc=f"{config.split} {'+'.join(s for s, _ in config.parts)}", dynamic_ncols=True)
+    try:
+        episodes = (_episodes_here(todo, config, split_dir, bar.update) if workers == 1
+                    else _episodes_in_workers(todo, config, split_dir, workers, bar.update))
+        prefix = _done_prefix(jobs, manifest)
+        for record in episodes:
+            manifest.episodes[f"{record['episode']:07d}"] = record
+            _write_manifest(split_dir, manifest)
+            if _done_prefix(jobs, manifest) != prefix:
+                prefix = _done_prefix(jobs, manifest)
+                write_index_files(split_dir, config, prefix, embed_fn)
+    finally:
+        bar.close()
+    if len(manifest.episodes) != len(jobs):
+        raise CollectionError(f"{split_dir}: {len(jobs) - len(manifest.episodes)} episodes missing")
+    write_index_files(split_dir, config, _done_prefix(jobs, manifest), embed_fn)
+    manifest.complete = True
+    _write_manifest(split_dir, manifest)
+    return split_dir
+
+
+def _done_prefix(jobs: Sequence[EpisodeJob], manifest: Manifest) -> list[dict[str, Any]]:
+    records = []
+    for job in jobs:
+        record = manifest.episodes.get(f"{job.episode:07d}")
+        if record is None:
+            break
+        records.append(record)
+    return records
+
+
+def zero_shot_configs(frames: int, val_frames: int, first_index: int = 0,
+                      **settings: Any) -> tuple[CollectConfig, CollectConfig]:
+    """CALVIN's ABC -> D split: training from A, B and C (``frames`` split evenly), validation
+    from D, its frame indices continuing after training's."""
+    share, extra = divmod(frames, 3)
+    parts = tuple((scene, share + (i < extra)) for i, scene in enumerate("ABC") if share + (i < extra) > 0)
+    training = CollectConfig(split="training", parts=parts, first_index=first_index, **settings)
+    validation = CollectConfig(split="validation", parts=(("D", val_frames),),
+                               first_index=first_index + frames, **settings)
+    return training, validation

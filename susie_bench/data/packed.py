@@ -1,0 +1,124 @@
+"""A packed copy of a split for training: one memory-mapped ``.npy`` array per key (torch-free).
+
+Reading a CALVIN split means one zip archive per frame, and a training sample touches several
+frames (observation, action chunk, goal). The packed cache stores each key as a single
+``(n_frames, ...)`` array in frame order, which the OS pages in on demand:
+
+    <split>/.packed/meta.json        version, fingerprint of the source, keys, shapes
+    <split>/.packed/frame_ids.npy    the global frame id of each row
+    <split>/.packed/<key>.npy        e.g. rgb_static.npy (n, 200, 200, 3) uint8
+
+It is built once (into a temporary directory, renamed into place when finished, so a killed
+build leaves no cache) and rebuilt when the split changes: the fingerprint hashes the index
+files and the name, size and modification time of every frame file.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import shutil
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from susie_bench.data import layout
+from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
+
+PACK_VERSION = 1
+PACK_DIR = ".packed"
+
+
+def fingerprint(ds: CalvinDataset, keys: Sequence[str]) -> str:
+    digest = hashlib.sha256(f"pack v{PACK_VERSION} keys={list(keys)}\n".encode())
+    for name in (layout.EP_START_END_FILE, layout.SCENE_INFO_FILE, f"{layout.LANG_DIR}/{layout.LANG_FILE}"):
+        path = ds.dir / name
+        digest.update(name.encode() + (path.read_bytes() if path.exists() else b"-"))
+    for frame_id in ds.frame_ids:
+        try:
+            st = os.stat(ds.frame_path(int(frame_id)))
+        except FileNotFoundError:
+            raise DatasetError(f"{ds.frame_path(int(frame_id))}: file not found (frame {frame_id} of {ds.dir})") from None
+        digest.update(f"{frame_id}:{st.st_size}:{st.st_mtime_ns}\n".encode())
+    return digest.hexdigest()
+
+
+class PackedFrames:
+    """Rows of the packed arrays, looked up by global frame id."""
+
+    def __init__(self, path: str | os.PathLike):
+        self.path = Path(path)
+        meta_path = self.path / "meta.json"
+        try:
+            self.meta = json.loads(meta_path.read_text())
+        except (OSError, json.JSONDecodeError) as e:
+            raise DatasetError(f"{meta_path}: unreadable packed cache ({e})") from None
+        if self.meta.get("version") != PACK_VERSION:
+            raise DatasetError(f"{meta_path}: packed cache version {self.meta.get('version')}, expected {PACK_VERSION}")
+        self.frame_ids = np.load(self.path / "frame_ids.npy")
+        self._order = np.argsort(self.frame_ids, kind="stable")
+        self._sorted_ids = self.frame_ids[self._order]
+        self.arrays = {key: np.load(self.path / f"{key}.npy", mmap_mode="r") for key in self.meta["keys"]}
+
+    def __getstate__(self) -> dict:
+        # DataLoader workers started with "spawn" get the path and map the files themselves,
+        # instead of a pickled copy of every array.
+        return {"path": self.path}
+
+    def __setstate__(self, state: dict) -> None:
+        self.__init__(state["path"])
+
+    def rows(self, frame_ids: np.ndarray | Sequence[int]) -> np.ndarray:
+        ids = np.asarray(frame_ids)
+        k = np.minimum(np.searchsorted(self._sorted_ids, ids), len(self._sorted_ids) - 1)
+        if np.any(self._sorted_ids[k] != ids):
+            raise IndexError(f"frames {ids[self._sorted_ids[k] != ids]} are not in the packed cache {self.path}")
+        return self._order[k]
+
+    def get(self, key: str, frame_ids: np.ndarray | Sequence[int]) -> np.ndarray:
+        """``key``'s rows for ``frame_ids`` (any shape of ids), copied out of the memory map."""
+        return np.asarray(self.arrays[key][self.rows(frame_ids)])
+
+
+def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike | None = None,
+                 progress: bool = False) -> PackedFrames:
+    """The packed cache of ``ds`` for ``keys``: reused if its fingerprint matches, else (re)built."""
+    path = Path(path) if path is not None else ds.dir / PACK_DIR
+    keys = list(keys)
+    expected = fingerprint(ds, keys)
+    if (path / "meta.json").exists():
+        try:
+            cached = PackedFrames(path)
+            if cached.meta.get("fingerprint") == expected:
+                return cached
+        except DatasetError:
+            pass  # an old or broken cache is rebuilt below
+    if not len(ds):
+        raise DatasetError(f"{ds.dir}: no frames to pack")
+
+    from tqdm import tqdm
+
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    first = ds.frame(int(ds.frame_ids[0]), keys)
+    arrays = {key: np.lib.format.open_memmap(tmp / f"{key}.npy", mode="w+", dtype=first[key].dtype,
+                                             shape=(len(ds), *first[key].shape)) for key in keys}
+    for row, frame_id in enumerate(tqdm(ds.frame_ids, desc=f"packing {ds.dir}", unit="frame", disable=not progress)):
+        frame = ds.frame(int(frame_id), keys)
+        for key in keys:
+            if frame[key].shape != arrays[key].shape[1:]:
+                raise DatasetError(f"{ds.frame_path(int(frame_id))}: {key} has shape {frame[key].shape}, "
+                                   f"the split's first frame {arrays[key].shape[1:]}")
+            arrays[key][row] = frame[key]
+    for array in arrays.values():
+        array.flush()
+    del arrays
+    np.save(tmp / "frame_ids.npy", ds.frame_ids)
+    meta = {"version": PACK_VERSION, "fingerprint": expected, "keys": keys, "frames": len(ds)}
+    (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
+    shutil.rmtree(path, ignore_errors=True)  # a stale cache; os.replace needs the name free
+    os.replace(tmp, path)
+    return PackedFrames(path)

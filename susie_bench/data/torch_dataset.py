@@ -1,0 +1,120 @@
+"""What the paper's models train on, as a torch ``Dataset`` over a split in CALVIN's layout.
+
+One sample is built around a frame ``i`` of a recording ``[start, end]``:
+
+- ``rgb_static``, ``rgb_gripper`` (and any other ``image_keys``) at ``i``: uint8 (C, H, W);
+- ``actions``: ``rel_actions`` of ``i .. i + action_chunk - 1``, float32 (chunk, 7), padded
+  past the recording's end by repeating its last action (SuSIE's policy predicts chunks of 4);
+- ``goal_rgb_static`` (``goal_keys``) at ``j = min(i + d, clip_end)`` with ``d`` uniform in
+  ``goal_range = (low, high)``, high exclusive: (0, 25) is the policy's [0, 24], (20, 21) the
+  subgoal model's k = 20. ``clip_end`` is the recording's end, or the language window's end
+  when ``labelled_only`` (SuSIE's pairs come from labelled clips); ``goal_offset = j - i``;
+- ``instruction`` (str, "" if none), ``lang_emb`` (384, float32, zeros if none),
+  ``has_language``: from the language window ``i`` lies in (with ``labelled_only`` every
+  (window, frame) pair is a sample, as in CALVIN's language datasets);
+- ``robot_obs`` float32 (15,), ``frame_id``.
+
+Frames come from a packed cache (:mod:`susie_bench.data.packed`, built on first use) unless
+``cache=False``; per-frame npz reads are several times slower (``benchmarks/data_throughput.py``).
+Random goal offsets come from torch's generator, which ``DataLoader`` seeds per worker.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset
+
+from susie_bench.data.calvin_dataset import CalvinDataset
+from susie_bench.data.packed import build_packed
+
+ACTION_KEY = "rel_actions"
+EMBEDDING_DIM = 384
+
+
+class CalvinTrainingDataset(Dataset):
+    def __init__(
+        self,
+        root: str | os.PathLike,
+        split: str = "training",
+        *,
+        action_chunk: int = 4,
+        goal_range: tuple[int, int] = (0, 25),
+        labelled_only: bool = False,
+        image_keys: Sequence[str] = ("rgb_static", "rgb_gripper"),
+        goal_keys: Sequence[str] = ("rgb_static",),
+        cache: bool = True,
+        cache_dir: str | os.PathLike | None = None,
+    ):
+        low, high = goal_range
+        if not 0 <= low < high:
+            raise ValueError(f"goal_range must be (low, high) with 0 <= low < high, got {goal_range}")
+        if action_chunk < 1:
+            raise ValueError(f"action_chunk must be >= 1, got {action_chunk}")
+        self.ds = CalvinDataset(root, split)
+        self.action_chunk, self.goal_range, self.labelled_only = action_chunk, (low, high), labelled_only
+        self.image_keys, self.goal_keys = tuple(image_keys), tuple(goal_keys)
+        keys = sorted({*self.image_keys, *self.goal_keys, ACTION_KEY, "robot_obs"})
+        self.packed = build_packed(self.ds, keys, Path(cache_dir) if cache_dir else None) if cache else None
+        self._index_samples()
+
+    def _index_samples(self) -> None:
+        """Per sample: frame id, recording end, goal clip end, annotation (-1: none)."""
+        ds = self.ds
+        episode_end = np.empty(len(ds), dtype=np.int64)
+        pos = 0
+        for start, end in ds.episodes:
+            episode_end[pos:pos + end - start + 1] = end
+            pos += end - start + 1
+        row_of = {int(f): k for k, f in enumerate(ds.frame_ids)}
+        if self.labelled_only:
+            frames, ends, clip_ends, anns = [], [], [], []
+            for a, ann in enumerate(ds.annotations):
+                window = np.arange(ann.start, ann.end + 1)
+                frames.append(window)
+                ends.append(episode_end[[row_of[int(f)] for f in window]])
+                clip_ends.append(np.full(len(window), ann.end))
+                anns.append(np.full(len(window), a))
+            cat = (lambda parts: np.concatenate(parts) if parts else np.zeros(0, dtype=np.int64))
+            self.frame, self.episode_end, self.clip_end, self.annotation = map(cat, (frames, ends, clip_ends, anns))
+        else:
+            self.frame, self.episode_end = ds.frame_ids.astype(np.int64), episode_end
+            self.clip_end = episode_end
+            self.annotation = np.full(len(ds), -1, dtype=np.int64)
+            for a, ann in enumerate(ds.annotations):  # a frame in several windows keeps the first
+                rows = [row_of[f] for f in range(ann.start, ann.end + 1)]
+                free = [r for r in rows if self.annotation[r] < 0]
+                self.annotation[free] = a
+
+    def __len__(self) -> int:
+        return len(self.frame)
+
+    def _read(self, frame_ids: np.ndarray, keys: Sequence[str]) -> dict[str, np.ndarray]:
+        """``keys`` of ``frame_ids``, stacked; each npz file is opened once for all its keys."""
+        if self.packed is not None:
+            return {key: self.packed.get(key, frame_ids) for key in keys}
+        return self.ds.frames(frame_ids, keys)
+
+    def __getitem__(self, index: int) -> dict[str, object]:
+        i, end, clip_end, a = (int(v[index]) for v in (self.frame, self.episode_end, self.clip_end, self.annotation))
+        low, high = self.goal_range
+        j = min(i + int(torch.randint(low, high, ())), clip_end)
+        chunk = np.minimum(np.arange(i, i + self.action_chunk), end)  # repeat the last action
+        now = self._read(np.array([i]), (*self.image_keys, "robot_obs"))
+        goal = self._read(np.array([j]), self.goal_keys)
+        sample: dict[str, object] = {key: torch.from_numpy(now[key][0]).permute(2, 0, 1) for key in self.image_keys}
+        for key in self.goal_keys:
+            sample[f"goal_{key}"] = torch.from_numpy(goal[key][0]).permute(2, 0, 1)
+        sample["actions"] = torch.from_numpy(self._read(chunk, (ACTION_KEY,))[ACTION_KEY].astype(np.float32))
+        sample["robot_obs"] = torch.from_numpy(now["robot_obs"][0].astype(np.float32))
+        ann = self.ds.annotations[a] if a >= 0 else None
+        sample["instruction"] = ann.instruction if ann else ""
+        sample["lang_emb"] = torch.from_numpy(ann.embedding.copy()) if ann else torch.zeros(EMBEDDING_DIM)
+        sample["has_language"] = ann is not None
+        sample["frame_id"] = i
+        sample["goal_offset"] = j - i
+        return sample
