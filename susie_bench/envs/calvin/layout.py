@@ -78,6 +78,12 @@ HONEY_OAK = Wood(base=(0.74, 0.52, 0.26), grain=(0.58, 0.38, 0.17), vertical=Fal
 TEAK = Wood(base=(0.55, 0.37, 0.21), grain=(0.40, 0.25, 0.13), vertical=True)
 
 
+# CALVIN's hard-coded shelf spots in scene D (door origin -0.10, travel 0.28), as fractions of
+# the door travel from its origin.
+_SLIDER_LEFT_FRACTION = (-0.2409 - -0.10) / 0.28
+_SLIDER_RIGHT_FRACTION = (0.0703 - -0.10) / 0.28
+
+
 @dataclass(frozen=True)
 class SceneLayout:
     """Everything that differs between CALVIN's four environments."""
@@ -116,16 +122,19 @@ class SceneLayout:
 
     # -- block slots for the evaluation's symbolic starts --------------------------------------
     # CALVIN hard-codes scene D's spots for every scene, which hides blocks in A, B and C. Here
-    # each spot sits at a fixed offset from the low-x edge of its spawn box, with offsets taken
-    # from CALVIN's D numbers, so scene D gets exactly CALVIN's spots and the others the
-    # corresponding ones.
+    # the shelf spots scale with the sliding door (a fixed fraction of its travel either side of
+    # its origin) and the table spots sit at fixed offsets from the table spawn box's low-x edge,
+    # both taken from CALVIN's D numbers: scene D gets exactly CALVIN's spots, the others the
+    # corresponding ones (clear of the cabinet's side walls).
     @property
     def slider_left_slot(self) -> np.ndarray:
-        return np.array([self.slider_left_spawn_x[0] + 0.0791, 0.0924, SLIDER_REST_Z])
+        x = self.door_origin_x + _SLIDER_LEFT_FRACTION * self.slider_travel
+        return np.array([x, 0.0924, SLIDER_REST_Z])
 
     @property
     def slider_right_slot(self) -> np.ndarray:
-        return np.array([self.slider_right_spawn_x[0] + 0.1203, 0.0924, SLIDER_REST_Z])
+        x = self.door_origin_x + _SLIDER_RIGHT_FRACTION * self.slider_travel
+        return np.array([x, 0.0924, SLIDER_REST_Z])
 
     @property
     def table_slots(self) -> tuple[np.ndarray, np.ndarray]:
