@@ -131,7 +131,7 @@ def test_collection_round_trip(small_dataset):
         "scene_obs": ((24,), np.float64), "rgb_static": ((200, 200, 3), np.uint8),
         "rgb_gripper": ((84, 84, 3), np.uint8),
     }
-    for number, (start, end) in enumerate(ds.episodes):
+    for number in range(len(ds.episodes)):
         ep = ds.episode(number, keys=("actions", "rel_actions", "robot_obs"))
         # absolute action t = TCP pose of frame t + 1, gripper command = the relative one
         np.testing.assert_array_equal(ep["actions"][:-1, :6], ep["robot_obs"][1:, :6])

@@ -34,10 +34,7 @@ BLOCK_SIZES: dict[str, tuple[float, float, float]] = {
 TABLE_TOP_Z = 0.44
 BLOCK_REST_Z = TABLE_TOP_Z + 0.02  # centre height of a block lying on the desk
 SLIDER_SURFACE_Z = TABLE_TOP_Z + 0.001  # the shelf plank is 1 mm proud of the desk top
-# Centre height of a block placed on the shelf by the evaluation's starts: 0.1 mm into the plank,
-# so the contact exists (and success tests see it) from the reset on; exactly touching, MuJoCo
-# reports no contact until the block has settled.
-SLIDER_REST_Z = SLIDER_SURFACE_Z + 0.02 - 1e-4
+SLIDER_REST_Z = SLIDER_SURFACE_Z + 0.02  # centre height of a block lying on the shelf
 DESK_X = (-0.62, 0.62)
 DESK_Y = (-0.28, 0.20)  # front (robot side) to back
 CABINET_Y = (0.02, 0.20)  # front face to back wall
