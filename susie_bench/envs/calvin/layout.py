@@ -75,10 +75,9 @@ HONEY_OAK = Wood(base=(0.74, 0.52, 0.26), grain=(0.58, 0.38, 0.17), vertical=Fal
 TEAK = Wood(base=(0.55, 0.37, 0.21), grain=(0.40, 0.25, 0.13), vertical=True)
 
 
-# CALVIN's hard-coded shelf spots in scene D (door origin -0.10, travel 0.28), as fractions of
-# the door travel from its origin.
-_SLIDER_LEFT_FRACTION = (-0.2409 - -0.10) / 0.28
-_SLIDER_RIGHT_FRACTION = (0.0703 - -0.10) / 0.28
+# The hand housing reaches 0.1 m either side of the fingers along the shelf: a block nearer the
+# side wall than this cannot be gripped from its side.
+SHELF_END_CLEARANCE = 0.09
 
 
 @dataclass(frozen=True)
@@ -119,18 +118,17 @@ class SceneLayout:
 
     # -- block slots for the evaluation's symbolic starts --------------------------------------
     # CALVIN hard-codes scene D's spots for every scene, which hides blocks in A, B and C. Here
-    # the shelf spots scale with the sliding door (a fixed fraction of its travel either side of
-    # its origin) and the table spots sit at fixed offsets from the table spawn box's low-x edge,
-    # both taken from CALVIN's D numbers: scene D gets exactly CALVIN's spots, the others the
-    # corresponding ones (clear of the cabinet's side walls).
+    # each spot sits at a fixed offset from the low-x edge of its spawn box, with the offsets
+    # taken from CALVIN's D numbers (so D gets exactly CALVIN's spots), and shelf spots keep
+    # SHELF_END_CLEARANCE from the shelf's ends so the hand fits between block and side wall.
     @property
     def slider_left_slot(self) -> np.ndarray:
-        x = self.door_origin_x + _SLIDER_LEFT_FRACTION * self.slider_travel
+        x = max(self.slider_left_spawn_x[0] + 0.0791, self.slider_x[0] + SHELF_END_CLEARANCE)
         return np.array([x, 0.0924, SLIDER_REST_Z])
 
     @property
     def slider_right_slot(self) -> np.ndarray:
-        x = self.door_origin_x + _SLIDER_RIGHT_FRACTION * self.slider_travel
+        x = min(self.slider_right_spawn_x[0] + 0.1203, self.slider_x[1] - SHELF_END_CLEARANCE)
         return np.array([x, 0.0924, SLIDER_REST_Z])
 
     @property
