@@ -254,10 +254,10 @@ class CalvinEnv(gym.Env):
         lay, rng, d, cm = self.layout, self.np_random, self.data, self._cm
         boxes = {
             "table": (lay.table_spawn_x, L.TABLE_SPAWN_Y, L.BLOCK_REST_Z),
-            "slider": (lay.slider_left_spawn_x, L.SLIDER_SPAWN_Y, L.BLOCK_REST_Z + 0.001),
-            "slider_right": (lay.slider_right_spawn_x, L.SLIDER_SPAWN_Y, L.BLOCK_REST_Z + 0.001),
+            "slider_left": (lay.slider_left_spawn_x, L.SLIDER_SPAWN_Y, L.SLIDER_REST_Z),
+            "slider_right": (lay.slider_right_spawn_x, L.SLIDER_SPAWN_Y, L.SLIDER_REST_Z),
         }
-        support = {"table": "table", "slider": "slider", "slider_right": "slider"}
+        support = {"table": "table", "slider_left": "slider", "slider_right": "slider"}
         self._led = 0
         self._button_was_pressed = False
         for _ in range(1000):
