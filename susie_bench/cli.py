@@ -152,14 +152,21 @@ def _collect(args: argparse.Namespace) -> int:
     except OutputDirError as e:
         raise UsageError(str(e)) from e
     except CollectionError as e:
-        print(f"susie-bench: {e}", file=sys.stderr)
-        print(f"susie-bench: the collection in {args.out} is incomplete; fix the cause and add --resume",
-              file=sys.stderr)
-        return EXIT_FAILED
+        return _incomplete("collection", args.out, e)
     except KeyboardInterrupt:
-        print("\nsusie-bench: interrupted; continue with the same command and --resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted()
     return 0
+
+
+def _incomplete(what: str, out, error: Exception) -> int:
+    print(f"susie-bench: {error}", file=sys.stderr)
+    print(f"susie-bench: the {what} in {out} is incomplete; fix the cause and add --resume", file=sys.stderr)
+    return EXIT_FAILED
+
+
+def _interrupted() -> int:
+    print("\nsusie-bench: interrupted; continue with the same command and --resume", file=sys.stderr)
+    return EXIT_INTERRUPTED
 
 
 def _run(args: argparse.Namespace) -> int:
@@ -174,13 +181,9 @@ def _run(args: argparse.Namespace) -> int:
             batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
         )
     except (AgentError, WorkerError) as e:
-        print(f"susie-bench: {e}", file=sys.stderr)
-        print(f"susie-bench: the run in {args.out} is incomplete; fix the cause and add --resume",
-              file=sys.stderr)
-        return EXIT_FAILED
+        return _incomplete("run", args.out, e)
     except KeyboardInterrupt:
-        print("\nsusie-bench: interrupted; continue with the same command and --resume", file=sys.stderr)
-        return EXIT_INTERRUPTED
+        return _interrupted()
     print(markdown_table([results_row(result.out_dir)]))
     print(f"\nresults: {result.out_dir}")
     return 0

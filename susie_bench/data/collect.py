@@ -28,7 +28,6 @@ import json
 import math
 import multiprocessing as mp
 import os
-import queue
 import signal
 import traceback
 from collections.abc import Callable, Iterator, Sequence
@@ -43,6 +42,7 @@ from susie_bench.data import layout
 from susie_bench.envs import calvin_env_id
 from susie_bench.envs.calvin import layout as scene_layout
 from susie_bench.envs.calvin.env import CalvinEnv, PhysicsError
+from susie_bench.processes import parent_gone, spawn_context, stream_messages
 from susie_bench.tasks.calvin import TASKS_BY_NAME, embed, get_task, instructions
 
 MANIFEST_VERSION = 1
@@ -54,7 +54,6 @@ DEFAULT_WINDOW = 64
 DEFAULT_EXPERT = "susie_bench.agents.scripted"
 MAX_ATTEMPTS = 5  # recordings of one episode before a physics blow-up ends the collection
 PROGRESS_EVERY = 25  # frames between progress messages from a worker
-POLL_SECONDS = 1.0
 
 
 class CollectionError(RuntimeError):
@@ -297,16 +296,11 @@ def _episodes_here(jobs: Sequence[EpisodeJob], config: CollectConfig, split_dir:
             env.close()
 
 
-def _parent_gone() -> bool:
-    parent = mp.parent_process()
-    return parent is not None and not parent.is_alive()
-
-
 def _worker_main(config: CollectConfig, split_dir: Path, jobs: mp.Queue, results: mp.Queue) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends workers
     try:
         def next_jobs() -> Iterator[EpisodeJob]:
-            while not _parent_gone():
+            while not parent_gone():
                 job = jobs.get()
                 if job is None:
                     return
@@ -321,10 +315,9 @@ def _worker_main(config: CollectConfig, split_dir: Path, jobs: mp.Queue, results
 
 def _episodes_in_workers(jobs: Sequence[EpisodeJob], config: CollectConfig, split_dir: Path, workers: int,
                          on_frames: Callable[[int], None]) -> Iterator[dict[str, Any]]:
-    # "spawn": a forked copy of a process that has rendered would inherit its GL context and
-    # hang in Mesa; spawned workers start clean. Episodes are handed out one at a time, which
-    # balances the load and does not change any episode's bytes.
-    ctx = mp.get_context("spawn")
+    # Episodes are handed out one at a time, which balances the load and does not change any
+    # episode's bytes.
+    ctx = spawn_context()
     job_queue, results = ctx.Queue(), ctx.Queue()
     for job in jobs:
         job_queue.put(job)
@@ -333,31 +326,11 @@ def _episodes_in_workers(jobs: Sequence[EpisodeJob], config: CollectConfig, spli
                  for w in range(min(workers, len(jobs)))]
     for _ in processes:
         job_queue.put(None)
-    for process in processes:
-        process.start()
-    try:
-        running = len(processes)
-        while running:
-            try:
-                kind, payload = results.get(timeout=POLL_SECONDS)
-            except queue.Empty:
-                dead = [p for p in processes if p.exitcode not in (None, 0)]
-                if dead:
-                    raise CollectionError(f"worker {dead[0].name} died with exit code {dead[0].exitcode}") from None
-                continue
-            if kind == "frames":
-                on_frames(payload)
-            elif kind == "episode":
-                yield payload
-            elif kind == "done":
-                running -= 1
-            else:
-                raise CollectionError(f"a collection worker failed:\n{payload}")
-    finally:
-        for process in processes:
-            if process.is_alive():
-                process.terminate()
-            process.join(timeout=10)
+    for kind, payload in stream_messages(processes, results, CollectionError):
+        if kind == "frames":
+            on_frames(payload)
+        else:  # "episode"
+            yield payload
 
 
 # -- the split directory ------------------------------------------------------------------------

@@ -1,6 +1,6 @@
 """Chains in worker processes: each worker builds its own agent and envs and streams records back.
 
-Processes start with "spawn" (no forked copies of MuJoCo, OpenGL or CUDA state). Chain ``i`` of
+Processes start with "spawn" (see :mod:`susie_bench.processes`). Chain ``i`` of
 the to-do list goes to worker ``i % workers``; since a chain's record depends on its index and
 the run seed only, the merged records are the same as with one worker.
 """
@@ -8,7 +8,6 @@ the run seed only, the merged records are the same as with one worker.
 from __future__ import annotations
 
 import multiprocessing as mp
-import queue
 import signal
 import traceback
 from collections.abc import Iterator, Mapping, Sequence
@@ -18,8 +17,7 @@ from typing import Any
 from susie_bench.agents.registry import make_agent
 from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
 from susie_bench.evaluation.errors import WorkerError
-
-POLL_SECONDS = 1.0
+from susie_bench.processes import parent_gone, spawn_context, stream_messages
 
 
 @dataclass(frozen=True)
@@ -34,11 +32,6 @@ class AgentRecipe:
         return self.instance if self.instance is not None else make_agent(self.name, **(self.kwargs or {}))
 
 
-def _parent_gone() -> bool:
-    parent = mp.parent_process()
-    return parent is not None and not parent.is_alive()
-
-
 def _worker_main(worker: int, recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob], results: mp.Queue) -> None:
     # Ctrl-C reaches the whole process group; the parent handles it and terminates the workers.
     signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -46,48 +39,27 @@ def _worker_main(worker: int, recipe: AgentRecipe, settings: ChainSettings, jobs
         stepper = ChainStepper(recipe.build(), settings)
         try:
             # A worker whose parent was killed stops at its next chain instead of running on.
-            for record in stepper.run(jobs, should_stop=_parent_gone):
+            for record in stepper.run(jobs, should_stop=parent_gone):
                 results.put(("chain", record))
         finally:
             stepper.close()
-        results.put(("done", worker))
+        results.put(("done", None))
     except BaseException:
-        results.put(("crash", worker, traceback.format_exc()))
+        results.put(("crash", f"worker {worker}:\n{traceback.format_exc()}"))
 
 
 def run_in_workers(recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob], workers: int) -> Iterator[dict]:
     """Yield chain records from ``workers`` processes as they finish (in completion order)."""
-    ctx = mp.get_context("spawn")
+    ctx = spawn_context()
     results: mp.Queue = ctx.Queue()
     shards = [list(jobs[w::workers]) for w in range(workers)]
     processes = [
         ctx.Process(target=_worker_main, args=(w, recipe, settings, shard, results), daemon=True, name=f"susie-bench-worker-{w}")
         for w, shard in enumerate(shards) if shard
     ]
-    for process in processes:
-        process.start()
     try:
-        running = len(processes)
-        while running:
-            try:
-                message = results.get(timeout=POLL_SECONDS)
-            except queue.Empty:
-                dead = [p for p in processes if p.exitcode not in (None, 0)]
-                if dead:
-                    raise WorkerError(f"worker process {dead[0].name} died with exit code {dead[0].exitcode}") from None
-                continue
-            if message[0] == "chain":
-                yield message[1]
-            elif message[0] == "done":
-                running -= 1
-            else:
-                _, worker, tb = message
-                raise WorkerError(f"worker {worker} failed:\n{tb}")
+        for _, record in stream_messages(processes, results, WorkerError):  # only "chain" messages
+            yield record
     finally:
-        for process in processes:
-            if process.is_alive():
-                process.terminate()
-        for process in processes:
-            process.join()
         results.close()
         results.join_thread()
