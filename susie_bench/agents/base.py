@@ -61,8 +61,9 @@ from typing import Protocol, runtime_checkable
 
 import numpy as np
 
+from susie_bench.envs.calvin.env import OBS_MODES
+
 Observation = dict[str, np.ndarray]
-OBS_MODES = ("rgb", "rgbd", "state")
 DEFAULT_OBS_MODE = "rgb"
 DEFAULT_BATCH_SIZE = 8
 

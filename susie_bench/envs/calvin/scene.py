@@ -103,9 +103,6 @@ class CalvinModel:
         self.furniture_qpos = {
             key: jnt(name).qposadr[0] for key, name in furniture.FURNITURE_JOINTS.items()
         }
-        self.furniture_dof = {
-            key: jnt(name).dofadr[0] for key, name in furniture.FURNITURE_JOINTS.items()
-        }
         self.block_qpos = {b: jnt(b).qposadr[0] for b in L.BLOCK_NAMES}
         self.block_dof = {b: jnt(b).dofadr[0] for b in L.BLOCK_NAMES}
         self.block_body = {b: m.body(b).id for b in L.BLOCK_NAMES}
