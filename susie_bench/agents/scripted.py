@@ -51,13 +51,18 @@ UNDER_DESK_MAX_Y = DESK_FRONT_Y - 0.035
 IN_DRAWER_Z = L.TABLE_TOP_Z - 0.04  # a block whose centre is below this is in the drawer
 DOOR_PUSH_Y = L.DOOR_Y - 0.005 - 0.029  # TCP y pushing the door handle: housing clears the door
 DOOR_PUSH_Z = 0.53
-CLEAR_OF_HANDLE_Y = -0.09  # a hand this far out passes the door's handle (front at y -0.023)
+DOOR_HANDLE_FRONT_Y, DOOR_HANDLE_HALF_X = -0.023, 0.012
+CLEAR_OF_HANDLE_Y = -0.09  # a hand this far out passes the door's handle
 DOOR_SETTLED = 0.02  # a door this close to either end of its travel is left as it is
 # Push tasks need 0.10 m; not much more, or a block pushed toward the button lands on it.
 PUSH_DISTANCE = 0.11
 BUTTON_RADIUS = 0.035  # its base plate; the cap is 0.026
 PUSH_INTO_DRAWER_Y = -0.14  # where push_into_drawer starts its push toward the desk's edge
 PUSH_STEER = 0.1  # m of contact offset per radian the block has turned
+# The hand housing (0.2 x 0.056 m) turning about the TCP reaches this far from it, in any
+# direction; the switch knob stands this far proud of the cabinet front.
+HOUSING_SWEEP = float(np.hypot(0.1, 0.028))
+SWITCH_KNOB_FRONT_Y, SWITCH_KNOB_HALF_X = L.CABINET_Y[0] - 0.05, 0.025
 # Lifting from the shelf: the hand housing's top is 0.133 m above the TCP and the underside of
 # the cabinet's top plate is at 0.64, so the TCP can rise to about 0.507; the pads reach 0.015 m
 # below the TCP, so it grips no lower than about 0.457. That leaves ~0.04 m of lift (with a
@@ -381,6 +386,20 @@ class ScriptedAgent:
             self._yaw_target = 0.0
             yield from self._move((x, min(y, SHELF_DESCENT_Y), SAFE_Z), tol=0.02, yaw_tol=0.3)
 
+    def _door_handle_x(self) -> float:
+        lay = self._layout
+        return lay.door_origin_x + lay.slider_travel / 2 - self._info["joints"]["slider"]
+
+    def _cabinet_front(self, x: float) -> float:
+        """y of the frontmost part of the cabinet (face, door handle, switch knob) within the
+        hand housing's sweep of ``x``."""
+        fronts = [L.CABINET_Y[0]]
+        if abs(x - self._door_handle_x()) < DOOR_HANDLE_HALF_X + HOUSING_SWEEP:
+            fronts.append(DOOR_HANDLE_FRONT_Y)
+        if abs(x - self._layout.switch_x) < SWITCH_KNOB_HALF_X + HOUSING_SWEEP:
+            fronts.append(SWITCH_KNOB_FRONT_Y)
+        return min(fronts)
+
     def _free_table_spot(self, block: str) -> np.ndarray:
         """A spot on the table for ``block``, near the hand, clear of the other blocks."""
         lay, info, tcp = self._layout, self._info, self._tcp()
@@ -507,11 +526,13 @@ class ScriptedAgent:
         # start the grasp on the side that keeps the wrist within its joint range after the turn
         preferred = -np.pi / 4 if direction == "left" else np.pi / 4
         yield from self._get_clear(keep_block=False)
-        z = self._block_pos(block)[2]
+        x, y, z = self._block_pos(block)
         yield from self._grasp_from_above(block, lift_to=z + 0.025, preferred_yaw=preferred)
+        # Turn where the sweeping hand housing clears the cabinet's front, door handle and
+        # switch knob (the test allows the block 0.1 m of travel).
+        y = max(min(self._tcp()[1], self._cabinet_front(x) - HOUSING_SWEEP - 0.01), y - 0.09)
         self._yaw_target += turn
-        x, y, _ = self._tcp()
-        yield from self._move((x, y, z + 0.025), tol=0.01, max_steps=80, yaw_tol=0.05)
+        yield from self._move((self._tcp()[0], y, z + 0.025), tol=0.01, max_steps=80, yaw_tol=0.05)
         yield from self._lower_held(block, z + 0.002)
         yield from self._release()
 
@@ -740,7 +761,7 @@ class ScriptedAgent:
         """Push the sliding door's handle sideways with the closed fingers."""
         lay = self._layout
         sign = -1.0 if direction == "left" else 1.0
-        handle_x = lay.door_origin_x + lay.slider_travel / 2 - self._info["joints"]["slider"]
+        handle_x = self._door_handle_x()
         self._yaw_target = 0.0
         self._gripper = CLOSED
         # Everything of the hand stays in front of the door's plane (the housing reaches 0.028 m

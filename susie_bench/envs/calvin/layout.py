@@ -75,9 +75,13 @@ HONEY_OAK = Wood(base=(0.74, 0.52, 0.26), grain=(0.58, 0.38, 0.17), vertical=Fal
 TEAK = Wood(base=(0.55, 0.37, 0.21), grain=(0.40, 0.25, 0.13), vertical=True)
 
 
-# The hand housing reaches 0.1 m either side of the fingers along the shelf: a block nearer the
-# side wall than this cannot be gripped from its side.
-SHELF_END_CLEARANCE = 0.09
+# The hand housing reaches 0.1 m either side of the fingers along the shelf: a block nearer a
+# side wall, or the edge of the sliding door, than this cannot be gripped from its side.
+SHELF_SIDE_CLEARANCE = 0.105
+# The Panda's TCP reaches about 0.79 m (horizontally) from its base at shelf height; shelf spots
+# keep a margin from that for the approach.
+ARM_REACH = 0.76
+SLOT_Y, SLOT_Y_NEAR = 0.0924, 0.07  # CALVIN's shelf-spot depth; the front of the spawn box
 
 
 @dataclass(frozen=True)
@@ -119,17 +123,27 @@ class SceneLayout:
     # -- block slots for the evaluation's symbolic starts --------------------------------------
     # CALVIN hard-codes scene D's spots for every scene, which hides blocks in A, B and C. Here
     # each spot sits at a fixed offset from the low-x edge of its spawn box, with the offsets
-    # taken from CALVIN's D numbers (so D gets exactly CALVIN's spots), and shelf spots keep
-    # SHELF_END_CLEARANCE from the shelf's ends so the hand fits between block and side wall.
+    # taken from CALVIN's D numbers (so D gets exactly CALVIN's spots), then moved as little as
+    # needed to where the expert can lift it: SHELF_SIDE_CLEARANCE inside its uncovered half
+    # of the shelf, and within ARM_REACH (first by moving it to the front of the shelf).
     @property
     def slider_left_slot(self) -> np.ndarray:
-        x = max(self.slider_left_spawn_x[0] + 0.0791, self.slider_x[0] + SHELF_END_CLEARANCE)
-        return np.array([x, 0.0924, SLIDER_REST_Z])
+        return self._shelf_slot(self.slider_left_spawn_x[0] + 0.0791, self.slider_x[0], self.door_origin_x)
 
     @property
     def slider_right_slot(self) -> np.ndarray:
-        x = min(self.slider_right_spawn_x[0] + 0.1203, self.slider_x[1] - SHELF_END_CLEARANCE)
-        return np.array([x, 0.0924, SLIDER_REST_Z])
+        return self._shelf_slot(self.slider_right_spawn_x[0] + 0.1203, self.door_origin_x, self.slider_x[1])
+
+    @staticmethod
+    def _shelf_slot(x: float, lo: float, hi: float) -> np.ndarray:
+        lo, hi = lo + SHELF_SIDE_CLEARANCE, hi - SHELF_SIDE_CLEARANCE
+        for y in (SLOT_Y, SLOT_Y_NEAR):
+            dy = y - ROBOT_BASE[1]
+            reach_x = ROBOT_BASE[0] + np.sqrt(ARM_REACH**2 - dy**2)
+            slot_x = min(max(x, lo), hi, reach_x)
+            if slot_x >= lo:
+                return np.array([slot_x, y, SLIDER_REST_Z])
+        raise ValueError(f"no shelf spot in [{lo:.3f}, {hi:.3f}] is within the arm's reach")
 
     @property
     def table_slots(self) -> tuple[np.ndarray, np.ndarray]:

@@ -128,6 +128,13 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
             ctrlrange=[0, FINGER_TRAVEL], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
             forcerange=[-40, 40], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
+    # The fingers are geared together, as on the real hand. Two independent force-saturated
+    # servos would squeeze a block with equal forces at any offset, so the pair (and the block)
+    # could drift sideways, and a turning hand flings a held block out along the pads.
+    spec.add_equality(
+        type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGER_JOINTS[1], name2=FINGER_JOINTS[0],
+        data=[0, 1, 0, 0, 0] + [0] * 7,
+    )
 
 
 def _add_hand(link7: mujoco.MjsBody) -> None:
@@ -166,8 +173,11 @@ def _add_hand(link7: mujoco.MjsBody) -> None:
         )
         # The pad's inner face lies at local y = 0, so the opening width is exactly the sum of
         # both finger joints. Torsional friction (condim 4) stops a held block from spinning.
+        # Stiffer than MuJoCo's default contact (time constant 0.02 s): at 40 N the soft default
+        # sinks ~1 mm, so a block gripped a few hundredths of a radian askew bears on two
+        # diagonal pad corners and pivots out of the hand while it is turned.
         finger.add_geom(
             name=f"{name}_pad", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.011, 0.007, 0.022],
             pos=[0, 0.007, 0.075], rgba=FINGER_PAD, friction=[1.5, 0.02, 0.001], condim=4,
-            group=1, **_collision(True),
+            solref=[0.01, 1.0], group=1, **_collision(True),
         )
