@@ -441,7 +441,8 @@ class ScriptedAgent:
     def _grasp_yaw(self, block: str, preferred: float = 0.0) -> float:
         """Gripper yaw (relative to neutral, where the fingers close along world x) that closes
         across one of the block's 0.04 m sides, whichever way up it lies, choosing among the
-        symmetric options the one nearest ``preferred``."""
+        symmetric options the one nearest ``preferred``, and where it can, one that keeps the
+        hand housing clear of the cabinet's front (a cube can be gripped either way)."""
         mat = np.empty(9)
         mujoco.mju_quat2Mat(mat, np.asarray(self._info["blocks"][block]["quat"], dtype=float))
         axes = mat.reshape(3, 3)  # columns: the block's local axes in the world
@@ -452,7 +453,13 @@ class ScriptedAgent:
             if i != vertical and extent[i] <= min(extent) + 1e-9:
                 closing = float(np.arctan2(axes[1, i], axes[0, i]))
                 candidates.append(preferred + _wrap(2 * (closing - preferred)) / 2)  # mod pi
-        return min(candidates, key=lambda yaw: abs(yaw - preferred))
+        x, y, _ = self._block_pos(block)
+        room = self._cabinet_front(x) - y - 0.005
+
+        def hits_cabinet(yaw: float) -> bool:  # the housing is 0.2 m long across the fingers
+            return 0.1 * abs(np.sin(yaw)) + 0.028 * abs(np.cos(yaw)) > room
+
+        return min(candidates, key=lambda yaw: (hits_cabinet(yaw), abs(yaw - preferred)))
 
     def _grasp_from_above(self, block: str, lift_to: float, preferred_yaw: float = 0.0) -> Script:
         """Open, come down on the block from above, close, lift the hand to ``lift_to``."""
