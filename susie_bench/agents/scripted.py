@@ -58,6 +58,9 @@ DOOR_SETTLED = 0.02  # a door this close to either end of its travel is left as 
 PUSH_DISTANCE = 0.11
 BUTTON_RADIUS = 0.035  # its base plate; the cap is 0.026
 PUSH_INTO_DRAWER_Y = -0.14  # where push_into_drawer starts its push toward the desk's edge
+# Fingers closing a few hundredths of a radian askew grip a block by one pad corner, and it
+# walks along the pads as the hand moves.
+GRASP_YAW_TOL = 0.02
 PUSH_STEER = 0.1  # m of contact offset per radian the block has turned
 # The hand housing (0.2 x 0.056 m) turning about the TCP reaches this far from it, in any
 # direction; the switch knob stands this far proud of the cabinet front.
@@ -472,7 +475,7 @@ class ScriptedAgent:
         x, y, z = self._block_pos(block)
         yield from self._move((x, y, z + 0.03), tol=0.006)
         yield from self._maybe_recover(x, y, z + 0.03)
-        yield from self._move((x, y, z + 0.005), tol=0.004, max_steps=40)
+        yield from self._move((x, y, z + 0.005), tol=0.004, max_steps=40, yaw_tol=GRASP_YAW_TOL)
         yield from self._grip(CLOSED, 15)
         x, y, _ = self._tcp()
         yield from self._move((x, y, lift_to), tol=0.01)
@@ -510,7 +513,7 @@ class ScriptedAgent:
         yield from self._move((x, y, above), tol=0.005, speed=0.5)
         x, y, z = self._block_pos(block)
         self._yaw_target = self._grasp_yaw(block, self._yaw_target)
-        yield from self._move((x, y, z + SHELF_GRIP_DZ), tol=0.0015, max_steps=40)
+        yield from self._move((x, y, z + SHELF_GRIP_DZ), tol=0.0015, max_steps=40, yaw_tol=GRASP_YAW_TOL)
         yield from self._grip(CLOSED, 15)
         yield from self._move((x, y, SHELF_MAX_TCP_Z), tol=0.002, max_steps=60)
         yield from self._move((x, -0.06, SHELF_MAX_TCP_Z), tol=0.01)
@@ -523,7 +526,7 @@ class ScriptedAgent:
         self._gripper = OPEN
         yield from self._travel(x, y, tol=0.01)
         yield from self._move((x, y, z + 0.04), tol=0.006)
-        yield from self._move((x, y, z + 0.005), tol=0.004, max_steps=40)
+        yield from self._move((x, y, z + 0.005), tol=0.004, max_steps=40, yaw_tol=GRASP_YAW_TOL)
         yield from self._grip(CLOSED, 15)
         yield from self._move((x, y, z + 0.15), tol=0.01)
 
@@ -583,10 +586,11 @@ class ScriptedAgent:
         yield from self._move((back[0], back[1], SAFE_Z), tol=0.02)
 
     def _carry_on_table(self, block: str, x: float, y: float) -> Script:
-        """Pick the block up just off the table, set it down at (x, y), let go."""
+        """Pick the block up just off the table, set its centre down at (x, y), let go."""
         z = self._block_pos(block)[2]
         yield from self._grasp_from_above(block, lift_to=z + 0.02)
-        yield from self._move((x, y, z + 0.02), tol=0.005)
+        grip_offset = self._tcp()[:2] - self._block_pos(block)[:2]  # a grasp can hold it off-centre
+        yield from self._move((*(np.array([x, y]) + grip_offset), z + 0.02), tol=0.005)
         yield from self._lower_held(block, L.BLOCK_REST_Z + 0.003)
         yield from self._release()
 
@@ -619,16 +623,22 @@ class ScriptedAgent:
                                steer=True)
 
     def _push_into_drawer(self, block: str) -> Script:
-        """Line the block up with the drawer (push along x), then push it off the desk's front
-        edge into the open drawer below."""
+        """Carry the block in front of the drawer, then push it off the desk's front edge into
+        the open drawer below."""
         yield from self._get_clear(keep_block=False)
         drawer_x = self._layout.drawer_x
-        x, y, z = self._block_pos(block)
         # Centred on the drawer it lands clear of the drawer's side walls, where a later lift
         # can reach it; and the pusher needs room between the block and the cabinet. A push
         # along x drifts in y, so carry it there instead (the other blocks are on the shelf).
-        if abs(x - drawer_x) > 0.03 or y > PUSH_INTO_DRAWER_Y + 0.02:
-            yield from self._carry_on_table(block, drawer_x, PUSH_INTO_DRAWER_Y)
+        # The pusher (0.03 m behind the block) and the hand housing around it (0.028 m behind
+        # the TCP) keep clear of the door handle or switch knob.
+        half_y = _half_extent(self._layout, self._info, block)[1]
+        start_y = min(PUSH_INTO_DRAWER_Y, self._cabinet_front(drawer_x) - 0.015 - 0.028 - 0.03 - half_y)
+        for _ in range(3):  # a carried block can shift in the hand: carry it again from near by
+            x, y, _ = self._block_pos(block)
+            if abs(x - drawer_x) <= 0.03 and y <= start_y + 0.01:
+                break
+            yield from self._carry_on_table(block, drawer_x, start_y)
         yield from self._slide(block, 1, -1.0, lambda now: now[2] < L.TABLE_TOP_Z - 0.01)  # fell
         yield from self._hold(10)
 
@@ -677,8 +687,10 @@ class ScriptedAgent:
         lo, hi = max([(shelf_lo, door_lo), (door_lo + lay.slider_travel, shelf_hi)],
                      key=lambda part: part[1] - part[0])
         margin = max(lay.block_extent(block)[0] / 2 + 0.03, 0.07)  # the hand is 0.056 m wide
+        hi = min(hi, L.reach_x(SHELF_PLACE_Y) + margin)
         if hi - lo < 2 * margin:
-            raise PreconditionError("place_in_slider: the sliding door leaves no room on the shelf")
+            raise PreconditionError("place_in_slider: the sliding door leaves no room on the shelf"
+                                    " within the arm's reach")
         xs = np.linspace(lo + margin, hi - margin, 25)
         others = [b for b in L.BLOCK_NAMES if b != block]
 

@@ -76,12 +76,20 @@ TEAK = Wood(base=(0.55, 0.37, 0.21), grain=(0.40, 0.25, 0.13), vertical=True)
 
 
 # The hand housing reaches 0.1 m either side of the fingers along the shelf: a block nearer a
-# side wall, or the edge of the sliding door, than this cannot be gripped from its side.
-SHELF_SIDE_CLEARANCE = 0.105
+# side wall than this cannot be gripped from its side. The sliding door's edge needs more room:
+# a door pushed to within a couple of centimetres of its end is left there.
+SHELF_WALL_CLEARANCE = 0.105
+SHELF_DOOR_CLEARANCE = 0.12
 # The Panda's TCP reaches about 0.79 m (horizontally) from its base at shelf height; shelf spots
 # keep a margin from that for the approach.
 ARM_REACH = 0.76
-SLOT_Y, SLOT_Y_NEAR = 0.0924, 0.07  # CALVIN's shelf-spot depth; the front of the spawn box
+SLOT_Y, SLOT_Y_NEAR = 0.0924, 0.065  # CALVIN's shelf-spot depth; as near the front as fits
+
+
+def reach_x(y: float) -> float:
+    """The largest x within ARM_REACH of the robot's base at depth ``y`` (the shelf is at the
+    far right of the arm's reach in B and C)."""
+    return ROBOT_BASE[0] + float(np.sqrt(ARM_REACH**2 - (y - ROBOT_BASE[1]) ** 2))
 
 
 @dataclass(frozen=True)
@@ -124,26 +132,27 @@ class SceneLayout:
     # CALVIN hard-codes scene D's spots for every scene, which hides blocks in A, B and C. Here
     # each spot sits at a fixed offset from the low-x edge of its spawn box, with the offsets
     # taken from CALVIN's D numbers (so D gets exactly CALVIN's spots), then moved as little as
-    # needed to where the expert can lift it: SHELF_SIDE_CLEARANCE inside its uncovered half
-    # of the shelf, and within ARM_REACH (first by moving it to the front of the shelf).
+    # needed to where the expert can lift it: clear of the side wall and the door's edge, and
+    # within ARM_REACH (moving it toward the shelf's front first).
     @property
     def slider_left_slot(self) -> np.ndarray:
-        return self._shelf_slot(self.slider_left_spawn_x[0] + 0.0791, self.slider_x[0], self.door_origin_x)
+        lo, hi = self.slider_x[0] + SHELF_WALL_CLEARANCE, self.door_origin_x - SHELF_DOOR_CLEARANCE
+        return self._shelf_slot(self.slider_left_spawn_x[0] + 0.0791, lo, hi)
 
     @property
     def slider_right_slot(self) -> np.ndarray:
-        return self._shelf_slot(self.slider_right_spawn_x[0] + 0.1203, self.door_origin_x, self.slider_x[1])
+        lo, hi = self.door_origin_x + SHELF_DOOR_CLEARANCE, self.slider_x[1] - SHELF_WALL_CLEARANCE
+        return self._shelf_slot(self.slider_right_spawn_x[0] + 0.1203, lo, hi)
 
     @staticmethod
     def _shelf_slot(x: float, lo: float, hi: float) -> np.ndarray:
-        lo, hi = lo + SHELF_SIDE_CLEARANCE, hi - SHELF_SIDE_CLEARANCE
+        x = min(max(x, lo), hi)
         for y in (SLOT_Y, SLOT_Y_NEAR):
-            dy = y - ROBOT_BASE[1]
-            reach_x = ROBOT_BASE[0] + np.sqrt(ARM_REACH**2 - dy**2)
-            slot_x = min(max(x, lo), hi, reach_x)
-            if slot_x >= lo:
-                return np.array([slot_x, y, SLIDER_REST_Z])
-        raise ValueError(f"no shelf spot in [{lo:.3f}, {hi:.3f}] is within the arm's reach")
+            if x <= reach_x(y):
+                return np.array([x, y, SLIDER_REST_Z])
+        if reach_x(SLOT_Y_NEAR) < lo:
+            raise ValueError(f"no shelf spot in [{lo:.3f}, {hi:.3f}] is within the arm's reach")
+        return np.array([reach_x(SLOT_Y_NEAR), SLOT_Y_NEAR, SLIDER_REST_Z])
 
     @property
     def table_slots(self) -> tuple[np.ndarray, np.ndarray]:
