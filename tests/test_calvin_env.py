@@ -16,6 +16,7 @@ import susie_bench
 from susie_bench.envs import calvin_env_id
 from susie_bench.envs.calvin import layout as L
 from susie_bench.envs.calvin.env import PhysicsError
+from susie_bench.envs.calvin.robot import FINGER_JOINTS
 from susie_bench.envs.calvin.scene import STATIC_EYE, STATIC_LOOKAT
 
 from conftest import drive_to, hold, scene_obs
@@ -211,6 +212,26 @@ def test_grasp_lift_and_hold_without_slip(state_env):
     obs, info = hold(state_env, -1.0, 150)  # 5 s at 30 Hz
     assert info["contacts"]["red_block"] == ("robot",)
     assert np.linalg.norm(obs["scene_obs"][6:9] - obs["robot_obs"][:3] - offset) < 1e-3
+
+
+def test_block_stays_put_in_the_hand_while_it_turns(state_env):
+    """A held cube turned a quarter turn and more turns with the hand, and the fingers stay
+    geared together (free fingers let the pair, and the block, drift off-centre)."""
+    obs, info = state_env.reset(options={"scene_obs": scene_obs(red=(0.25, -0.05), blue=(0.10, -0.10))})
+    obs, _ = drive_to(state_env, obs, [0.10, -0.10, 0.55], 1.0)
+    obs, _ = drive_to(state_env, obs, [0.10, -0.10, 0.465], 1.0)
+    obs, _ = hold(state_env, -1.0, 15)
+    obs, _ = drive_to(state_env, obs, [0.10, -0.10, 0.50], -1.0)
+    distance = np.linalg.norm(obs["scene_obs"][12:15] - obs["robot_obs"][:3])
+    yaw = obs["robot_obs"][5]
+    for _ in range(36):  # 1.8 rad at full rate
+        obs, _, _, _, info = state_env.step(np.array([0, 0, 0, 0, 0, 1.0, -1.0]))
+    obs, info = hold(state_env, -1.0, 10)
+    assert abs(np.angle(np.exp(1j * (obs["robot_obs"][5] - yaw)))) > 1.4
+    assert info["contacts"]["blue_block"] == ("robot",)
+    assert abs(np.linalg.norm(obs["scene_obs"][12:15] - obs["robot_obs"][:3]) - distance) < 2e-3
+    fingers = [state_env.data.joint(name).qpos[0] for name in FINGER_JOINTS]
+    assert abs(fingers[0] - fingers[1]) < 3e-4
 
 
 def test_button_toggles_led_on_each_press(state_env):

@@ -106,6 +106,33 @@ def test_expert_does_representative_tasks_in_d(env_d, task):
     assert success, f"{task} not done in {steps} steps"
 
 
+@pytest.mark.parametrize("scene, task", [
+    ("A", "rotate_pink_block_left"),  # the small cube, turned in the hand
+    ("B", "lift_blue_block_slider"),  # shelf spots at the edge of the arm's reach
+    ("C", "lift_red_block_slider"),
+    ("B", "place_in_slider"),
+])
+def test_expert_does_the_hard_cases_in_other_scenes(scene, task):
+    env = _env(scene)
+    for seed in range(3):
+        agent = _start(env, task, seed)
+        assert run_task(env, agent, task)[0], (scene, task, seed)
+    env.close()
+
+
+def test_shelf_block_out_of_reach_is_refused(env_d):
+    state, _ = eval_sequences(1000)[0]  # door left: the right half of the shelf is open
+    obs = initial_obs(state, "D", np.random.default_rng(0))
+    pink = 6 + 6 * 2
+    obs["scene_obs"][pink] = env_d.layout.slider_x[1] - 0.03  # against the right side wall
+    env_d.reset(options=obs)
+    agent = ScriptedAgent()
+    agent.attach(env_d)
+    with pytest.raises(PreconditionError, match="reach"):
+        agent.reset(next(t for t in TASKS if t.name == "lift_pink_block_slider").instruction_eval)
+    assert "lift_pink_block_slider" not in feasible_tasks(env_d)
+
+
 def test_lift_then_place_updates_the_symbolic_state(env_d):
     agent = _start(env_d, "place_in_drawer")
     assert symbolic_state(env_d)["grasped"] == 1

@@ -148,6 +148,20 @@ def _unreachable(task_name: str, env: Any, state: Mapping[str, Any]) -> str | No
         reach = UNDER_DESK_MAX_Y + _half_extent(env.layout, info, block)[1] - 0.01
         if y > reach:
             return f"{block} lies too far under the desk (y {y:.3f}) to grasp"
+    if task_name.startswith("lift_") and task_name.endswith("_slider"):
+        block = task_name.removeprefix("lift_").removesuffix("_slider")
+        x, y, _ = info["blocks"][block]["pos"]
+        lay = env.layout
+        # the open half it lies on, once the lift has pushed the door to its end: side wall and
+        # door edge, with a little less clearance than the evaluation's spots keep
+        if x < lay.door_origin_x:
+            lo = lay.slider_x[0] + L.SHELF_WALL_CLEARANCE - 0.005
+            hi = lay.door_origin_x - L.SHELF_DOOR_CLEARANCE + DOOR_SETTLED
+        else:
+            lo = lay.door_origin_x + L.SHELF_DOOR_CLEARANCE - DOOR_SETTLED
+            hi = min(lay.slider_x[1] - L.SHELF_WALL_CLEARANCE + 0.005, L.reach_x(y) + 0.005)
+        if not lo <= x <= hi:
+            return f"{block} on the shelf at x {x:.3f} is out of the hand's reach (x {lo:.3f} to {hi:.3f})"
     if task_name == "push_into_drawer":
         block = next(b for b in L.BLOCK_NAMES if state[b] == "table")
         if info["blocks"][block]["pos"][1] < DESK_FRONT_Y + 0.05:
