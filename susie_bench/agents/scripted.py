@@ -58,8 +58,8 @@ DOOR_SETTLED = 0.02  # a door this close to either end of its travel is left as 
 PUSH_DISTANCE = 0.11
 BUTTON_RADIUS = 0.035  # its base plate; the cap is 0.026
 PUSH_INTO_DRAWER_Y = -0.14  # where push_into_drawer starts its push toward the desk's edge
-# Fingers closing a few hundredths of a radian askew grip a block by one pad corner, and it
-# walks along the pads as the hand moves.
+# Close the fingers squarely: a grip a few hundredths of a radian askew bears on one pad corner,
+# and the block can walk along the pads as the hand moves.
 GRASP_YAW_TOL = 0.02
 PUSH_STEER = 0.1  # m of contact offset per radian the block has turned
 # The hand housing (0.2 x 0.056 m) turning about the TCP reaches this far from it, in any

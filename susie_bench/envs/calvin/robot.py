@@ -129,8 +129,8 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
             forcerange=[-40, 40], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
     # The fingers are geared together, as on the real hand. Two independent force-saturated
-    # servos would squeeze a block with equal forces at any offset, so the pair (and the block)
-    # could drift sideways, and a turning hand flings a held block out along the pads.
+    # servos squeeze a block with equal forces at any offset, so the pair (and a held block)
+    # is free to drift off-centre.
     spec.add_equality(
         type=mujoco.mjtEq.mjEQ_JOINT, name1=FINGER_JOINTS[1], name2=FINGER_JOINTS[0],
         data=[0, 1, 0, 0, 0] + [0] * 7,
