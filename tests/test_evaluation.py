@@ -19,6 +19,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
+from susie_bench.agents import InstructionRefused
 from susie_bench.agents.random_agent import RandomAgent
 from susie_bench.envs.calvin.env import PhysicsError
 from susie_bench.evaluation import AgentError, RunConfigError, evaluate, summarize
@@ -166,6 +167,24 @@ class FailingAgent(ScriptedAgent):
     def act(self, obs):
         if self.armed and self.where == "act" and self.task == self.fail_on and self.t == 0:
             raise RuntimeError("boom in act")
+        return super().act(obs)
+
+
+class RefusingAgent(ScriptedAgent):
+    """Declines ``refuse`` (from ``reset``, or wrongly from ``act``) with InstructionRefused."""
+
+    def __init__(self, refuse: str, where: str = "reset", **kwargs):
+        super().__init__(**kwargs)
+        self.refuse, self.where = refuse, where
+
+    def reset(self, instruction: str) -> None:
+        super().reset(instruction)
+        if self.where == "reset" and self.task == self.refuse:
+            raise InstructionRefused(f"{self.refuse}: not from here")
+
+    def act(self, obs):
+        if self.where == "act" and self.task == self.refuse:
+            raise InstructionRefused("too late to refuse")
         return super().act(obs)
 
 
@@ -339,6 +358,31 @@ def test_agent_error_chain_is_redone_on_resume(tmp_path, monkeypatch):
     assert resumed.results["complete"] and resumed.avg_seq_len == 5.0
     assert [c["chain"] for c in read_chains(out)] == list(range(6))
     assert "agent_error" not in json.loads((out / RESULTS_FILE).read_text())
+
+
+def test_refused_instruction_fails_and_the_run_goes_on(tmp_path):
+    out = tmp_path / "run"
+    agent = RefusingAgent("close_drawer", succeed_on=FAKE_TASK_NAMES, delay=1)
+    result = fake_evaluate(agent, num_chains=6, out_dir=out)
+    assert result.results["complete"] and result.results["num_chains_scored"] == 6
+    refused = 0
+    for chain in read_chains(out):
+        assert chain["status"] == "ok"
+        tasks = [s["task"] for s in chain["subtasks"]]
+        if "close_drawer" in chain["tasks"]:
+            assert tasks == chain["tasks"][: chain["tasks"].index("close_drawer") + 1]
+            assert chain["subtasks"][-1]["success"] is False
+            assert chain["subtasks"][-1]["refused"] == "close_drawer: not from here"
+            refused += 1
+        else:
+            assert all(s["success"] and "refused" not in s for s in chain["subtasks"])
+    assert result.results["num_refused"] == refused > 0
+
+
+def test_refusing_outside_reset_is_an_agent_error():
+    agent = RefusingAgent("close_drawer", where="act", succeed_on=FAKE_TASK_NAMES, delay=1)
+    with pytest.raises(AgentError, match="InstructionRefused outside reset"):
+        fake_evaluate(agent, num_chains=6)
 
 
 def test_bad_action_shape_is_an_agent_error():

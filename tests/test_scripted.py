@@ -222,10 +222,13 @@ def test_oracle_goal_restores_the_env_exactly():
 
 
 @pytest.mark.slow
-def test_every_task_in_d_succeeds_at_least_95_percent(env_d):
+@pytest.mark.parametrize("scene", ["A", "B", "C", "D"])
+def test_every_task_succeeds_at_least_95_percent(scene):
+    env = _env(scene)
     rates = {}
     for task in TASK_NAMES:
-        successes = sum(run_task(env_d, _start(env_d, task, seed), task)[0] for seed in range(20))
+        successes = sum(run_task(env, _start(env, task, seed), task)[0] for seed in range(20))
         rates[task] = successes / 20
+    env.close()
     low = {task: rate for task, rate in rates.items() if rate < 0.95}
     assert not low, low

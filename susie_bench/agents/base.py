@@ -50,8 +50,13 @@ name in your package's ``pyproject.toml``::
     [project.entry-points."susie_bench.agents"]
     my_agent = "my_pkg.my_module:MyAgent"
 
-An exception raised by any agent method ends the run with an ``agent_error`` record naming the
-chain and instruction; it is never counted as a failed instruction.
+An agent that cannot do what an instruction asks from the state it finds (a scripted expert
+whose task precondition does not hold, because an earlier subtask succeeded but left the world
+off-plan) raises :class:`InstructionRefused` from ``reset``: the instruction counts as failed
+(the chain ends there, as after any failure) and its subtask record gives the reason under
+``"refused"``. Any other exception raised by an agent method ends the run with an
+``agent_error`` record naming the chain and instruction; it is never counted as a failed
+instruction.
 """
 
 from __future__ import annotations
@@ -66,6 +71,11 @@ from susie_bench.envs.calvin.env import OBS_MODES
 Observation = dict[str, np.ndarray]
 DEFAULT_OBS_MODE = "rgb"
 DEFAULT_BATCH_SIZE = 8
+
+
+class InstructionRefused(Exception):
+    """Raised by an agent's ``reset`` when it cannot do the instruction from the current state;
+    the harness scores the instruction as failed and records the message."""
 
 
 @runtime_checkable

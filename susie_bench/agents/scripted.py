@@ -27,6 +27,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from susie_bench.agents.base import InstructionRefused
 from susie_bench.envs.calvin import layout as L
 from susie_bench.envs.calvin.transforms import euler_to_mat, rotation_error
 from susie_bench.tasks.calvin import TASKS, get_task, task_from_instruction
@@ -76,9 +77,10 @@ SHELF_DESCENT_Y = L.CABINET_Y[0] - 0.14
 SHELF_PLACE_Y = 0.07  # with the fingers along y the housing reaches 0.1 m further in (wall 0.18)
 
 
-class PreconditionError(ValueError):
+class PreconditionError(InstructionRefused, ValueError):
     """The task's symbolic precondition does not hold in the current physical state (or the
-    expert cannot reach what the task needs), so the expert refuses instead of flailing."""
+    expert cannot reach what the task needs), so the expert refuses instead of flailing (in an
+    evaluation, the instruction counts as failed)."""
 
 
 # -- physical -> symbolic -------------------------------------------------------------------------

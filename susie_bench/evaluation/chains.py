@@ -24,7 +24,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from susie_bench.agents.base import is_batch_agent
+from susie_bench.agents.base import InstructionRefused, is_batch_agent
 from susie_bench.agents.registry import load_object
 from susie_bench.envs.calvin.env import PhysicsError
 from susie_bench.evaluation import video as video_lib
@@ -162,6 +162,10 @@ class ChainStepper:
     def _call_agent(self, where: str, *args: Any, **kwargs: Any) -> Any:
         try:
             return getattr(self.agent, where)(*args, **kwargs)
+        except InstructionRefused:
+            if where != "reset":
+                raise _AgentFailure(where, "InstructionRefused outside reset()", traceback.format_exc()) from None
+            raise
         except Exception as e:
             raise _AgentFailure(where, f"{type(e).__name__}: {e}", traceback.format_exc()) from e
 
@@ -203,6 +207,8 @@ class ChainStepper:
             self._begin_subtask(chain)
         except _AgentFailure as failure:
             return self._agent_error(chain, failure)
+        except InstructionRefused as refusal:
+            return self._refused(chain, refusal)
         return chain
 
     def _begin_subtask(self, chain: _Chain) -> None:
@@ -236,6 +242,8 @@ class ChainStepper:
                 self._begin_subtask(chain)
             except _AgentFailure as failure:
                 return self._agent_error(chain, failure)
+            except InstructionRefused as refusal:
+                return self._refused(chain, refusal)
         elif chain.steps >= self.settings.ep_len:
             chain.subtasks.append(self._subtask_result(chain, success=False))
             return self._finish(chain, "ok")
@@ -271,6 +279,13 @@ class ChainStepper:
             record["error"] = error
         return record
 
+    def _refused(self, chain: _Chain, refusal: InstructionRefused) -> dict:
+        """The agent declined the instruction: it failed, and the chain ends."""
+        if chain.video is not None:
+            chain.video.add(chain.env.render(), chain.caption, f"REFUSED: {refusal}", video_lib.RED, video_lib.HOLD_FRAMES)
+        chain.subtasks.append({**self._subtask_result(chain, success=False), "refused": str(refusal)})
+        return self._finish(chain, "ok")
+
     def _agent_error(self, chain: _Chain, failure: _AgentFailure) -> dict:
         error = {
             "where": failure.where,
@@ -292,14 +307,16 @@ class ChainStepper:
         try:
             while True:
                 for slot in range(self.num_slots):
-                    if slots[slot] is None and pending:
+                    while slots[slot] is None and pending:
                         if should_stop is not None and should_stop():
                             return
                         started = self._start(pending.popleft(), slot)
-                        if isinstance(started, dict):  # the agent failed in seed() or reset()
+                        if isinstance(started, dict):  # ended at once: refused, or the agent failed
                             yield started
-                            return
-                        slots[slot] = started
+                            if started["status"] == "agent_error":
+                                return
+                        else:
+                            slots[slot] = started
                 active = [c for c in slots if c is not None]
                 if not active:
                     return

@@ -41,6 +41,7 @@ def summarize(records: Iterable[Mapping[str, Any]], chain_length: int = CHAIN_LE
         "task_info": dict(sorted(task_info.items())),
         "num_chains_scored": n,
         "num_physics_errors": sum(r["status"] == "physics_error" for r in scored),
+        "num_refused": sum("refused" in s for r in scored for s in r["subtasks"]),
     }
 
 
