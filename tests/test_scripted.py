@@ -224,11 +224,22 @@ def test_oracle_goal_restores_the_env_exactly():
 @pytest.mark.slow
 @pytest.mark.parametrize("scene", ["A", "B", "C", "D"])
 def test_every_task_succeeds_at_least_95_percent(scene):
+    """Over 20 valid starts per task: a start is valid once the expert has done the tasks
+    that lead to it (they are measured in their own cells), as in benchmarks/scripted_expert.py."""
     env = _env(scene)
-    rates = {}
+    rates, lost = {}, {}
     for task in TASK_NAMES:
-        successes = sum(run_task(env, _start(env, task, seed), task)[0] for seed in range(20))
-        rates[task] = successes / 20
+        outcomes, seed = [], 0
+        while len(outcomes) < 20 and seed < 25:
+            try:
+                agent = _start(env, task, seed)
+            except AssertionError:  # a prefix task failed
+                lost[task] = lost.get(task, 0) + 1
+            else:
+                outcomes.append(run_task(env, agent, task)[0])
+            seed += 1
+        rates[task] = sum(outcomes) / max(len(outcomes), 1)
     env.close()
     low = {task: rate for task, rate in rates.items() if rate < 0.95}
     assert not low, low
+    assert all(n <= 2 for n in lost.values()), lost
