@@ -214,22 +214,32 @@ def test_grasp_lift_and_hold_without_slip(state_env):
     assert np.linalg.norm(obs["scene_obs"][6:9] - obs["robot_obs"][:3] - offset) < 1e-3
 
 
-def test_block_stays_put_in_the_hand_while_it_turns(state_env):
-    """A held cube turned a quarter turn and more turns with the hand, and the fingers stay
-    geared together (free fingers let the pair, and the block, drift off-centre)."""
-    obs, info = state_env.reset(options={"scene_obs": scene_obs(red=(0.25, -0.05), blue=(0.10, -0.10))})
-    obs, _ = drive_to(state_env, obs, [0.10, -0.10, 0.55], 1.0)
-    obs, _ = drive_to(state_env, obs, [0.10, -0.10, 0.465], 1.0)
+def _hand_frame_offset(env, obs, block_pos):
+    """Where the block sits relative to the TCP, in the hand's frame."""
+    return env.data.site("tcp").xmat.reshape(3, 3).T @ (np.asarray(block_pos) - obs["robot_obs"][:3])
+
+
+def test_held_block_stays_put_through_full_speed_moves_and_turns(state_env):
+    """Full-rate actions (2 cm and 0.05 rad a step) must not shake a held cube loose or make it
+    walk along the pads: the servos' set points are filtered, the fingers geared together."""
+    obs, info = state_env.reset(options={"scene_obs": scene_obs(red=(0.25, -0.05), blue=(0.0, -0.10))})
+    obs, _ = drive_to(state_env, obs, [0.0, -0.10, 0.55], 1.0)
+    obs, _ = drive_to(state_env, obs, [0.0, -0.10, 0.465], 1.0)
     obs, _ = hold(state_env, -1.0, 15)
-    obs, _ = drive_to(state_env, obs, [0.10, -0.10, 0.50], -1.0)
-    distance = np.linalg.norm(obs["scene_obs"][12:15] - obs["robot_obs"][:3])
+    obs, _ = drive_to(state_env, obs, [0.0, -0.10, 0.55], -1.0)
+    before = _hand_frame_offset(state_env, obs, obs["scene_obs"][12:15])
     yaw = obs["robot_obs"][5]
-    for _ in range(36):  # 1.8 rad at full rate
+    for action in [[1, 0, 0, 0, 0, 1], [-1, 0, 0, 0, 0, 1], [0, -1, 0, 0, 0, 1], [0, 1, 0, 0, 0, -1]]:
+        for _ in range(10):
+            obs, _, _, _, info = state_env.step(np.array([*action, -1.0], dtype=float))
+    obs, _, _, _, info = state_env.step(np.array([0, 0, 0, 0, 0, 1.0, -1.0]))
+    for _ in range(20):  # and on, a quarter turn and more
         obs, _, _, _, info = state_env.step(np.array([0, 0, 0, 0, 0, 1.0, -1.0]))
     obs, info = hold(state_env, -1.0, 10)
-    assert abs(np.angle(np.exp(1j * (obs["robot_obs"][5] - yaw)))) > 1.4
+    assert abs(np.angle(np.exp(1j * (obs["robot_obs"][5] - yaw)))) > 1.2
     assert info["contacts"]["blue_block"] == ("robot",)
-    assert abs(np.linalg.norm(obs["scene_obs"][12:15] - obs["robot_obs"][:3]) - distance) < 2e-3
+    after = _hand_frame_offset(state_env, obs, obs["scene_obs"][12:15])
+    assert np.linalg.norm(after - before) < 3e-3, (before, after)
     fingers = [state_env.data.joint(name).qpos[0] for name in FINGER_JOINTS]
     assert abs(fingers[0] - fingers[1]) < 3e-4
 

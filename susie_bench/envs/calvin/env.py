@@ -219,6 +219,7 @@ class CalvinEnv(gym.Env):
         self._gripper_action = 1.0 if robot_obs[14] > 0 else -1.0
         self._q_target = joints.copy()
         d.ctrl[cm.arm_actuators] = joints
+        d.act[self.model.actuator_actadr[cm.arm_actuators]] = joints  # the filtered set points
         d.ctrl[cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
         self._target_pos, self._target_mat = self._controller.forward(joints)
 

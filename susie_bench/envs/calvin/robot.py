@@ -48,6 +48,7 @@ _FLANGE = 0.107
 _KP = (4500, 4500, 3500, 3500, 2000, 2000, 2000)
 _KV = (100, 100, 80, 80, 40, 40, 40)  # about critical damping: lag under 2 cm at full speed
 _TORQUE = (87, 87, 87, 87, 12, 12, 12)
+ARM_TARGET_TAU = 0.01  # s; the control step is 1/30 s
 
 WHITE = (0.93, 0.93, 0.92, 1.0)
 DARK = (0.18, 0.18, 0.2, 1.0)
@@ -110,8 +111,12 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
     _add_hand(parent)
 
     for i, joint in enumerate(ARM_JOINTS):
+        # The joint target passes through a first-order filter (time constant ARM_TARGET_TAU):
+        # a new target arrives once per 30 Hz control step, and stepping the servos' set point
+        # jerks the hand hard enough to shake a held block loose.
         spec.add_actuator(
             name=f"servo_{joint}", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT,
+            dyntype=mujoco.mjtDyn.mjDYN_FILTEREXACT, dynprm=[ARM_TARGET_TAU] + [0] * 9,
             gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[_KP[i]] + [0] * 9,
             biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0, -_KP[i], -_KV[i]] + [0] * 7,
             ctrlrange=[JOINT_LOWER[i], JOINT_UPPER[i]], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
