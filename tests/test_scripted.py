@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 import susie_bench  # noqa: F401
+from susie_bench.envs.calvin import layout as L
 from susie_bench.agents.registry import make_agent
 from susie_bench.agents.scripted import (
     PreconditionError,
@@ -118,6 +119,15 @@ def test_expert_does_the_hard_cases_in_other_scenes(scene, task):
         agent = _start(env, task, seed)
         assert run_task(env, agent, task)[0], (scene, task, seed)
     env.close()
+
+
+def test_push_into_drawer_from_the_desk_edge(env_d):
+    from conftest import scene_obs
+
+    obs = scene_obs(red=(0.0, -0.25), blue=(-0.25, 0.09), pink=(0.07, 0.09), drawer=0.22)
+    obs[6 + 6 + 2] = obs[6 + 12 + 2] = L.SLIDER_REST_Z  # blue and pink on the shelf
+    env_d.reset(seed=0, options={"scene_obs": obs})
+    assert run_task(env_d, ScriptedAgent(), "push_into_drawer")[0]
 
 
 def test_shelf_block_out_of_reach_is_refused(env_d):

@@ -58,7 +58,6 @@ DOOR_SETTLED = 0.02  # a door this close to either end of its travel is left as 
 # Push tasks need 0.10 m; not much more, or a block pushed toward the button lands on it.
 PUSH_DISTANCE = 0.11
 BUTTON_RADIUS = 0.035  # its base plate; the cap is 0.026
-PUSH_INTO_DRAWER_Y = -0.14  # where push_into_drawer starts its push toward the desk's edge
 # Close the fingers squarely: a grip a few hundredths of a radian askew bears on one pad corner,
 # and the block can walk along the pads as the hand moves.
 GRASP_YAW_TOL = 0.02
@@ -164,10 +163,6 @@ def _unreachable(task_name: str, env: Any, state: Mapping[str, Any]) -> str | No
             hi = min(lay.slider_x[1] - L.SHELF_WALL_CLEARANCE + 0.005, L.reach_x(y) + 0.005)
         if not lo <= x <= hi:
             return f"{block} on the shelf at x {x:.3f} is out of the hand's reach (x {lo:.3f} to {hi:.3f})"
-    if task_name == "push_into_drawer":
-        block = next(b for b in L.BLOCK_NAMES if state[b] == "table")
-        if info["blocks"][block]["pos"][1] < DESK_FRONT_Y + 0.05:
-            return f"{block} is too close to the desk edge to get behind"
     return None
 
 
@@ -644,12 +639,11 @@ class ScriptedAgent:
         yield from self._get_clear(keep_block=False)
         drawer_x = self._layout.drawer_x
         # Centred on the drawer it lands clear of the drawer's side walls, where a later lift
-        # can reach it; and the pusher needs room between the block and the cabinet. A push
-        # along x drifts in y, so carry it there instead (the other blocks are on the shelf).
-        # The pusher (0.03 m behind the block) and the hand housing around it (0.028 m behind
-        # the TCP) keep clear of the door handle or switch knob.
+        # can reach it. Set down just short of the desk's edge: a long push lets the block turn
+        # and drift sideways, and then it tips in end first against a wall. Carried, not
+        # pushed there: a push along x drifts in y (the other blocks are on the shelf).
         half_y = _half_extent(self._layout, self._info, block)[1]
-        start_y = min(PUSH_INTO_DRAWER_Y, self._cabinet_front(drawer_x) - 0.015 - 0.028 - 0.03 - half_y)
+        start_y = DESK_FRONT_Y + half_y + 0.03
         for _ in range(3):  # a carried block can shift in the hand: carry it again from near by
             x, y, _ = self._block_pos(block)
             if abs(x - drawer_x) <= 0.03 and y <= start_y + 0.01:
