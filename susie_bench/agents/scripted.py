@@ -54,7 +54,7 @@ DOOR_PUSH_Y = L.DOOR_Y - 0.005 - 0.029  # TCP y pushing the door handle: housing
 DOOR_PUSH_Z = 0.53
 DOOR_HANDLE_FRONT_Y, DOOR_HANDLE_HALF_X = -0.023, 0.012
 CLEAR_OF_HANDLE_Y = -0.09  # a hand this far out passes the door's handle
-DOOR_SETTLED = 0.02  # a door this close to either end of its travel is left as it is
+DOOR_SETTLED = 0.02  # a door (or drawer) this close to the end of its travel is left as it is
 # Push tasks need 0.10 m; not much more, or a block pushed toward the button lands on it.
 PUSH_DISTANCE = 0.11
 BUTTON_RADIUS = 0.035  # its base plate; the cap is 0.026
@@ -163,6 +163,10 @@ def _unreachable(task_name: str, env: Any, state: Mapping[str, Any]) -> str | No
             hi = min(lay.slider_x[1] - L.SHELF_WALL_CLEARANCE + 0.005, L.reach_x(y) + 0.005)
         if not lo <= x <= hi:
             return f"{block} on the shelf at x {x:.3f} is out of the hand's reach (x {lo:.3f} to {hi:.3f})"
+    if task_name == "push_into_drawer":
+        block = next(b for b in L.BLOCK_NAMES if state[b] == "table")
+        if block in info["robot_contacts"]:  # e.g. just after pushing it
+            return f"push_into_drawer: the robot touches {block}, and the task's test wants it untouched at the start"
     return None
 
 
@@ -637,6 +641,9 @@ class ScriptedAgent:
         """Carry the block in front of the drawer, then push it off the desk's front edge into
         the open drawer below."""
         yield from self._get_clear(keep_block=False)
+        if self._info["joints"]["drawer"] < L.DRAWER_TRAVEL - DOOR_SETTLED:
+            # open_drawer succeeds after 0.12 m: a block pushed off the edge then misses it
+            yield from self._open_drawer()
         drawer_x = self._layout.drawer_x
         # Centred on the drawer it lands clear of the drawer's side walls, where a later lift
         # can reach it. Set down just short of the desk's edge: a long push lets the block turn
