@@ -2,10 +2,28 @@
 
 from __future__ import annotations
 
+import subprocess
+import time
+from collections.abc import Callable
+
 import numpy as np
 import pytest
 
 from susie_bench.envs.calvin import layout as L
+
+
+def kill_when(process: subprocess.Popen, ready: Callable[[], bool], what: str, timeout: float = 60) -> None:
+    """SIGKILL ``process`` as soon as ``ready()`` holds; fail if it finished before that."""
+    try:
+        deadline = time.monotonic() + timeout
+        while time.monotonic() < deadline and process.poll() is None:
+            if ready():
+                break
+            time.sleep(0.01)
+        assert process.poll() is None, f"the {what} ended before it could be killed: {process.stderr.read()}"
+    finally:
+        process.kill()
+        process.wait()
 
 
 def drive_to(env, obs, target, gripper: float, max_steps: int = 90, tol: float = 0.004, gain: float = 0.4):

@@ -6,7 +6,6 @@ import json
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -16,6 +15,7 @@ import test_evaluation as fakes  # noqa: E402
 
 from susie_bench.cli import main  # noqa: E402
 from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE  # noqa: E402
+from conftest import kill_when  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -114,17 +114,8 @@ def test_resume_after_sigkill_gives_the_uninterrupted_numbers(tmp_path):
            "FAKE_CALVIN_STEP_DELAY": "0.004"}
     process = subprocess.Popen([sys.executable, "-m", "susie_bench.cli", *run_args(out, num_chains=num_chains)],
                                env=env, cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and process.poll() is None:
-            chains = out / CHAINS_FILE
-            if chains.exists() and len(chains.read_text().splitlines()) >= 3:
-                break
-            time.sleep(0.02)
-        assert process.poll() is None, f"the run ended before it could be killed: {process.stderr.read()}"
-    finally:
-        process.kill()
-        process.wait()
+    chains = out / CHAINS_FILE
+    kill_when(process, lambda: chains.exists() and len(chains.read_text().splitlines()) >= 3, "run")
     finished = len((out / CHAINS_FILE).read_text().splitlines())
     assert 3 <= finished < num_chains
     assert load_results(out)["complete"] is False

@@ -8,7 +8,6 @@ import os
 import pickle
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +27,8 @@ from susie_bench.data.collect import (
 )
 from susie_bench.envs.calvin.env import CalvinEnv
 from susie_bench.tasks.calvin import embed
+
+from conftest import kill_when
 
 REPO = Path(__file__).resolve().parents[1]
 FAKE_EXPERT = "fake_expert"
@@ -199,16 +200,8 @@ def test_resume_after_sigkill_gives_identical_bytes(small_dataset, tmp_path):
     process = subprocess.Popen([sys.executable, "-m", "susie_bench.cli", *args], env=env, cwd=tmp_path,
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     manifest = out / "training" / layout.MANIFEST_FILE
-    try:
-        deadline = time.monotonic() + 60
-        while time.monotonic() < deadline and process.poll() is None:
-            if (out / "training" / "episode_0000060.npz").exists():  # in the middle of episode 1
-                break
-            time.sleep(0.01)
-        assert process.poll() is None, f"the collection ended before it could be killed: {process.stderr.read()}"
-    finally:
-        process.kill()
-        process.wait()
+    middle_of_episode_1 = out / "training" / "episode_0000060.npz"
+    kill_when(process, middle_of_episode_1.exists, "collection")
     stored = json.loads(manifest.read_text())
     assert stored["complete"] is False and len(stored["episodes"]) < 3
     with pytest.raises(DatasetError, match="not complete"):
