@@ -62,9 +62,10 @@ BUTTON_RADIUS = 0.035  # its base plate; the cap is 0.026
 # and the block can walk along the pads as the hand moves.
 GRASP_YAW_TOL = 0.02
 PUSH_STEER = 0.1  # m of contact offset per radian the block has turned
-# The hand housing (0.2 x 0.056 m) turning about the TCP reaches this far from it, in any
-# direction; the switch knob stands this far proud of the cabinet front.
-HOUSING_SWEEP = float(np.hypot(0.1, 0.028))
+# The hand housing is 0.2 m long across the fingers and 0.056 m wide; turning about the TCP it
+# reaches HOUSING_SWEEP from it in any direction. The switch knob stands 0.05 m proud.
+HOUSING_HALF_LENGTH, HOUSING_HALF_WIDTH = 0.1, 0.028
+HOUSING_SWEEP = float(np.hypot(HOUSING_HALF_LENGTH, HOUSING_HALF_WIDTH))
 SWITCH_KNOB_FRONT_Y, SWITCH_KNOB_HALF_X = L.CABINET_Y[0] - 0.05, 0.025
 # Lifting from the shelf: the hand housing's top is 0.133 m above the TCP and the underside of
 # the cabinet's top plate is at 0.64, so the TCP can rise to about 0.507; the pads reach 0.015 m
@@ -152,15 +153,15 @@ def _unreachable(task_name: str, env: Any, state: Mapping[str, Any]) -> str | No
     if task_name.startswith("lift_") and task_name.endswith("_slider"):
         block = task_name.removeprefix("lift_").removesuffix("_slider")
         x, y, _ = info["blocks"][block]["pos"]
-        lay = env.layout
-        # the open half it lies on, once the lift has pushed the door to its end: side wall and
-        # door edge, with a little less clearance than the evaluation's spots keep
-        if x < lay.door_origin_x:
-            lo = lay.slider_x[0] + L.SHELF_WALL_CLEARANCE - 0.005
-            hi = lay.door_origin_x - L.SHELF_DOOR_CLEARANCE + DOOR_SETTLED
+        # the half it lies on, once the lift has pushed the door to its end, with a little less
+        # clearance than the evaluation's spots keep (a door within DOOR_SETTLED stays put)
+        wall_slack, door_slack = 0.005, DOOR_SETTLED
+        if x < env.layout.door_origin_x:
+            lo, hi = env.layout.liftable_shelf_x("left")
+            lo, hi = lo - wall_slack, hi + door_slack
         else:
-            lo = lay.door_origin_x + L.SHELF_DOOR_CLEARANCE - DOOR_SETTLED
-            hi = min(lay.slider_x[1] - L.SHELF_WALL_CLEARANCE + 0.005, L.reach_x(y) + 0.005)
+            lo, hi = env.layout.liftable_shelf_x("right")
+            lo, hi = lo - door_slack, min(hi + wall_slack, L.reach_x(y) + wall_slack)
         if not lo <= x <= hi:
             return f"{block} on the shelf at x {x:.3f} is out of the hand's reach (x {lo:.3f} to {hi:.3f})"
     if task_name == "push_into_drawer":
@@ -198,6 +199,12 @@ def _half_extent(layout: L.SceneLayout, info: Mapping[str, Any], block: str) -> 
     yaw = _yaw(info["blocks"][block]["quat"])
     c, s = abs(np.cos(yaw)), abs(np.sin(yaw))
     return np.array([c * lx + s * ly, s * lx + c * ly])
+
+
+def _housing_reach_y(yaw: float) -> float:
+    """How far the hand housing reaches from the TCP along y, at gripper yaw ``yaw`` (relative
+    to neutral, where it lies along x)."""
+    return HOUSING_HALF_LENGTH * abs(np.sin(yaw)) + HOUSING_HALF_WIDTH * abs(np.cos(yaw))
 
 
 def _wrap(angle: float) -> float:
@@ -389,8 +396,7 @@ class ScriptedAgent:
             # far enough out that the 0.2 m hand housing, whichever way it points, clears the
             # cabinet's front before rising
             yaw = float(self._obs["robot_obs"][5]) - NEUTRAL_TCP_EULER[2]
-            reach = 0.1 * abs(np.sin(yaw)) + 0.028 * abs(np.cos(yaw))
-            out_y = min(-0.05, L.CABINET_Y[0] - reach - 0.015)
+            out_y = min(-0.05, L.CABINET_Y[0] - _housing_reach_y(yaw) - 0.015)
             yield from self._move((x, out_y, max(z, L.BLOCK_REST_Z + 0.01)), tol=0.01)
         if held is not None and not keep_block:
             yield from self._put_down_on_table(held)
@@ -473,11 +479,7 @@ class ScriptedAgent:
                 candidates.append(preferred + _wrap(2 * (closing - preferred)) / 2)  # mod pi
         x, y, _ = self._block_pos(block)
         room = self._cabinet_front(x) - y - 0.005
-
-        def hits_cabinet(yaw: float) -> bool:  # the housing is 0.2 m long across the fingers
-            return 0.1 * abs(np.sin(yaw)) + 0.028 * abs(np.cos(yaw)) > room
-
-        return min(candidates, key=lambda yaw: (hits_cabinet(yaw), abs(yaw - preferred)))
+        return min(candidates, key=lambda yaw: (_housing_reach_y(yaw) > room, abs(yaw - preferred)))
 
     def _grasp_from_above(self, block: str, lift_to: float, preferred_yaw: float = 0.0) -> Script:
         """Open, come down on the block from above, close, lift the hand to ``lift_to``."""

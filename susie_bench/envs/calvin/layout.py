@@ -136,13 +136,18 @@ class SceneLayout:
     # within ARM_REACH (moving it toward the shelf's front first).
     @property
     def slider_left_slot(self) -> np.ndarray:
-        lo, hi = self.slider_x[0] + SHELF_WALL_CLEARANCE, self.door_origin_x - SHELF_DOOR_CLEARANCE
-        return self._shelf_slot(self.slider_left_spawn_x[0] + 0.0791, lo, hi)
+        return self._shelf_slot(self.slider_left_spawn_x[0] + 0.0791, *self.liftable_shelf_x("left"))
 
     @property
     def slider_right_slot(self) -> np.ndarray:
-        lo, hi = self.door_origin_x + SHELF_DOOR_CLEARANCE, self.slider_x[1] - SHELF_WALL_CLEARANCE
-        return self._shelf_slot(self.slider_right_spawn_x[0] + 0.1203, lo, hi)
+        return self._shelf_slot(self.slider_right_spawn_x[0] + 0.1203, *self.liftable_shelf_x("right"))
+
+    def liftable_shelf_x(self, side: Literal["left", "right"]) -> tuple[float, float]:
+        """x range of a shelf half (uncovered, the door at its end) where the hand fits beside a
+        block: clear of the side wall and of the door's edge."""
+        if side == "left":
+            return self.slider_x[0] + SHELF_WALL_CLEARANCE, self.door_origin_x - SHELF_DOOR_CLEARANCE
+        return self.door_origin_x + SHELF_DOOR_CLEARANCE, self.slider_x[1] - SHELF_WALL_CLEARANCE
 
     @staticmethod
     def _shelf_slot(x: float, lo: float, hi: float) -> np.ndarray:
