@@ -275,33 +275,35 @@ def test_switch_drives_lightbulb_and_stays_where_left(state_env):
     assert info["lights"]["lightbulb"] == 1
     obs, info = hold(state_env, 1.0, 30)
     assert info["joints"]["switch"] == pytest.approx(0.06, abs=1e-3)
-    obs, info = state_env.reset(options={"scene_obs": scene_obs()})
-    assert info["lights"]["lightbulb"] == 0
-    # pinch the knob and slide it up
-    x = state_env.layout.switch_x
-    obs, _ = drive_to(state_env, obs, [x, -0.05, 0.56], 1.0, max_steps=150)
-    obs, _ = drive_to(state_env, obs, [x, -0.015, 0.47], 1.0)
-    obs, _ = hold(state_env, -1.0, 10)
-    obs, info = drive_to(state_env, obs, [x, -0.015, 0.56], -1.0, max_steps=60)
+    # press the bar's top face down the slope with the closed fingertips (0.015 m below the TCP)
+    # (from 0.06: higher up, the bar is at the edge of the arm's reach)
+    up = np.array(L.SLOPE_UP[1:])
+    top_face = (np.array(L.SWITCH_ORIGIN_YZ) + np.mean(L.SWITCH_BAR_OUT) * np.array(L.SLOPE_OUT[1:])
+                - L.SWITCH_BAR_ALONG[0] * up + 0.06 * up)
+    x, (y, z) = state_env.layout.switch_x, top_face + np.array([0.0, 0.018])
+    obs, _ = drive_to(state_env, obs, [x, -0.05, z + 0.01], -1.0, max_steps=150)
+    obs, _ = drive_to(state_env, obs, [x, y, z], -1.0)
+    obs, _ = drive_to(state_env, obs, [x, *(np.array([y, z]) - 0.05 * up)], -1.0, max_steps=120)
     obs, info = hold(state_env, 1.0, 10)
-    assert info["joints"]["switch"] > L.SWITCH_TRAVEL / 2 and info["lights"]["lightbulb"] == 1
+    assert 0.005 < info["joints"]["switch"] < 0.044 and info["lights"]["lightbulb"] == 0
 
 
 def test_drawer_and_sliding_door_open_and_stay(state_env):
     obs, info = state_env.reset(options={"scene_obs": scene_obs()})
-    x = state_env.layout.drawer_x
-    obs, _ = drive_to(state_env, obs, [x, -0.40, 0.58], -1.0)
-    obs, _ = drive_to(state_env, obs, [x, -0.32, 0.40], -1.0)
-    obs, _ = drive_to(state_env, obs, [x, -0.32, 0.27], -1.0)
-    obs, _ = drive_to(state_env, obs, [x, -0.54, 0.27], -1.0)
-    obs, _ = drive_to(state_env, obs, [x, -0.54, 0.45], -1.0)
+    # hook the closed fingers into the drawer handle's U and pull
+    x, hook_y = state_env.layout.drawer_x, L.DESK_Y[0] - 0.033
+    obs, _ = drive_to(state_env, obs, [x, hook_y, 0.50], -1.0)
+    obs, _ = drive_to(state_env, obs, [x, hook_y, 0.366], -1.0)
+    obs, _ = drive_to(state_env, obs, [x, hook_y - 0.25, 0.366], -1.0)
+    obs, _ = drive_to(state_env, obs, [x, hook_y - 0.25, 0.50], -1.0)
     obs, info = hold(state_env, -1.0, 20)
     assert info["joints"]["drawer"] > 0.2
 
-    handle_x = state_env.layout.door_origin_x + state_env.layout.slider_travel / 2
-    obs, _ = drive_to(state_env, obs, [handle_x + 0.04, -0.05, 0.56], -1.0)
-    obs, _ = drive_to(state_env, obs, [handle_x + 0.04, -0.01, 0.54], -1.0)
-    obs, _ = drive_to(state_env, obs, [handle_x - 0.25, -0.01, 0.54], -1.0, max_steps=120)
+    # push the door's handle sideways, high on its loop
+    handle_x = state_env.layout.door_handle_x(0.0)
+    obs, _ = drive_to(state_env, obs, [handle_x + 0.045, -0.06, 0.60], -1.0)
+    obs, _ = drive_to(state_env, obs, [handle_x + 0.045, 0.016, 0.578], -1.0)
+    obs, _ = drive_to(state_env, obs, [handle_x - 0.25, 0.016, 0.578], -1.0, max_steps=120)
     obs, info = hold(state_env, -1.0, 20)
     assert info["joints"]["slider"] > 0.2
 
@@ -346,15 +348,15 @@ def test_scenes_differ_as_calvin_specifies():
             np.testing.assert_allclose(2 * m.geom(block).size, L.BLOCK_SIZES[lay.block_sizes[block]])
     # red is middle/small/big/middle in A/B/C/D; blue big/big/small/small
     assert [L.SCENES[s].block_sizes["red_block"] for s in "ABCD"] == ["middle", "small", "big", "middle"]
-    # wood: four different desk tones; grain vertical (A, D) varies across columns, horizontal
-    # (B, C) across rows
+    # wood: four different desk tones; grain along y (B, C) varies across the texture's columns,
+    # along x (A, D) across its rows
     textures = {s: _desk_texture_mean(m, "desk_wood").astype(float) for s, m in models.items()}
     tones = [textures[s].mean(axis=(0, 1)) for s in "ABCD"]
     assert min(np.linalg.norm(a - b) for i, a in enumerate(tones) for b in tones[i + 1:]) > 10
     for s, tex in textures.items():
         across_columns = np.abs(np.diff(tex.mean(axis=(0, 2)))).mean()
         across_rows = np.abs(np.diff(tex.mean(axis=(1, 2)))).mean()
-        assert (across_columns > across_rows) == L.SCENES[s].desk_wood.vertical, s
+        assert (across_columns > across_rows) == L.SCENES[s].desk_wood.along_y, s
     # C's drawer and door are walnut like A's, not C's honey-oak desk
     np.testing.assert_array_equal(
         _desk_texture_mean(models["A"], "furniture_wood").mean(axis=(0, 1)).round(),

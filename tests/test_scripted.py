@@ -124,7 +124,8 @@ def test_expert_does_the_hard_cases_in_other_scenes(scene, task):
 def test_push_into_drawer_from_the_desk_edge(env_d):
     from conftest import scene_obs
 
-    obs = scene_obs(red=(0.0, -0.25), blue=(-0.25, 0.09), pink=(0.07, 0.09), drawer=0.22)
+    obs = scene_obs(red=(env_d.layout.drawer_x, L.DESK_Y[0] + 0.025), blue=(-0.25, 0.09), pink=(0.07, 0.09),
+                    drawer=0.22)
     obs[6 + 6 + 2] = obs[6 + 12 + 2] = L.SLIDER_REST_Z  # blue and pink on the shelf
     env_d.reset(seed=0, options={"scene_obs": obs})
     assert run_task(env_d, ScriptedAgent(), "push_into_drawer")[0]

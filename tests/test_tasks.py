@@ -11,6 +11,7 @@ import sys
 import numpy as np
 import pytest
 
+from susie_bench.envs.calvin import layout as L
 from susie_bench.envs.calvin.layout import BLOCK_NAMES, BLOCK_REST_Z, SCENES
 from susie_bench.envs.calvin.transforms import euler_to_quat
 from susie_bench.tasks.calvin import (
@@ -611,10 +612,23 @@ def test_block_tasks_on_the_env(state_env):
     opened = {**START, "drawer": "open"}
     table = _settled(state_env, _start(opened))
     model, data = state_env.model, state_env.data
-    bottom = model.geom("drawer_bottom")
+    bottom = model.geom("drawer/bottom")
     top_z = data.geom_xpos[bottom.id][2] + model.geom_size[bottom.id][2]
     x, y = data.geom_xpos[bottom.id][:2]
     in_drawer = _settled(state_env, _start(opened, red(pos=[x, y, top_z + 0.0205])), steps=30)
     assert in_drawer["contacts"]["red_block"] == ("drawer",)
     assert TASKS_BY_NAME["push_into_drawer"].success(table, in_drawer)
     assert not TASKS_BY_NAME["place_in_drawer"].success(table, in_drawer)  # nothing was held
+
+    # CALVIN's surfaces are whole links: a block resting on the drawer's wall is in the drawer,
+    # one on top of the cabinet (at the back of a solid section) is on the table.
+    wall = model.geom("drawer/left")
+    wall_top = data.geom_xpos[wall.id][2] + model.geom_size[wall.id][2]
+    on_wall = _settled(state_env, _start(opened, red(pos=[data.geom_xpos[wall.id][0], y, wall_top + 0.0205])), steps=1)
+    assert "drawer" in on_wall["contacts"]["red_block"]
+
+    def on_cabinet(scene_obs):
+        scene_obs[6:12] = [state_env.layout.slider_x[1] + 0.1, 0.16, L.CABINET_TOP_Z + 0.02, 0, 0, 0]
+
+    against_cabinet = _settled(state_env, _start(START, on_cabinet), steps=5)
+    assert against_cabinet["contacts"]["red_block"] == ("table",)

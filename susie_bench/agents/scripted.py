@@ -46,18 +46,24 @@ SAFE_Z = 0.60  # travel height: clears stacked blocks, stays under the arm's com
 LEVEL_MAT = euler_to_mat(np.array([np.pi, 0.0, NEUTRAL_TCP_EULER[2]]))
 DRAWER_OPEN_JOINT = L.DRAWER_TRAVEL / 2  # symbolic "open" past half travel
 DESK_FRONT_Y = L.DESK_Y[0]
-# The hand housing spans +-0.028 m in y around the TCP and starts 0.077 m above it: below the
-# desk top the TCP must stay this far in front of the desk edge.
-UNDER_DESK_MAX_Y = DESK_FRONT_Y - 0.035
 IN_DRAWER_Z = L.TABLE_TOP_Z - 0.04  # a block whose centre is below this is in the drawer
-DOOR_PUSH_Y = L.DOOR_Y - 0.005 - 0.029  # TCP y pushing the door handle: housing clears the door
-DOOR_PUSH_Z = 0.53
-DOOR_HANDLE_FRONT_Y, DOOR_HANDLE_HALF_X = -0.023, 0.012
+# The drawer handle is a U 8 cm proud of the drawer front: closed fingers hook it from above,
+# TCP high enough that the hand housing (from 0.077 m above the TCP) stays over the desk top.
+DRAWER_HOOK_Y = DESK_FRONT_Y - 0.033  # between the handle's bar and the drawer front
+DRAWER_HOOK_Z = 0.366
+# Pushing the door's handle sideways: the finger pads meet the loop's outer bar high up, where
+# the hand housing (0.077 m above the TCP) passes over the top of the loop.
+DOOR_PUSH_Y, DOOR_PUSH_Z = 0.016, 0.578
+DOOR_HANDLE_FRONT_Y, DOOR_HANDLE_HALF_X = -0.035, (L.DOOR_HANDLE_X[1] - L.DOOR_HANDLE_X[0]) / 2
 CLEAR_OF_HANDLE_Y = -0.09  # a hand this far out passes the door's handle
+# The door's handle leans out over the desk: its front is at y 0.011 at a block's top (z 0.48)
+# and at y -0.016 where a pusher's hand housing starts (z 0.537).
+HANDLE_FRONT_AT_BLOCK_TOP_Y, HANDLE_FRONT_AT_HOUSING_Y = 0.011, -0.016
 DOOR_SETTLED = 0.02  # a door (or drawer) this close to the end of its travel is left as it is
 # Push tasks need 0.10 m; not much more, or a block pushed toward the button lands on it.
 PUSH_DISTANCE = 0.11
-BUTTON_RADIUS = 0.035  # its base plate; the cap is 0.026
+MIN_PUSH_DISTANCE = 0.104  # short of something in the way, a push this long still succeeds
+BUTTON_RADIUS = L.BUTTON_COLLAR[1]  # the collar round the button
 # Close the fingers squarely: a grip a few hundredths of a radian askew bears on one pad corner,
 # and the block can walk along the pads as the hand moves.
 GRASP_YAW_TOL = 0.02
@@ -66,15 +72,13 @@ PUSH_STEER = 0.1  # m of contact offset per radian the block has turned
 # reaches HOUSING_SWEEP from it in any direction. The switch knob stands 0.05 m proud.
 HOUSING_HALF_LENGTH, HOUSING_HALF_WIDTH = 0.1, 0.028
 HOUSING_SWEEP = float(np.hypot(HOUSING_HALF_LENGTH, HOUSING_HALF_WIDTH))
-SWITCH_KNOB_FRONT_Y, SWITCH_KNOB_HALF_X = L.CABINET_Y[0] - 0.05, 0.025
-# Lifting from the shelf: the hand housing's top is 0.133 m above the TCP and the underside of
-# the cabinet's top plate is at 0.64, so the TCP can rise to about 0.507; the pads reach 0.015 m
-# below the TCP, so it grips no lower than about 0.457. That leaves ~0.04 m of lift (with a
-# margin kept from the plate) for the success test's 0.03.
+SWITCH_FRONT_Y, SWITCH_HALF_X = 0.0015, L.SWITCH_BAR_X  # the switch bar's front, at rest
+# Shelf: the hand comes in from the front over the open half, its housing (top 0.133 m above
+# the TCP) under the top plate at the back.
 SHELF_GRIP_DZ = -0.002  # TCP height relative to the block centre when gripping on the shelf
-SHELF_MAX_TCP_Z = L.CABINET_TOP_Z - 0.133 - 0.006  # stop short of touching the plate
-SHELF_DESCENT_Y = L.CABINET_Y[0] - 0.14
-SHELF_PLACE_Y = 0.07  # with the fingers along y the housing reaches 0.1 m further in (wall 0.18)
+SHELF_MAX_TCP_Z = L.TOP_PLATE_Z - 0.133 - 0.004
+SHELF_DESCENT_Y = -0.10  # in front of the cabinet, where the hand goes down and up
+SHELF_PLACE_Y = 0.085
 
 
 class PreconditionError(InstructionRefused, ValueError):
@@ -144,12 +148,6 @@ def symbolic_state(env: Any) -> dict[str, Any]:
 def _unreachable(task_name: str, env: Any, state: Mapping[str, Any]) -> str | None:
     """Why the expert cannot do a symbolically possible task here, or None."""
     info = env.current_info()
-    if task_name.startswith("lift_") and task_name.endswith("_drawer"):
-        block = task_name.removeprefix("lift_").removesuffix("_drawer")
-        y = info["blocks"][block]["pos"][1]
-        reach = UNDER_DESK_MAX_Y + _half_extent(env.layout, info, block)[1] - 0.01
-        if y > reach:
-            return f"{block} lies too far under the desk (y {y:.3f}) to grasp"
     if task_name.startswith("lift_") and task_name.endswith("_slider"):
         block = task_name.removeprefix("lift_").removesuffix("_slider")
         x, y, _ = info["blocks"][block]["pos"]
@@ -390,8 +388,8 @@ class ScriptedAgent:
             if self._info["robot_contacts"] or self._obs["robot_obs"][14] < 0:
                 yield from self._hold(6)
         x, y, z = self._tcp()
-        if z < L.TABLE_TOP_Z + 0.02 and y > UNDER_DESK_MAX_Y - 0.02:  # at the drawer front
-            yield from self._move((x, UNDER_DESK_MAX_Y - 0.06, z), tol=0.01)
+        if z < L.TABLE_TOP_Z and y < DESK_FRONT_Y:  # in front of the desk or in the drawer
+            yield from self._move((x, y, L.TABLE_TOP_Z + 0.06), tol=0.01)
         elif y > -0.045 and z < L.CABINET_TOP_Z:  # at the shelf, door, or switch
             # far enough out that the 0.2 m hand housing, whichever way it points, clears the
             # cabinet's front before rising
@@ -411,17 +409,16 @@ class ScriptedAgent:
             yield from self._move((x, min(y, SHELF_DESCENT_Y), SAFE_Z), tol=0.02, yaw_tol=0.3)
 
     def _door_handle_x(self) -> float:
-        lay = self._layout
-        return lay.door_origin_x + lay.slider_travel / 2 - self._info["joints"]["slider"]
+        return self._layout.door_handle_x(self._info["joints"]["slider"])
 
     def _cabinet_front(self, x: float) -> float:
-        """y of the frontmost part of the cabinet (face, door handle, switch knob) within the
+        """y of the frontmost part of the cabinet (face, door handle, switch bar) within the
         hand housing's sweep of ``x``."""
         fronts = [L.CABINET_Y[0]]
         if abs(x - self._door_handle_x()) < DOOR_HANDLE_HALF_X + HOUSING_SWEEP:
             fronts.append(DOOR_HANDLE_FRONT_Y)
-        if abs(x - self._layout.switch_x) < SWITCH_KNOB_HALF_X + HOUSING_SWEEP:
-            fronts.append(SWITCH_KNOB_FRONT_Y)
+        if abs(x - self._layout.switch_x) < SWITCH_HALF_X + HOUSING_SWEEP:
+            fronts.append(SWITCH_FRONT_Y)
         return min(fronts)
 
     def _free_table_spot(self, block: str) -> np.ndarray:
@@ -510,35 +507,32 @@ class ScriptedAgent:
         yield from self._hold(10)
 
     def _lift_from_shelf(self, block: str) -> Script:
-        """The cabinet's top plate leaves little room above the shelf: come in low from the
-        front with the fingers open either side of the block, grip it low, lift it the few
-        centimetres there are, back out."""
+        """The shelf is open to the front and above, under a top plate at the back: come in
+        from the front a little above the block, fingers open either side of it, go down, grip
+        it, lift it while drawing it out from under the plate."""
         self._yaw_target = self._grasp_yaw(block)
         x, y, z = self._block_pos(block)
-        # slide in between the fingers' planes, along the block's axis, not straight along y
-        along = np.array([-np.sin(self._yaw_target), np.cos(self._yaw_target)])
-        start = np.array([x, y]) - along * (y + 0.05) / along[1]
+        above = z + SHELF_GRIP_DZ + 0.03
         self._gripper = OPEN
-        # low over the table (the far corners of the shelf are at the edge of the arm's reach),
-        # clear of the door's handle, then in
-        yield from self._travel(start[0], min(start[1], CLEAR_OF_HANDLE_Y), z=LOW_TRAVEL_Z, tol=0.01)
-        yield from self._move((*start, LOW_TRAVEL_Z), tol=0.01)
-        above = z + SHELF_GRIP_DZ + 0.02
-        yield from self._move((*start, above), tol=0.006, yaw_tol=0.03)
+        yield from self._travel(x, SHELF_DESCENT_Y, z=LOW_TRAVEL_Z, tol=0.01)
+        yield from self._move((x, SHELF_DESCENT_Y, above), tol=0.006, yaw_tol=0.03)
         yield from self._maybe_pause()
         x, y, z = self._block_pos(block)
-        yield from self._move((x, y, above), tol=0.005, speed=0.5)
+        yield from self._move((x, y, above), tol=0.005, speed=0.6)
         x, y, z = self._block_pos(block)
         self._yaw_target = self._grasp_yaw(block, self._yaw_target)
         yield from self._move((x, y, z + SHELF_GRIP_DZ), tol=0.0015, max_steps=40, yaw_tol=GRASP_YAW_TOL)
         yield from self._grip(CLOSED, 15)
-        yield from self._move((x, y, SHELF_MAX_TCP_Z), tol=0.002, max_steps=60)
-        yield from self._move((x, -0.06, SHELF_MAX_TCP_Z), tol=0.01)
+        # up and toward the robot at once, so the turned housing comes out from under the plate
+        out_y = y - 0.04
+        lift_z = z + SHELF_GRIP_DZ + 0.05
+        if out_y + _housing_reach_y(self._yaw_target) > L.TOP_PLATE_Y - 0.005:
+            lift_z = min(lift_z, SHELF_MAX_TCP_Z)
+        yield from self._move((x, out_y, lift_z), tol=0.003, max_steps=60)
+        yield from self._move((x, SHELF_DESCENT_Y, lift_z), tol=0.01)
 
     def _lift_from_drawer(self, block: str) -> Script:
         x, y, z = self._block_pos(block)
-        # grasp off-centre rather than let the hand hit the desk edge
-        y = min(y, UNDER_DESK_MAX_Y)
         self._yaw_target = self._grasp_yaw(block)
         self._gripper = OPEN
         yield from self._travel(x, y, tol=0.01)
@@ -563,14 +557,16 @@ class ScriptedAgent:
         yield from self._lower_held(block, z + 0.002)
         yield from self._release()
 
-    def _slide(self, block: str, axis: int, sign: float, done, steer: bool = False) -> Script:
+    def _slide(self, block: str, axis: int, sign: float, done, steer: bool = False,
+               max_across: float = np.inf) -> Script:
         """Push ``block`` along world ``axis`` (0: x, 1: y) in direction ``sign`` with the
         closed fingers against its side at mid height until ``done(block position)``.
 
         The pusher tracks the block's centre across the push. With ``steer`` it also pushes
         off-centre against any turn: an offset e from the centre turns the block at a rate
         proportional to -sign * e (for x; the opposite for y), so e = k * turn undoes the turn,
-        at the price of some sideways drift.
+        at the price of some sideways drift. The pusher stays at or below ``max_across`` in the
+        other coordinate (off-centre if need be).
         """
         self._yaw_target = 0.0
         self._gripper = CLOSED
@@ -579,6 +575,7 @@ class ScriptedAgent:
         half = _half_extent(self._layout, self._info, block)
         contact = start[:2].copy()
         contact[axis] -= sign * (half[axis] + 0.03)
+        contact[across] = min(contact[across], max_across)
         z = start[2] + 0.01  # pads from 0.015 below the TCP up: they meet the block's side
         yield from self._travel(*contact)
         yield from self._move((*contact, z + 0.02), tol=0.008)
@@ -593,7 +590,7 @@ class ScriptedAgent:
             turn = _wrap(_yaw(self._info["blocks"][block]["quat"]) - start_yaw)
             goal = self._tcp().copy()
             goal[axis] += sign * 0.03
-            goal[across] = now[across] + float(np.clip(gain * turn, -0.015, 0.015))
+            goal[across] = min(now[across] + float(np.clip(gain * turn, -0.015, 0.015)), max_across)
             goal[2] = z
             yield self._action(goal - self._tcp(), self._gripper)
         # back off before rising: fingers dragged up the block's side would tip it over
@@ -602,10 +599,14 @@ class ScriptedAgent:
         yield from self._move(back, tol=0.008, max_steps=30)
         yield from self._move((back[0], back[1], SAFE_Z), tol=0.02)
 
-    def _carry_on_table(self, block: str, x: float, y: float) -> Script:
-        """Pick the block up just off the table, set its centre down at (x, y), let go."""
+    def _carry_on_table(self, block: str, x: float, y: float, square: bool = False) -> Script:
+        """Pick the block up just off the table, set its centre down at (x, y), let go; with
+        ``square``, turn it on the way so its long side lies along y."""
         z = self._block_pos(block)[2]
         yield from self._grasp_from_above(block, lift_to=z + 0.02)
+        if square:
+            long_axis_yaw = _yaw(self._info["blocks"][block]["quat"])  # its local x is the long side
+            self._yaw_target += _wrap(2 * (np.pi / 2 - long_axis_yaw)) / 2  # nearest turn, mod pi
         grip_offset = self._tcp()[:2] - self._block_pos(block)[:2]  # a grasp can hold it off-centre
         yield from self._move((*(np.array([x, y]) + grip_offset), z + 0.02), tol=0.005)
         yield from self._lower_held(block, L.BLOCK_REST_Z + 0.003)
@@ -627,17 +628,49 @@ class ScriptedAgent:
         ]
         lo_x, hi_x = sorted((start[0], start[0] + sign * (PUSH_DISTANCE + 0.01)))
         in_the_way = [
-            (oy, oh_y) for ox, oy, oh_x, oh_y in obstacles
+            (ox, oy, oh_x, oh_y) for ox, oy, oh_x, oh_y in obstacles
             if ox + oh_x + half[0] + 0.01 > lo_x and ox - oh_x - half[0] - 0.01 < hi_x
             and abs(start[1] - oy) < oh_y + half[1] + 0.012
         ]
-        if in_the_way:
-            # Set it aside toward the robot first (there is more table that way). Carried, not
-            # pushed: a pusher behind it, toward the cabinet, would run into the door's handle.
-            target_y = min(oy - oh_y - half[1] - 0.035 for oy, oh_y in in_the_way)  # pushes drift
-            yield from self._carry_on_table(block, start[0], target_y)
-        yield from self._slide(block, 0, sign, lambda now: sign * (now[0] - start[0]) > PUSH_DISTANCE,
-                               steer=True)
+        # Stop short of what lies ahead if the test's 0.1 m still fits before it.
+        free = min((sign * (ox - start[0]) - oh_x - half[0] for ox, _, oh_x, _ in in_the_way
+                    if sign * (ox - start[0]) > 0), default=np.inf)
+        distance = min(PUSH_DISTANCE, free - 0.003)
+        if distance < MIN_PUSH_DISTANCE:
+            # Square it up (long side along y, so it is narrowest along the push), in place if
+            # that gives the room, else set aside toward the robot or the cabinet, whichever is
+            # nearer and still on the desk, clear of the door's handle. Carried: a push along y
+            # drifts.
+            squared = np.array([0.02, lay.block_extent(block)[0] / 2])
+            target_y, distance = start[1], min(PUSH_DISTANCE, free + half[0] - squared[0] - 0.003)
+            if distance < MIN_PUSH_DISTANCE:
+                below = min(oy - oh_y for _, oy, _, oh_y in in_the_way) - squared[1] - 0.035
+                above = max(oy + oh_y for _, oy, _, oh_y in in_the_way) + squared[1] + 0.02
+                room = (DESK_FRONT_Y + squared[1] + 0.015, self._max_pushed_y(squared, lo_x, hi_x))
+                options = [y for y in (below, above) if room[0] <= y <= room[1]]
+                if not options:
+                    raise PreconditionError(f"no room on the desk to push {block} {direction}")
+                target_y, distance = min(options, key=lambda y: abs(y - start[1])), PUSH_DISTANCE
+            yield from self._carry_on_table(block, start[0], target_y, square=True)
+        yield from self._slide(block, 0, sign, lambda now: sign * (now[0] - start[0]) > distance,
+                               steer=True, max_across=self._max_pusher_y(lo_x, hi_x))
+
+    def _handle_near(self, lo_x: float, hi_x: float, reach: float) -> bool:
+        handle_x = self._door_handle_x()
+        return lo_x - reach - DOOR_HANDLE_HALF_X < handle_x < hi_x + reach + DOOR_HANDLE_HALF_X
+
+    def _max_pushed_y(self, half: np.ndarray, lo_x: float, hi_x: float) -> float:
+        """The largest y of a block pushed along x over [lo_x, hi_x]: its back stays clear of
+        the door's handle where it passes under it, and of the cabinet's front."""
+        back = HANDLE_FRONT_AT_BLOCK_TOP_Y if self._handle_near(lo_x, hi_x, half[0]) else L.CABINET_Y[0]
+        return back - 0.005 - half[1]
+
+    def _max_pusher_y(self, lo_x: float, hi_x: float) -> float:
+        """The largest TCP y of a pusher along x over [lo_x, hi_x]: the hand housing, 0.1 m
+        either side of the fingers, passes in front of the door's handle."""
+        if self._handle_near(lo_x, hi_x, 0.05 + HOUSING_HALF_LENGTH):
+            return HANDLE_FRONT_AT_HOUSING_Y - HOUSING_HALF_WIDTH - 0.004
+        return np.inf
 
     def _push_into_drawer(self, block: str) -> Script:
         """Carry the block in front of the drawer, then push it off the desk's front edge into
@@ -672,24 +705,22 @@ class ScriptedAgent:
         yield from self._get_clear(keep_block=True)
         if surface == "drawer":
             x = self._layout.drawer_x
-            y = DESK_FRONT_Y - 0.11  # the part of the open drawer in front of the desk
+            y = DESK_FRONT_Y - 0.10  # the middle of the open drawer, in front of the desk
             yield from self._travel(x, y)
-            yield from self._lower_held(block, L.TABLE_TOP_Z - 0.13)
+            yield from self._lower_held(block, L.DRAWER_FLOOR_Z + 0.03)
             yield from self._release()
             return
-        # Fingers along y: the 0.2 m hand housing then points into the cabinet instead of
-        # sideways into the door or the side walls.
+        # Fingers across x: the 0.2 m hand housing then lies along the shelf, clear of the back
+        # wall; the held block (gripped across its 0.04 m side) lies along y.
         yaw = float(self._obs["robot_obs"][5]) - NEUTRAL_TCP_EULER[2]
-        self._yaw_target = min((np.pi / 2, -np.pi / 2), key=lambda target: abs(_wrap(target - yaw)))
+        self._yaw_target = min((0.0, np.pi), key=lambda target: abs(_wrap(target - yaw)))
         x = self._free_shelf_x(block)
-        z_in = SHELF_MAX_TCP_Z - 0.008
-        # come down where the housing, now along y, is still in front of the top plate
+        z_in = SHELF_MAX_TCP_Z - 0.004
         yield from self._travel(x, SHELF_DESCENT_Y, tol=0.01)
-        yield from self._move((x, SHELF_DESCENT_Y, z_in), tol=0.003, yaw_tol=0.05)
+        yield from self._move((x, SHELF_DESCENT_Y, z_in), tol=0.004, yaw_tol=0.05)
         yield from self._move((x, SHELF_PLACE_Y, z_in), tol=0.006)
-        yield from self._lower_held(block, L.BLOCK_REST_Z + 0.004)
+        yield from self._lower_held(block, L.SLIDER_REST_Z + 0.004)
         yield from self._grip(OPEN, 8)
-        # lift the fingers over the block before backing out: the far finger would drag it
         x, y, _ = self._tcp()
         yield from self._move((x, y, SHELF_MAX_TCP_Z), tol=0.003, max_steps=40)
         yield from self._move((x, SHELF_DESCENT_Y, SHELF_MAX_TCP_Z), tol=0.01)
@@ -758,29 +789,33 @@ class ScriptedAgent:
 
     # -- furniture --------------------------------------------------------------------------------
     def _open_drawer(self) -> Script:
+        """Hook the closed fingers into the handle's U from above and pull."""
         x, joint = self._layout.drawer_x, self._info["joints"]["drawer"]
         yield from self._get_clear(keep_block=False)
         self._yaw_target = 0.0
         self._gripper = CLOSED
-        yield from self._travel(x, -0.40, z=0.58)
-        behind_handle = -0.32 - joint  # between the handle bar and the drawer front
-        yield from self._move((x, behind_handle, 0.40), tol=0.01)
-        yield from self._move((x, behind_handle, 0.27), tol=0.006)
+        hook_y = DRAWER_HOOK_Y - joint
+        yield from self._travel(x, hook_y, z=0.50)
+        yield from self._move((x, hook_y, DRAWER_HOOK_Z), tol=0.006)
         yield from self._maybe_pause()
-        yield from self._move((x, -0.55, 0.27), tol=0.01, max_steps=150)
-        yield from self._move((x, -0.55, 0.45), tol=0.02)
+        yield from self._move((x, DRAWER_HOOK_Y - L.DRAWER_TRAVEL - 0.03, DRAWER_HOOK_Z), tol=0.01, max_steps=150)
+        x, y, _ = self._tcp()
+        yield from self._move((x, y, 0.50), tol=0.02)
 
     def _close_drawer(self) -> Script:
+        """Push the handle's bar back in with the closed fingers."""
         x = self._layout.drawer_x
         yield from self._get_clear(keep_block=False)
         self._yaw_target = 0.0
         self._gripper = CLOSED
-        front = -0.27 - self._info["joints"]["drawer"]
-        yield from self._travel(x, front - 0.06)  # high over the table's blocks, then down
-        yield from self._move((x, front - 0.06, 0.31), tol=0.008)
-        yield from self._move((x, UNDER_DESK_MAX_Y + 0.005, 0.31), tol=0.008, max_steps=150)
-        yield from self._move((x, UNDER_DESK_MAX_Y - 0.06, 0.31), tol=0.01)
-        yield from self._move((x, UNDER_DESK_MAX_Y - 0.06, 0.50), tol=0.02)
+        bar_front = L.DRAWER_HANDLE[1][0] - self._info["joints"]["drawer"]
+        start_y = bar_front - 0.04
+        yield from self._travel(x, start_y, z=0.50)  # high over the table's blocks, then down
+        yield from self._move((x, start_y, DRAWER_HOOK_Z), tol=0.008)
+        yield from self._move((x, L.DRAWER_HANDLE[1][0] - 0.005, DRAWER_HOOK_Z), tol=0.008, max_steps=150)
+        x, y, _ = self._tcp()
+        yield from self._move((x, y - 0.04, DRAWER_HOOK_Z), tol=0.01)
+        yield from self._move((x, y - 0.04, 0.50), tol=0.02)
 
     def _move_door(self, direction: str) -> Script:
         yield from self._get_clear(keep_block=False)
@@ -810,35 +845,47 @@ class ScriptedAgent:
         yield from self._maybe_pause()
         joint, travel = self._info["joints"]["slider"], lay.slider_travel
         room = joint if direction == "right" else travel - joint  # how far the door can go
-        # pushing, the pads' centre trails the handle's by 0.019 m
-        end_x = handle_x + sign * (min(room, 0.24) - 0.019 - 0.01)
+        # pushing, the pads' centre trails the handle's by its half width and the pads' 0.014
+        end_x = handle_x + sign * (min(room, 0.24) - DOOR_HANDLE_HALF_X - 0.014 - 0.01)
         yield from self._move((end_x, y, z), tol=0.01, max_steps=150)
         x, _, _ = self._tcp()
         yield from self._move((x, CLEAR_OF_HANDLE_Y, 0.56), tol=0.015)
 
     def _switch(self, on: bool) -> Script:
-        """Pinch the switch knob and slide it up (on) or down (off)."""
-        x = self._layout.switch_x
-        knob_z = 0.47 + self._info["joints"]["switch"]
+        """Pinch the switch's bar (fingers closing across it, along y) and slide it up the
+        slope (on) or down (off)."""
         yield from self._get_clear(keep_block=False)
-        self._yaw_target = 0.0
+        x = self._layout.switch_x
+        self._yaw_target = np.pi / 2
         self._gripper = OPEN
-        yield from self._travel(x, -0.05, z=knob_z + 0.06)
-        yield from self._move((x, -0.015, knob_z), tol=0.005)
+        start = self._switch_grip_point(self._info["joints"]["switch"])
+        end = self._switch_grip_point(L.SWITCH_TRAVEL + 0.004 if on else 0.01)
+        yield from self._travel(x, start[0], z=max(start[1] + 0.07, LOW_TRAVEL_Z))
+        yield from self._move((x, *start), tol=0.004, yaw_tol=0.04)
         yield from self._grip(CLOSED, 10)
-        end_z = 0.47 + (L.SWITCH_TRAVEL + 0.004 if on else -0.004)
-        yield from self._move((x, -0.015, end_z), tol=0.006, max_steps=120)
+        yield from self._move((x, *end), tol=0.006, max_steps=120)
         yield from self._grip(OPEN, 8)
-        yield from self._move((x, -0.06, end_z + 0.02), tol=0.015)
+        yield from self._move((x, end[0] - 0.08, end[1] + 0.02), tol=0.015)
+
+    @staticmethod
+    def _switch_grip_point(joint: float) -> np.ndarray:
+        """(y, z) of the TCP pinching the switch's bar at ``joint``: the bar's middle, 6 mm
+        toward the robot so the housing (along y) clears the slanted face behind it."""
+        out, along = sum(L.SWITCH_BAR_OUT) / 2, sum(L.SWITCH_BAR_ALONG) / 2
+        centre = (np.array(L.SWITCH_ORIGIN_YZ) + out * np.array(L.SLOPE_OUT[1:])
+                  - along * np.array(L.SLOPE_UP[1:]) + joint * np.array(L.SLOPE_UP[1:]))
+        return centre + np.array([-0.006, 0.0])
 
     def _press_button(self) -> Script:
         x, y = self._layout.button_x, L.BUTTON_Y
         yield from self._get_clear(keep_block=False)
         self._yaw_target = 0.0
         self._gripper = CLOSED
-        yield from self._travel(x, y, z=0.53)
-        yield from self._move((x, y, 0.455), tol=0.004, max_steps=30)
-        yield from self._move((x, y, 0.53), tol=0.015)
+        top = L.TABLE_TOP_Z + L.BUTTON_COLLAR[2] + L.BUTTON_HEIGHT
+        yield from self._travel(x, y, z=top + 0.05)
+        # the fingertips reach 0.015 m below the TCP: press the button 0.016 m down
+        yield from self._move((x, y, top + 0.015 - 0.016), tol=0.004, max_steps=30)
+        yield from self._move((x, y, top + 0.05), tol=0.015)
 
     # -- dispatch ---------------------------------------------------------------------------------
     def _task_script(self, name: str) -> Script:

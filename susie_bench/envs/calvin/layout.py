@@ -1,9 +1,10 @@
 """Where everything stands in CALVIN's environments A, B, C and D.
 
 Pure data (no MuJoCo): the scene builder, the reset samplers and the evaluation's
-symbolic-to-physical start conversion all read these numbers. Values are CALVIN's, already at
-its global scale of 0.8 (see ``shared/spec/calvin.md``); the few derived quantities (cabinet
-extent, block slots) are computed from them so every scene stays self-consistent.
+symbolic-to-physical start conversion all read these numbers. They are CALVIN's, as its
+simulator loads them (calvin_env, github mees/calvin_env, ``conf/scene/calvin_scene_*.yaml`` and
+the ``calvin_table_*`` URDFs at PyBullet's global scale 0.8), measured as world-frame boxes of
+the table's parts, joint origins, axes and ranges, and rendered colours.
 
 World frame: x to the right as seen by the robot, y away from the robot, z up. The desk top is
 at ``TABLE_TOP_Z`` and a block resting on it has its centre at ``TABLE_TOP_Z + 0.02`` (the
@@ -19,10 +20,11 @@ import numpy as np
 
 SceneName = Literal["A", "B", "C", "D"]
 BLOCK_NAMES: tuple[str, ...] = ("red_block", "blue_block", "pink_block")
+# CALVIN's blocks are untextured pure red, blue and magenta.
 BLOCK_COLORS: dict[str, tuple[float, float, float]] = {
-    "red_block": (0.80, 0.10, 0.10),
-    "blue_block": (0.10, 0.25, 0.85),
-    "pink_block": (0.95, 0.45, 0.70),
+    "red_block": (1.0, 0.0, 0.0),
+    "blue_block": (0.0, 0.0, 1.0),
+    "pink_block": (1.0, 0.0, 1.0),
 }
 # Full extents (x, y, z) in metres.
 BLOCK_SIZES: dict[str, tuple[float, float, float]] = {
@@ -31,58 +33,126 @@ BLOCK_SIZES: dict[str, tuple[float, float, float]] = {
     "big": (0.08, 0.04, 0.04),
 }
 
+# -- the desk: one slab on four legs, a body under it that holds the drawer --------------------
 TABLE_TOP_Z = 0.44
+DESK_SLAB_Z = 0.40  # underside of the 4 cm slab
+DESK_BODY_Z = 0.30  # underside of the body between the legs
 BLOCK_REST_Z = TABLE_TOP_Z + 0.02  # centre height of a block lying on the desk
-SLIDER_SURFACE_Z = TABLE_TOP_Z + 0.001  # the shelf plank is 1 mm proud of the desk top
-SLIDER_REST_Z = SLIDER_SURFACE_Z + 0.02  # centre height of a block lying on the shelf
-DESK_X = (-0.62, 0.62)
-DESK_Y = (-0.28, 0.20)  # front (robot side) to back
-CABINET_Y = (0.02, 0.20)  # front face to back wall
-# Underside of the cabinet's top plate, which is 1 cm thick (its top, where the lights sit, is at
-# 0.65): high enough for the hand to lift a block off the shelf by the 3 cm lift_*_slider needs.
-CABINET_TOP_Z = 0.64
-SLIDER_Y = (0.035, 0.165)  # usable depth of the shelf behind the door
-DOOR_Y = 0.012  # centre plane of the sliding door, just in front of the shelf
-LIGHT_Z = 0.648  # LED and lightbulb centres, on top of the cabinet
-LED_Y = 0.16
-LIGHTBULB_Y = 0.132
-BUTTON_Y = -0.12
-SWITCH_Y = 0.061
+DESK_X = (-0.44, 0.44)
+DESK_Y = (-0.18, 0.18)  # front (robot side) to back
+LEG_SIZE = (0.04, 0.032)
+DESK_BODY_INSET = 0.02  # the body's front and back faces sit this far inside the slab's
 
+# -- the cabinet on the back of the desk ------------------------------------------------------
+# Solid sections either side of the shelf opening have a trapezoid side profile: a front face
+# sloping at 60 deg from (y 0.02, z 0.44) up to (y 0.14, CABINET_TOP_Z), a flat top to the back.
+CABINET_Y = (0.02, 0.18)
+CABINET_TOP_Z = 0.6479
+SLOPE_ANGLE = np.pi / 3
+SLOPE_UP = (0.0, float(np.cos(SLOPE_ANGLE)), float(np.sin(SLOPE_ANGLE)))  # up the front face
+SLOPE_OUT = (0.0, -float(np.sin(SLOPE_ANGLE)), float(np.cos(SLOPE_ANGLE)))  # its outward normal
+SLOPE_LENGTH = (CABINET_TOP_Z - TABLE_TOP_Z) / np.sin(SLOPE_ANGLE)
+# Over the shelf opening: a back wall and a 2 cm top plate that covers only the back.
+BACK_WALL_Y = 0.16
+TOP_PLATE_Y = 0.1285
+TOP_PLATE_Z = 0.6279  # its underside
+# The shelf plank ("slider" surface) fills a recess in the desk top; its collision surface is
+# 1 mm proud of the desk, so a block on it rests at 0.461.
+SLIDER_Y = (0.02, 0.16)
+SLIDER_SURFACE_Z = TABLE_TOP_Z + 0.001
+SLIDER_RECESS_Z = TABLE_TOP_Z - 0.02  # bottom of the recess in the desk top that it fills
+SLIDER_REST_Z = SLIDER_SURFACE_Z + 0.02  # centre height of a block lying on the shelf
+
+# -- the sliding door: a 0.28 x 0.22 x 0.02 panel lying on the slope, moving along -x -------------
+DOOR_ORIGIN_YZ = (0.075, 0.5353)  # its joint frame, on the slope, 0.11 m up it
+DOOR_SIZE = (0.28, 0.22, 0.02)  # along x, up the slope, out of it
+# Loop handle on the door (door frame: x from the door's left edge, y up the slope, z out):
+# 4 cm wide, 16 cm along the slope, standing 2 to 8 cm out, with a 12 x 4 cm hole.
+DOOR_HANDLE_X = (0.12, 0.16)
+DOOR_HANDLE_Y = (-0.08, 0.08)
+DOOR_HANDLE_Z = (0.02, 0.08)
+DOOR_HANDLE_BAR = 0.02  # thickness of the loop's sides
+
+# -- switch: a 12 cm bar on two posts, sliding up the slope by 0.088 ------------------------------
+# Its frame sits 8 mm behind the slanted face (the posts run in grooves); in it, y points out of
+# the face and z down the slope; the bar stands 4.4 to 6.4 cm off the frame.
+SWITCH_ORIGIN_YZ = (0.0609, 0.4949)
+SWITCH_BAR_X = 0.06  # half length
+SWITCH_BAR_OUT = (0.044, 0.064)
+SWITCH_BAR_ALONG = (-0.024, 0.008)  # along the frame's z (down the slope)
+SWITCH_POST_WIDTH = 0.0279
+
+# -- button, lights ---------------------------------------------------------------------------
+BUTTON_Y = -0.12
+BUTTON_RADIUS, BUTTON_HEIGHT = 0.032, 0.024  # black cylinder, its bottom 2 cm above the desk
+BUTTON_COLLAR = (0.03, 0.04, 0.02)  # wooden ring round it: inner, outer radius, height
+LED_SIZE = (0.16, 0.04, 0.016)  # a bar lying on the cabinet top, above the button
+LED_Y = 0.16
+LIGHTBULB_Y = 0.16  # a dome on the cabinet top, above the switch
+LIGHTBULB_RADII = (0.028, 0.028, 0.0248)
+LIGHT_Z = CABINET_TOP_Z
+
+# -- the drawer (in the desk body, opening toward the robot) ------------------------------------
 DRAWER_TRAVEL = 0.22
 BUTTON_TRAVEL = 0.02
 SWITCH_TRAVEL = 0.088
-DRAWER_Y = 0.0
+DRAWER_Y = 0.0  # joint frame: the back of the drawer body is 6 cm in front of it
 DRAWER_Z = 0.32
+DRAWER_HALF_WIDTH = 0.22  # front panel; the body is 0.20, its inside 0.18
+DRAWER_BACK_Y = 0.06
+DRAWER_FLOOR_Z = 0.3424  # collision floor (visual 0.34): a block in it rests at 0.3624
+DRAWER_HANDLE = ((-0.12, 0.12), (-0.26, -0.18), (0.34, 0.38))  # x (from the drawer's centre), y, z
+DRAWER_HANDLE_BAR = 0.02
+
 TABLE_SPAWN_Y = (-0.15, -0.03)
 SLIDER_SPAWN_Y = (0.05, 0.12)
 
 ROBOT_BASE = (-0.34, -0.46, 0.24)
+ROBOT_PEDESTAL = ((-0.39, -0.46), 0.13)  # white cylinder under the base: centre xy, radius
 
 
 @dataclass(frozen=True)
 class Wood:
-    """A procedurally generated wood texture: base colour, grain colour and direction."""
+    """A procedurally generated wood texture: the mean colour of CALVIN's texture and the
+    direction its grain lines run in."""
 
-    base: tuple[float, float, float]
-    grain: tuple[float, float, float]
-    vertical: bool  # grain runs along y (away from the robot) when True, along x otherwise
+    mean: tuple[float, float, float]  # albedo, 0-1
+    along_y: bool  # grain lines run along y (away from the robot) when True, along x otherwise
+    contrast: float = 0.25  # grain lines this much darker than the wood between them
+
+    @property
+    def base(self) -> tuple[float, float, float]:
+        # The texture is about 27% grain (see furniture.wood_texture): lighten the base so the
+        # mean comes out at ``mean``.
+        return tuple(min(1.0, c / (1 - 0.27 * self.contrast)) for c in self.mean)
+
+    @property
+    def grain(self) -> tuple[float, float, float]:
+        return tuple(c * (1 - self.contrast) for c in self.base)
 
 
-WALNUT = Wood(base=(0.36, 0.20, 0.13), grain=(0.22, 0.11, 0.07), vertical=True)
-BLOND = Wood(base=(0.86, 0.76, 0.58), grain=(0.74, 0.62, 0.44), vertical=False)
-HONEY_OAK = Wood(base=(0.74, 0.52, 0.26), grain=(0.58, 0.38, 0.17), vertical=False)
-TEAK = Wood(base=(0.55, 0.37, 0.21), grain=(0.40, 0.25, 0.13), vertical=True)
+def _rgb(r: int, g: int, b: int) -> tuple[float, float, float]:
+    return (r / 255, g / 255, b / 255)
 
 
-# The hand housing reaches 0.1 m either side of the fingers along the shelf: a block nearer a
-# side wall than this cannot be gripped from its side. The sliding door's edge needs more room:
-# a door pushed to within a couple of centimetres of its end is left there.
-SHELF_WALL_CLEARANCE = 0.105
-SHELF_DOOR_CLEARANCE = 0.12
+# Mean albedo of CALVIN's textures (dark_wood in A and the C furniture, light_wood in B, wood in
+# C, D's dark_wood); CALVIN's desk grain runs along x in A and D and along y in B and C.
+DARK_WOOD = _rgb(121, 70, 46)
+A_DESK = Wood(DARK_WOOD, along_y=False, contrast=0.12)  # A's grain is faint (anisotropy 2)
+B_DESK = Wood(_rgb(244, 196, 140), along_y=True)
+C_DESK = Wood(_rgb(159, 108, 64), along_y=True)
+D_DESK = Wood(_rgb(156, 117, 78), along_y=False)
+DARK_FURNITURE = Wood(DARK_WOOD, along_y=False)
+
 # The Panda's TCP reaches about 0.79 m (horizontally) from its base at shelf height; shelf spots
 # keep a margin from that for the approach.
 ARM_REACH = 0.76
+# The hand housing reaches 0.1 m either side of the fingers: a block nearer a side wall of the
+# shelf than this cannot be gripped with the fingers across the shelf; the door's edge needs
+# as much.
+SHELF_WALL_CLEARANCE = 0.105
+SHELF_DOOR_CLEARANCE = 0.105
+TABLE_SLOT_PUSH_ROOM = 0.13  # a 0.1 m push and then some, for a block 0.04 m wide along x
 SLOT_Y, SLOT_Y_NEAR = 0.0924, 0.065  # CALVIN's shelf-spot depth; as near the front as fits
 
 
@@ -98,10 +168,11 @@ class SceneLayout:
 
     name: SceneName
     desk_wood: Wood
-    furniture_wood: Wood  # drawer front and sliding door
-    button_x: float
-    switch_x: float
-    door_origin_x: float
+    furniture_wood: Wood  # drawer and sliding door
+    button_x: float  # the LED bar sits above it on the cabinet top
+    switch_x: float  # the lightbulb sits above it
+    slider_x: tuple[float, float]  # the shelf opening in the cabinet
+    door_origin_x: float  # the door's left edge at joint value 0
     slider_travel: float
     drawer_x: float
     block_sizes: dict[str, str]  # block name -> key of BLOCK_SIZES
@@ -109,21 +180,15 @@ class SceneLayout:
     slider_left_spawn_x: tuple[float, float]
     slider_right_spawn_x: tuple[float, float]
 
-    # -- derived geometry -------------------------------------------------------------------
-    @property
-    def slider_x(self) -> tuple[float, float]:
-        """x extent of the shelf behind the door: one door width on either side of its origin.
+    def door_x(self, joint: float = 0.0) -> tuple[float, float]:
+        """x extent of the door panel at ``joint``: at 0 it covers the shelf's right half, a
+        positive value slides it left by that much."""
+        left = self.door_origin_x - joint
+        return (left, left + DOOR_SIZE[0])
 
-        At joint value 0 the door covers ``[origin, origin + travel]`` (the right half); a
-        positive joint value slides it left by that amount, uncovering the right half.
-        """
-        return (self.door_origin_x - self.slider_travel, self.door_origin_x + self.slider_travel)
-
-    @property
-    def cabinet_x(self) -> tuple[float, float]:
-        """The cabinet spans the shelf plus a solid section that carries the switch."""
-        lo, hi = self.slider_x
-        return (min(lo, self.switch_x - 0.08) - 0.02, max(hi, self.switch_x + 0.08) + 0.02)
+    def door_handle_x(self, joint: float = 0.0) -> float:
+        """x of the middle of the door's handle at ``joint``."""
+        return self.door_x(joint)[0] + sum(DOOR_HANDLE_X) / 2
 
     def block_extent(self, block: str) -> np.ndarray:
         return np.asarray(BLOCK_SIZES[self.block_sizes[block]])
@@ -131,9 +196,9 @@ class SceneLayout:
     # -- block slots for the evaluation's symbolic starts --------------------------------------
     # CALVIN hard-codes scene D's spots for every scene, which hides blocks in A, B and C. Here
     # each spot sits at a fixed offset from the low-x edge of its spawn box, with the offsets
-    # taken from CALVIN's D numbers (so D gets exactly CALVIN's spots), then moved as little as
-    # needed to where the expert can lift it: clear of the side wall and the door's edge, and
-    # within ARM_REACH (moving it toward the shelf's front first).
+    # taken from CALVIN's D numbers (so D gets CALVIN's spots where they are liftable), then
+    # moved as little as needed to where the expert can lift it: clear of the side wall and the
+    # door's edge, and within ARM_REACH (moving it toward the shelf's front first).
     @property
     def slider_left_slot(self) -> np.ndarray:
         return self._shelf_slot(self.slider_left_spawn_x[0] + 0.0791, *self.liftable_shelf_x("left"))
@@ -161,35 +226,44 @@ class SceneLayout:
 
     @property
     def table_slots(self) -> tuple[np.ndarray, np.ndarray]:
-        lo = self.table_spawn_x[0]
-        return (np.array([lo + 0.05, -0.12, BLOCK_REST_Z]), np.array([lo + 0.23, -0.12, BLOCK_REST_Z]))
+        """Two spots 0.18 m apart near the low-x end of the table's spawn box (CALVIN's D
+        spots in D), moved right where the first is so near the button that a block pushed
+        left from it would run into the button's collar before the push task's 0.1 m."""
+        x = self.table_spawn_x[0] + 0.05
+        if x > self.button_x:
+            x = max(x, self.button_x + BUTTON_COLLAR[1] + TABLE_SLOT_PUSH_ROOM)
+        return (np.array([x, -0.12, BLOCK_REST_Z]), np.array([x + 0.18, -0.12, BLOCK_REST_Z]))
 
 
 SCENES: dict[str, SceneLayout] = {
     "A": SceneLayout(
-        name="A", desk_wood=WALNUT, furniture_wood=WALNUT,
-        button_x=-0.28, switch_x=0.30, door_origin_x=-0.10, slider_travel=0.28, drawer_x=0.10,
+        name="A", desk_wood=A_DESK, furniture_wood=DARK_FURNITURE,
+        button_x=-0.28, switch_x=0.30, slider_x=(-0.36, 0.16), door_origin_x=-0.10,
+        slider_travel=0.28, drawer_x=0.10,
         block_sizes={"red_block": "middle", "blue_block": "big", "pink_block": "small"},
         table_spawn_x=(-0.20, 0.35), slider_left_spawn_x=(-0.32, -0.16),
         slider_right_spawn_x=(-0.05, 0.13),
     ),
     "B": SceneLayout(
-        name="B", desk_wood=BLOND, furniture_wood=BLOND,
-        button_x=0.28, switch_x=-0.32, door_origin_x=0.088, slider_travel=0.304, drawer_x=0.18,
+        name="B", desk_wood=B_DESK, furniture_wood=Wood(B_DESK.mean, along_y=False),
+        button_x=0.28, switch_x=-0.32, slider_x=(-0.18, 0.34), door_origin_x=0.088,
+        slider_travel=0.304, drawer_x=0.18,
         block_sizes={"red_block": "small", "blue_block": "big", "pink_block": "middle"},
         table_spawn_x=(-0.35, 0.15), slider_left_spawn_x=(-0.12, 0.06),
         slider_right_spawn_x=(0.15, 0.33),
     ),
     "C": SceneLayout(
-        name="C", desk_wood=HONEY_OAK, furniture_wood=WALNUT,
-        button_x=-0.12, switch_x=-0.32, door_origin_x=0.06, slider_travel=0.24, drawer_x=0.10,
+        name="C", desk_wood=C_DESK, furniture_wood=DARK_FURNITURE,
+        button_x=-0.12, switch_x=-0.32, slider_x=(-0.18, 0.34), door_origin_x=0.06,
+        slider_travel=0.24, drawer_x=0.10,
         block_sizes={"red_block": "big", "blue_block": "small", "pink_block": "middle"},
         table_spawn_x=(0.00, 0.35), slider_left_spawn_x=(-0.12, 0.06),
         slider_right_spawn_x=(0.15, 0.30),
     ),
     "D": SceneLayout(
-        name="D", desk_wood=TEAK, furniture_wood=TEAK,
-        button_x=-0.12, switch_x=0.30, door_origin_x=-0.10, slider_travel=0.28, drawer_x=0.18,
+        name="D", desk_wood=D_DESK, furniture_wood=Wood(D_DESK.mean, along_y=False),
+        button_x=-0.12, switch_x=0.30, slider_x=(-0.36, 0.16), door_origin_x=-0.10,
+        slider_travel=0.28, drawer_x=0.18,
         block_sizes={"red_block": "middle", "blue_block": "small", "pink_block": "big"},
         table_spawn_x=(0.00, 0.35), slider_left_spawn_x=(-0.32, -0.16),
         slider_right_spawn_x=(-0.05, 0.13),

@@ -50,6 +50,12 @@ _KV = (100, 100, 80, 80, 40, 40, 40)  # about critical damping: lag under 2 cm a
 _TORQUE = (87, 87, 87, 87, 12, 12, 12)
 ARM_TARGET_TAU = 0.01  # s; the control step is 1/30 s
 
+# In the hand frame (z toward the fingertips, fingers sliding along y): calvin_env's gripper
+# camera link (xyz (-0.1, 0, 0), rpy (1.3, 0, -1.57) on panda_hand, looking along its +y).
+GRIPPER_CAMERA_POS = np.array([-0.1, 0.0, 0.0])
+GRIPPER_CAMERA_FORWARD = np.array([0.2675, 0.0002, 0.9636])
+GRIPPER_CAMERA_UP = np.array([0.9636, 0.0008, -0.2675])
+
 WHITE = (0.93, 0.93, 0.92, 1.0)
 DARK = (0.18, 0.18, 0.2, 1.0)
 FINGER_PAD = (0.25, 0.25, 0.27, 1.0)
@@ -155,12 +161,12 @@ def _add_hand(link7: mujoco.MjsBody) -> None:
         rgba=WHITE, group=1, **_collision(True),
     )
     hand.add_site(name=TCP_SITE, pos=[0, 0, TCP_OFFSET], size=[0.005, 0, 0], rgba=[1, 0, 0, 0])
-    # The gripper camera sits on the side of the hand, clear of the housing, and looks along the
-    # gripper axis, tilted so the fingertips appear at the bottom of its image as in CALVIN.
-    eye = np.array([0.07, 0.0, 0.03])
+    # CALVIN's gripper camera: a link 0.1 m to the hand's -x side, looking along the gripper
+    # axis tilted 15.5 deg toward it, image-up toward the fingers (so the fingertips show at
+    # the top of its image).
     hand.add_camera(
-        name=GRIPPER_CAMERA, pos=list(eye), fovy=75,
-        xyaxes=camera_xyaxes(eye, lookat=[0.0, 0.0, 0.3], up=[1.0, 0.0, 0.0]),
+        name=GRIPPER_CAMERA, pos=list(GRIPPER_CAMERA_POS), fovy=75,
+        xyaxes=camera_xyaxes(GRIPPER_CAMERA_POS, GRIPPER_CAMERA_POS + GRIPPER_CAMERA_FORWARD, GRIPPER_CAMERA_UP),
     )
     for name, quat in ((FINGER_JOINTS[0], [1, 0, 0, 0]), (FINGER_JOINTS[1], [0, 0, 0, 1])):
         finger = hand.add_body(

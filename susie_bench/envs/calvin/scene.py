@@ -24,6 +24,7 @@ STATIC_CAMERA = "static_camera"
 STATIC_EYE = np.array([2.87146, -2.16660, 2.55516])
 STATIC_LOOKAT = np.array([-0.02624, -0.03023, 0.39200])
 STATIC_UP = np.array([0.40414, 0.22630, 0.88626])
+TINYRENDERER_LIGHT = (-50.0, 30.0, 100.0)  # toward the light, PyBullet's default
 
 # Contact labels reported in info["contacts"].
 ROBOT_LABEL, FURNITURE_LABEL = "robot", "furniture"
@@ -57,15 +58,22 @@ def build_spec(scene: SceneLayout) -> mujoco.MjSpec:
     vis.quality.numquads = 1
     vis.global_.offwidth = 640
     vis.global_.offheight = 640
-    vis.headlight.ambient = [0.45, 0.45, 0.45]
-    vis.headlight.diffuse = [0.5, 0.5, 0.5]
-    vis.headlight.specular = [0.1, 0.1, 0.1]
+    # CALVIN renders with PyBullet's TinyRenderer: one white light from (-50, 30, 100) (z up),
+    # ambient 0.6, diffuse 0.35, specular 0.05, no shadows. The same here, so a top face shows
+    # ~0.94 x its colour and a face turned from the light 0.6 x, as in CALVIN's images.
+    vis.headlight.active = 0
     vis.map.znear = 0.01
-    spec.worldbody.add_light(name="ceiling", pos=[0, -0.4, 2.5], dir=[0, 0.2, -1],
-                             diffuse=[0.45, 0.45, 0.45], specular=[0.1, 0.1, 0.1], castshadow=False)
+    light_dir = -np.array(TINYRENDERER_LIGHT) / np.linalg.norm(TINYRENDERER_LIGHT)
+    spec.worldbody.add_light(name="sun", type=mujoco.mjtLightType.mjLIGHT_DIRECTIONAL, pos=[0, 0, 3],
+                             dir=list(light_dir), ambient=[0.6] * 3, diffuse=[0.35] * 3,
+                             specular=[0.05] * 3, castshadow=False)
+    spec.add_texture(name="sky", type=mujoco.mjtTexture.mjTEXTURE_SKYBOX,
+                     builtin=mujoco.mjtBuiltin.mjBUILTIN_FLAT, width=8, height=8,
+                     rgb1=[1, 1, 1], rgb2=[1, 1, 1])  # CALVIN's white background
 
     desk_wood = furniture.add_wood_material(spec, "desk_wood", scene.desk_wood, seed=1)
     door_wood = furniture.add_wood_material(spec, "furniture_wood", scene.furniture_wood, seed=2)
+    furniture.add_floor(spec)
     furniture.add_desk(spec, scene, desk_wood)
     furniture.add_drawer(spec, scene, door_wood)
     furniture.add_cabinet(spec, scene, desk_wood, door_wood)
@@ -73,9 +81,10 @@ def build_spec(scene: SceneLayout) -> mujoco.MjSpec:
     furniture.add_switch(spec, scene)
     furniture.add_blocks(spec, scene)
     robot.add_panda(spec, base_pos=L.ROBOT_BASE)
-    spec.worldbody.add_geom(  # robot pedestal
-        type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[L.ROBOT_BASE[0], L.ROBOT_BASE[1], L.ROBOT_BASE[2] / 2],
-        size=[0.1, L.ROBOT_BASE[2] / 2, 0], rgba=[0.3, 0.3, 0.32, 1], **furniture.VISUAL,
+    (px, py), radius = L.ROBOT_PEDESTAL
+    spec.worldbody.add_geom(  # CALVIN's white pedestal under the robot (visual only)
+        type=mujoco.mjtGeom.mjGEOM_CYLINDER, pos=[px, py, L.ROBOT_BASE[2] / 2],
+        size=[radius, L.ROBOT_BASE[2] / 2, 0], rgba=[1, 1, 1, 1], **furniture.VISUAL,
     )
     spec.worldbody.add_camera(
         name=STATIC_CAMERA, pos=list(STATIC_EYE),
@@ -108,19 +117,17 @@ class CalvinModel:
         self.block_body = {b: m.body(b).id for b in L.BLOCK_NAMES}
         self.led_geom = m.geom(furniture.LED_GEOM).id
         self.lightbulb_geom = m.geom(furniture.LIGHTBULB_GEOM).id
-        # Contact label of every geom: a named surface, a block, the robot, or furniture.
+        # Contact label of every geom: CALVIN's table / slider / drawer, a block, the robot, or
+        # other furniture.
         labels = []
         for g in range(m.ngeom):
-            name = m.geom(g).name
             body_name = m.body(m.geom_bodyid[g]).name
-            if name in furniture.SURFACE_GEOMS:
-                labels.append(furniture.SURFACE_GEOMS[name])
-            elif body_name in L.BLOCK_NAMES:
+            if body_name in L.BLOCK_NAMES:
                 labels.append(body_name)
             elif body_name.startswith(robot.ROBOT_BODY_PREFIX):
                 labels.append(ROBOT_LABEL)
             else:
-                labels.append(FURNITURE_LABEL)
+                labels.append(furniture.contact_label(m.geom(g).name) or FURNITURE_LABEL)
         self.geom_label: list[str] = labels
 
     @classmethod
