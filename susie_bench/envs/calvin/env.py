@@ -51,10 +51,8 @@ from susie_bench.envs.calvin.transforms import (
 from susie_bench.envs.calvin.scene import STATIC_CAMERA, SUBSTEPS, CalvinModel, ROBOT_LABEL
 from susie_bench.envs.rendering import MultiCameraRenderer
 
-POS_STEP = 0.02  # metres per unit of relative action
-ROT_STEP = 0.05  # radians per unit of relative action
-MAX_LEAD = 0.05  # commanded TCP position stays within this distance of the measured one
-MAX_LEAD_ANGLE = 0.3
+POS_STEP = 0.02  # metres per unit of relative action (calvin_env max_rel_pos)
+ROT_STEP = 0.05  # radians of euler angle per unit of relative action (calvin_env max_rel_orn)
 WORKSPACE_LOW = np.array([-0.55, -0.60, 0.26])
 WORKSPACE_HIGH = np.array([0.55, 0.25, 0.85])
 BUTTON_PRESSED = 0.01  # the LED toggles when the button passes this depth (rising edge)
@@ -83,6 +81,7 @@ class CalvinEnv(gym.Env):
         static_size: int | tuple[int, int] = 200,
         gripper_size: int | tuple[int, int] = 84,
         render_size: int | tuple[int, int] = 400,
+        target_leash: tuple[float, float] | None = None,
     ):
         if scene not in L.SCENES:
             raise ValueError(f"unknown scene {scene!r}; expected one of {sorted(L.SCENES)}")
@@ -92,6 +91,11 @@ class CalvinEnv(gym.Env):
             raise ValueError(f"unknown action_mode {action_mode!r}; expected one of {ACTION_MODES}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"unknown render_mode {render_mode!r}; expected None or 'rgb_array'")
+        if target_leash is not None:
+            target_leash = tuple(float(v) for v in target_leash)
+            if len(target_leash) != 2 or min(target_leash) <= 0:
+                raise ValueError(f"target_leash must be None or (metres, radians) > 0, got {target_leash!r}")
+        self.target_leash = target_leash
         self.layout = L.SCENES[scene]
         self.obs_mode = obs_mode
         self.action_mode = action_mode
@@ -127,8 +131,10 @@ class CalvinEnv(gym.Env):
         self._views = views
         self._renderer: MultiCameraRenderer | None = None  # created on first use, see _render
 
+        # The commanded TCP pose, as calvin_env's Robot.target_pos / target_orn: world xyz and
+        # xyz euler angles (R = Rz Ry Rx), never wrapped.
         self._target_pos = np.zeros(3)
-        self._target_mat = np.eye(3)
+        self._target_euler = np.zeros(3)
         self._q_target = robot.NEUTRAL_JOINTS.copy()
         self._gripper_action = 1.0
         self._led = 0
@@ -160,16 +166,21 @@ class CalvinEnv(gym.Env):
         action = self._check_action(action)
         if self.action_mode == "relative":
             action = np.clip(action, -1.0, 1.0)
+            # CALVIN's rule: the numbers are added to the commanded euler angles (not rotations
+            # about world axes), so +roll turns the TCP about its own x axis, +yaw about world z.
             pos = self._target_pos + POS_STEP * action[:3]
-            mat = rotvec_to_mat(ROT_STEP * action[3:6]) @ self._target_mat
+            euler = self._target_euler + ROT_STEP * action[3:6]
         else:
-            pos, mat = action[:3].copy(), euler_to_mat(action[3:6])
-        self._target_pos, self._target_mat = self._limit_target(pos, mat)
+            pos, euler = action[:3].copy(), action[3:6].copy()
+        if self.target_leash is not None:
+            pos, euler = self._leash_target(pos, euler)
+        self._target_pos, self._target_euler = pos, euler
         self._gripper_action = 1.0 if action[6] > 0 else -1.0
 
-        self._q_target = self._controller.solve(self._q_target, self._target_pos, self._target_mat)
         d = self.data
-        d.ctrl[self._cm.arm_actuators] = self._q_target
+        q = d.qpos[self._cm.arm_qpos]
+        self._q_target = self._controller.solve(q, pos, euler_to_mat(euler))
+        d.ctrl[self._cm.arm_actuators] = _servo_setpoint(q, self._q_target)
         d.ctrl[self._cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
         mujoco.mj_step(self.model, d, nstep=SUBSTEPS)
         self._check_physics()
@@ -221,7 +232,8 @@ class CalvinEnv(gym.Env):
         d.ctrl[cm.arm_actuators] = joints
         d.act[self.model.actuator_actadr[cm.arm_actuators]] = joints  # the filtered set points
         d.ctrl[cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
-        self._target_pos, self._target_mat = self._controller.forward(joints)
+        self._target_pos, mat = self._controller.forward(joints)
+        self._target_euler = mat_to_euler(mat)
 
     def _set_scene(self, scene_obs: np.ndarray) -> None:
         d, cm = self.data, self._cm
@@ -285,19 +297,25 @@ class CalvinEnv(gym.Env):
             raise ValueError(f"action contains NaN or inf: {action}")
         return action
 
-    def _limit_target(self, pos: np.ndarray, mat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def _leash_target(self, pos: np.ndarray, euler: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The optional ``target_leash`` (not CALVIN's behaviour): keep the commanded pose inside
+        the workspace box and within (metres, radians) of the measured TCP, so pushing against
+        an obstacle cannot wind it up."""
+        max_lead, max_angle = self.target_leash
         tcp = self.data.site_xpos[self._cm.tcp_site]
         lead = pos - tcp
         dist = np.linalg.norm(lead)
-        if dist > MAX_LEAD:
-            pos = tcp + lead * (MAX_LEAD / dist)
+        if dist > max_lead:
+            pos = tcp + lead * (max_lead / dist)
         pos = np.clip(pos, WORKSPACE_LOW, WORKSPACE_HIGH)
         tcp_mat = self.data.site_xmat[self._cm.tcp_site].reshape(3, 3)
-        rot_lead = rotation_error(mat, tcp_mat)
+        rot_lead = rotation_error(euler_to_mat(euler), tcp_mat)
         angle = np.linalg.norm(rot_lead)
-        if angle > MAX_LEAD_ANGLE:
-            mat = rotvec_to_mat(rot_lead * (MAX_LEAD_ANGLE / angle)) @ tcp_mat
-        return pos, mat
+        if angle > max_angle:
+            pulled = mat_to_euler(rotvec_to_mat(rot_lead * (max_angle / angle)) @ tcp_mat)
+            # keep the angles continuous with the unwrapped commanded ones
+            euler = pulled + 2 * np.pi * np.round((euler - pulled) / (2 * np.pi))
+        return pos, euler
 
     def _check_physics(self) -> None:
         # MuJoCo itself checks for non-finite positions, velocities and accelerations, and on
@@ -397,6 +415,22 @@ class CalvinEnv(gym.Env):
             "lights": {"lightbulb": self._lightbulb(), "led": self._led},
             "blocks": blocks,
         }
+
+
+def _servo_setpoint(q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
+    """The arm servos' set point that makes each joint cover, in one control step, what
+    PyBullet's POSITION_CONTROL (calvin_env: max velocity 2 rad/s) covers: per physics step the
+    joint moves 0.1 of its remaining error, at most 2 rad/s. The servos alone do the first part
+    (a first-order lag, see robot.add_panda); a joint the velocity limit holds back gets a
+    nearer set point that ends the step where PyBullet's would."""
+    err = q_target - q
+    if np.abs(err).max() <= robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP / robot.PYBULLET_GAIN:
+        return q_target
+    left = err.copy()
+    for _ in range(SUBSTEPS):
+        left -= np.clip(robot.PYBULLET_GAIN * left, -robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP,
+                        robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP)
+    return q + (err - left) / (1 - (1 - robot.PYBULLET_GAIN) ** SUBSTEPS)
 
 
 def _size(size: int | tuple[int, int]) -> tuple[int, int]:

@@ -22,7 +22,7 @@ from susie_bench.agents.scripted import PreconditionError, ScriptedAgent, run_ta
 __all__ = ["PreconditionError", "oracle_goal", "preserved_state"]
 
 # The env's own state outside MjData (see CalvinEnv): what a step reads and writes.
-_ENV_FIELDS = ("_target_pos", "_target_mat", "_q_target", "_gripper_action", "_led",
+_ENV_FIELDS = ("_target_pos", "_target_euler", "_q_target", "_gripper_action", "_led",
                "_button_was_pressed", "_bad_physics_count")
 _FULL_STATE = mujoco.mjtState.mjSTATE_INTEGRATION
 
