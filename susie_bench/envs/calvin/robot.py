@@ -44,11 +44,21 @@ _LINK_FRAMES = (
     ((0.088, 0.0, 0.0), (_SQRT_HALF, _SQRT_HALF, 0.0, 0.0)),
 )
 _FLANGE = 0.107
-# Servo stiffness and torque limits as in the public Panda model (87 Nm base, 12 Nm wrist).
-_KP = (4500, 4500, 3500, 3500, 2000, 2000, 2000)
-_KV = (100, 100, 80, 80, 40, 40, 40)  # about critical damping: lag under 2 cm at full speed
+# Overdamped servos (damping well above the link inertias) act as a first-order lag,
+# joint velocity ~ (KP / KV) * error: with the set-point filter below that reproduces
+# PyBullet's position control as calvin_env uses it (10 % of the error per 1/240 s step,
+# ~0.04 s), fitted to CALVIN's recorded TCP paths. Torque limits as the real Panda's.
+_KV = (300, 300, 200, 200, 60, 60, 60)
+_KP = tuple(45 * kv for kv in _KV)
 _TORQUE = (87, 87, 87, 87, 12, 12, 12)
-ARM_TARGET_TAU = 0.01  # s; the control step is 1/30 s
+ARM_TARGET_TAU = 0.02  # s; the control step is 1/30 s
+# calvin_env drives the arm with PyBullet POSITION_CONTROL (force 200, max velocity 2 rad/s):
+# each 1/240 s physics step a joint moves PYBULLET_GAIN of its remaining error.
+PYBULLET_GAIN = 0.1
+PYBULLET_STEP = 1 / 240
+ARM_MAX_VELOCITY = 2.0
+FINGER_KP = 2400.0
+FINGER_CLOSE_FORCE, FINGER_OPEN_FORCE = 100.0, 2.0
 
 WHITE = (0.93, 0.93, 0.92, 1.0)
 DARK = (0.18, 0.18, 0.2, 1.0)
@@ -123,15 +133,17 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
             forcerange=[-_TORQUE[i], _TORQUE[i]], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
     for joint in FINGER_JOINTS:
-        # Force-limited, heavily damped position servo: a closing finger moves at about
-        # 0.15 m/s (the real gripper's speed, so it does not slam into a block) and squeezes with
-        # at most 40 N, enough to hold a 1 kg block through friction with a wide margin.
+        # As calvin_env's PyBullet fingers: an overdamped position servo (the same ~0.04 s lag
+        # as the arm: 0.080 -> 0.034 -> 0.015 m of opening over the first 30 Hz steps) that
+        # closes with up to 100 N and opens with only 2 N (calvin_env: gripper_force / 100),
+        # so opening is force-limited at first. Closed on a 4 cm block it squeezes with ~50 N,
+        # enough to hold a 1 kg block through friction with a wide margin.
         spec.add_actuator(
             name=f"servo_{joint}", target=joint, trntype=mujoco.mjtTrn.mjTRN_JOINT,
-            gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[2000] + [0] * 9,
-            biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0, -2000, -250] + [0] * 7,
+            gaintype=mujoco.mjtGain.mjGAIN_FIXED, gainprm=[FINGER_KP] + [0] * 9,
+            biastype=mujoco.mjtBias.mjBIAS_AFFINE, biasprm=[0, -FINGER_KP, -FINGER_KP / 24] + [0] * 7,
             ctrlrange=[0, FINGER_TRAVEL], ctrllimited=mujoco.mjtLimited.mjLIMITED_TRUE,
-            forcerange=[-40, 40], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
+            forcerange=[-FINGER_CLOSE_FORCE, FINGER_OPEN_FORCE], forcelimited=mujoco.mjtLimited.mjLIMITED_TRUE,
         )
     # The fingers are geared together, as on the real hand. Two independent force-saturated
     # servos squeeze a block with equal forces at any offset, so the pair (and a held block)
@@ -170,7 +182,7 @@ def _add_hand(link7: mujoco.MjsBody) -> None:
         finger.add_joint(
             name=name, type=mujoco.mjtJoint.mjJNT_SLIDE, axis=[0, 1, 0],
             range=[0, FINGER_TRAVEL], limited=mujoco.mjtLimited.mjLIMITED_TRUE,
-            armature=0.1, damping=10.0,
+            armature=0.01, damping=0.1,  # light: the servo's damping sets the finger speed
         )
         finger.add_geom(  # the finger body, set back from the pad
             type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.008, 0.03], pos=[0, 0.016, 0.03],
