@@ -29,7 +29,7 @@ import numpy as np
 
 from susie_bench.agents.base import InstructionRefused
 from susie_bench.envs.calvin import layout as L
-from susie_bench.envs.calvin.transforms import euler_to_mat, rotation_error
+from susie_bench.envs.calvin.transforms import euler_to_mat, mat_to_euler, rotation_error
 from susie_bench.tasks.calvin import TASKS, get_task, task_from_instruction
 from susie_bench.tasks.calvin.start import NEUTRAL_TCP_EULER
 
@@ -38,6 +38,7 @@ Script = Iterator[Action]
 
 OPEN, CLOSED = 1.0, -1.0
 POS_STEP, ROT_STEP = 0.02, 0.05  # the env's scale of one unit of relative action
+EXPERT_LEAD, EXPERT_LEAD_ANGLE = 0.04, 0.2  # how far the expert lets the commanded pose lead
 LOW_TRAVEL_Z = 0.53  # clears blocks standing on the table, not stacks
 SAFE_Z = 0.60  # travel height: clears stacked blocks, stays under the arm's comfortable reach
 # The gripper pointing straight down at the neutral yaw. Level rather than CALVIN's neutral
@@ -207,6 +208,10 @@ def _housing_reach_y(yaw: float) -> float:
     return HOUSING_HALF_LENGTH * abs(np.sin(yaw)) + HOUSING_HALF_WIDTH * abs(np.cos(yaw))
 
 
+def _wrap_angles(angles: np.ndarray) -> np.ndarray:
+    return (angles + np.pi) % (2 * np.pi) - np.pi
+
+
 def _wrap(angle: float) -> float:
     return float((angle + np.pi) % (2 * np.pi) - np.pi)
 
@@ -322,12 +327,26 @@ class ScriptedAgent:
         limit = self._max_speed * speed
         action[:3] = np.clip(self._gain * pos_error / POS_STEP, -limit, limit)
         if self._obs is not None:
-            wanted = self._wanted_mat()
-            current = euler_to_mat(np.asarray(self._obs["robot_obs"][3:6], dtype=float))
-            rot_error = rotation_error(wanted, current)
-            action[3:6] = np.clip(0.5 * rot_error / ROT_STEP, -1.0, 1.0)
+            # The env adds a[3:6] * ROT_STEP to its commanded euler angles (CALVIN's rule), so
+            # steer each angle by its wrapped difference to the wanted one.
+            wanted = mat_to_euler(self._wanted_mat())
+            current = np.asarray(self._obs["robot_obs"][3:6], dtype=float)
+            action[3:6] = np.clip(0.5 * _wrap_angles(wanted - current) / ROT_STEP, -1.0, 1.0)
+            self._limit_lead(action, current)
         action[6] = gripper
         return action.astype(np.float32)
+
+    def _limit_lead(self, action: np.ndarray, euler: np.ndarray) -> None:
+        """Keep the env's commanded pose within EXPERT_LEAD of the measured TCP, as a careful
+        operator does: CALVIN's commanded pose is never pulled back, so pushing on for a hand
+        that a handle or the cabinet holds up would wind it up (and then the hand lurches)."""
+        lead_pos = self._env._target_pos - self._obs["robot_obs"][:3]
+        lead_rot = _wrap_angles(self._env._target_euler - euler)
+        np.clip(action[:3], (-EXPERT_LEAD - lead_pos) / POS_STEP, (EXPERT_LEAD - lead_pos) / POS_STEP,
+                out=action[:3])
+        np.clip(action[3:6], (-EXPERT_LEAD_ANGLE - lead_rot) / ROT_STEP,
+                (EXPERT_LEAD_ANGLE - lead_rot) / ROT_STEP, out=action[3:6])
+        np.clip(action[:6], -1.0, 1.0, out=action[:6])
 
     def _wanted_mat(self) -> np.ndarray:
         """The gripper pointing straight down, turned by the wanted yaw."""
