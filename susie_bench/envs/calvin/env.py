@@ -3,16 +3,18 @@
 Actions (7-d, 30 Hz control, 8 physics steps of 1/240 s each):
 
 * ``action_mode="relative"`` (default), ``Box(-1, 1, (7,))``: ``(dx, dy, dz, droll, dpitch,
-  dyaw, gripper)``. The one rule: actions are clipped to [-1, 1] (here and nowhere else), then
-  move the env's *commanded* TCP pose by 0.02 m per unit in world x, y, z and rotate it by
-  0.05 rad per unit about the world x, y, z axes. The commanded pose, not the measured one,
-  accumulates, so a recorded action sequence replays exactly; it is kept inside the workspace
-  box and within ``MAX_LEAD`` m / ``MAX_LEAD_ANGLE`` rad of the measured TCP, so pushing against
-  an obstacle cannot wind the target up.
-* ``action_mode="absolute"``: target TCP position (3), extrinsic xyz euler (3), gripper (1).
+  dyaw, gripper)`` with CALVIN's meaning (calvin_env ``robot/robot.py``). The action is clipped
+  to [-1, 1] (here and nowhere else). The env keeps a *commanded* TCP pose, ``target_pos``
+  (world xyz) and ``target_euler`` (xyz euler, R = Rz Ry Rx, never wrapped), set from the
+  measured TCP at reset; each step ``target_pos += 0.02 * a[0:3]`` and
+  ``target_euler += 0.05 * a[3:6]``. So +roll turns the hand about its own x axis, +yaw about
+  world z. As in CALVIN the commanded pose is never pulled back toward the measured one nor
+  clipped to a workspace; ``target_leash=(metres, radians)`` bounds it instead.
+* ``action_mode="absolute"``: target TCP position (3), xyz euler (3), gripper (1).
 
-The gripper opens for ``gripper > 0`` and closes otherwise. Commanded poses go through damped
-least-squares IK (null space toward the neutral pose) to joint position servos.
+The gripper opens for ``gripper > 0`` and closes otherwise (closed in ~3 steps, open in ~4, as
+CALVIN's). Commanded poses go through calvin_env's IK (see :mod:`controller`) to joint servos
+that behave like its PyBullet position control.
 
 Observations (``obs_mode``): ``"rgb"`` (default) gives ``rgb_static`` and ``rgb_gripper``
 (uint8) plus ``robot_obs`` (15) and ``scene_obs`` (24); ``"rgbd"`` adds ``depth_static`` and
