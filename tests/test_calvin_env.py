@@ -294,8 +294,9 @@ def test_drawer_and_sliding_door_open_and_stay(state_env):
     x, hook_y = state_env.layout.drawer_x, L.DESK_Y[0] - 0.033
     obs, _ = drive_to(state_env, obs, [x, hook_y, 0.50], -1.0)
     obs, _ = drive_to(state_env, obs, [x, hook_y, 0.366], -1.0)
-    obs, _ = drive_to(state_env, obs, [x, hook_y - 0.25, 0.366], -1.0)
-    obs, _ = drive_to(state_env, obs, [x, hook_y - 0.25, 0.50], -1.0)
+    # (targets the hand can reach: CALVIN's commanded pose runs on if it cannot)
+    obs, _ = drive_to(state_env, obs, [x, hook_y - 0.23, 0.366], -1.0)
+    obs, _ = drive_to(state_env, obs, [x, hook_y - 0.23, 0.50], -1.0)
     obs, info = hold(state_env, -1.0, 20)
     assert info["joints"]["drawer"] > 0.2
 
@@ -303,7 +304,7 @@ def test_drawer_and_sliding_door_open_and_stay(state_env):
     handle_x = state_env.layout.door_handle_x(0.0)
     obs, _ = drive_to(state_env, obs, [handle_x + 0.045, -0.06, 0.60], -1.0)
     obs, _ = drive_to(state_env, obs, [handle_x + 0.045, 0.016, 0.578], -1.0)
-    obs, _ = drive_to(state_env, obs, [handle_x - 0.25, 0.016, 0.578], -1.0, max_steps=120)
+    obs, _ = drive_to(state_env, obs, [handle_x - 0.2, 0.016, 0.578], -1.0, max_steps=120)
     obs, info = hold(state_env, -1.0, 20)
     assert info["joints"]["slider"] > 0.2
 

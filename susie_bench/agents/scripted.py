@@ -74,6 +74,10 @@ PUSH_STEER = 0.1  # m of contact offset per radian the block has turned
 HOUSING_HALF_LENGTH, HOUSING_HALF_WIDTH = 0.1, 0.028
 HOUSING_SWEEP = float(np.hypot(HOUSING_HALF_LENGTH, HOUSING_HALF_WIDTH))
 SWITCH_FRONT_Y, SWITCH_HALF_X = 0.0015, L.SWITCH_BAR_X  # the switch bar's front, at rest
+FINGERTIP_BELOW_TCP = 0.015  # the closed fingers' pads reach this far below the TCP
+SWITCH_PUSHER_Y = 0.011 + 0.002  # TCP in front of what the fingers' back (pads 0.011) pushes
+SWITCH_PUSHER_HALF_X = 0.02  # the closed fingers are 0.028 m across x; a little margin
+SWITCH_FAR_LEAN = -0.5
 # Shelf: the hand comes in from the front over the open half, its housing (top 0.133 m above
 # the TCP) under the top plate at the back.
 SHELF_GRIP_DZ = -0.002  # TCP height relative to the block centre when gripping on the shelf
@@ -233,6 +237,7 @@ class ScriptedAgent:
         self._task: str | None = None
         self._obs: dict[str, np.ndarray] | None = None
         self._yaw_target = 0.0  # gripper yaw relative to neutral, radians
+        self._lean = 0.0  # gripper tilt about world y (negative: fingertips toward +x), radians
         self._gripper = OPEN
         self._done = True
         self.failure: str | None = None  # why the last script gave up, if it did
@@ -267,6 +272,7 @@ class ScriptedAgent:
         self._script = self._task_script(task_name)
         self._done, self.failure = False, None
         self._obs = None
+        self._lean = 0.0
 
     def act(self, obs: Mapping[str, np.ndarray]) -> Action:
         self._obs = obs
@@ -347,8 +353,11 @@ class ScriptedAgent:
         np.clip(action[:6], -1.0, 1.0, out=action[:6])
 
     def _wanted_mat(self) -> np.ndarray:
-        """The gripper pointing straight down, turned by the wanted yaw."""
-        return _yaw_mat(self._yaw_target) @ LEVEL_MAT
+        """The gripper pointing straight down (or leaning by ``_lean``), turned by the wanted
+        yaw."""
+        c, s = np.cos(self._lean), np.sin(self._lean)
+        lean = np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+        return lean @ _yaw_mat(self._yaw_target) @ LEVEL_MAT
 
     def _yaw_error(self) -> float:
         wanted = self._wanted_mat()
@@ -871,29 +880,41 @@ class ScriptedAgent:
         yield from self._move((x, CLEAR_OF_HANDLE_Y, 0.56), tol=0.015)
 
     def _switch(self, on: bool) -> Script:
-        """Pinch the switch's bar (fingers closing across it, along y) and slide it up the
-        slope (on) or down (off)."""
+        """Slide the switch's bar up the slope (on) or down it (off) with the closed fingers:
+        up by pushing its lower front edge with the fingers' back, moving with it along the
+        slope; down by pressing on its top face with the fingertips."""
         yield from self._get_clear(keep_block=False)
-        x = self._layout.switch_x
-        self._yaw_target = np.pi / 2
-        self._gripper = OPEN
-        start = self._switch_grip_point(self._info["joints"]["switch"])
-        end = self._switch_grip_point(L.SWITCH_TRAVEL + 0.004 if on else 0.01)
-        yield from self._travel(x, start[0], z=max(start[1] + 0.07, LOW_TRAVEL_Z))
-        yield from self._move((x, *start), tol=0.004, yaw_tol=0.04)
-        yield from self._grip(CLOSED, 10)
-        yield from self._move((x, *end), tol=0.006, max_steps=120)
-        yield from self._grip(OPEN, 8)
-        yield from self._move((x, end[0] - 0.08, end[1] + 0.02), tol=0.015)
+        # on the part of the 0.12 m bar nearest the robot's base: the bar's far end is at the
+        # edge of the arm's reach
+        sx, room = self._layout.switch_x, L.SWITCH_BAR_X - SWITCH_PUSHER_HALF_X
+        x, joint = float(np.clip(L.ROBOT_BASE[0], sx - room, sx + room)), self._info["joints"]["switch"]
+        self._yaw_target = 0.0
+        # leaning the fingertips outward brings the wrist nearer the base: on the far side the
+        # bar's upper end of travel is out of a level hand's reach
+        self._lean = SWITCH_FAR_LEAN if x > 0 else 0.0
+        self._gripper = CLOSED
+        up = np.array(L.SLOPE_UP[1:])
+        if on:
+            start = self._switch_point(L.SWITCH_BAR_ALONG[1], joint) + np.array([-SWITCH_PUSHER_Y, 0.0])
+            travel = L.SWITCH_TRAVEL + 0.004 - joint
+        else:
+            start = self._switch_point(L.SWITCH_BAR_ALONG[0], joint, out=L.SWITCH_BAR_OUT[1] - 0.006)
+            start = start + np.array([0.0, FINGERTIP_BELOW_TCP + 0.002])
+            travel = -(joint - 0.01)
+        yield from self._travel(x, start[0] - 0.04, z=start[1] + 0.02)
+        if not on:  # come down onto the top face from above, not into the bar's front
+            yield from self._move((x, start[0], start[1] + 0.025), tol=0.006)
+        yield from self._move((x, *start), tol=0.004, max_steps=40)  # the top end is at the edge of reach
+        yield from self._move((x, *(start + travel * up)), tol=0.005, max_steps=120)
+        y, z = start + travel * up
+        yield from self._move((x, y - 0.05, z + 0.02), tol=0.015)
 
     @staticmethod
-    def _switch_grip_point(joint: float) -> np.ndarray:
-        """(y, z) of the TCP pinching the switch's bar at ``joint``: the bar's middle, 6 mm
-        toward the robot so the housing (along y) clears the slanted face behind it."""
-        out, along = sum(L.SWITCH_BAR_OUT) / 2, sum(L.SWITCH_BAR_ALONG) / 2
-        centre = (np.array(L.SWITCH_ORIGIN_YZ) + out * np.array(L.SLOPE_OUT[1:])
-                  - along * np.array(L.SLOPE_UP[1:]) + joint * np.array(L.SLOPE_UP[1:]))
-        return centre + np.array([-0.006, 0.0])
+    def _switch_point(along: float, joint: float, out: float = L.SWITCH_BAR_OUT[1]) -> np.ndarray:
+        """(y, z) of a point of the switch's bar at ``joint``: ``out`` from its frame (out of
+        the slanted face) and ``along`` down the slope."""
+        up, outward = np.array(L.SLOPE_UP[1:]), np.array(L.SLOPE_OUT[1:])
+        return np.array(L.SWITCH_ORIGIN_YZ) + out * outward + (joint - along) * up
 
     def _press_button(self) -> Script:
         x, y = self._layout.button_x, L.BUTTON_Y
@@ -902,8 +923,7 @@ class ScriptedAgent:
         self._gripper = CLOSED
         top = L.TABLE_TOP_Z + L.BUTTON_COLLAR[2] + L.BUTTON_HEIGHT
         yield from self._travel(x, y, z=top + 0.05)
-        # the fingertips reach 0.015 m below the TCP: press the button 0.016 m down
-        yield from self._move((x, y, top + 0.015 - 0.016), tol=0.004, max_steps=30)
+        yield from self._move((x, y, top + FINGERTIP_BELOW_TCP - 0.016), tol=0.004, max_steps=30)  # 0.016 down
         yield from self._move((x, y, top + 0.05), tol=0.015)
 
     # -- dispatch ---------------------------------------------------------------------------------
