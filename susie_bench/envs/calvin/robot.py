@@ -1,8 +1,10 @@
 """Franka Emika Panda with a parallel two-finger gripper, built from primitives with MjSpec.
 
 Kinematics are the public Panda ones (the flange chain of the spec); link bodies, joint axes and
-limits follow them exactly, geometry is capsules, cylinders and boxes that trace the real
-links (white shells, dark joint hubs). The hand is rotated -45 deg about the flange axis and
+limits follow them exactly. Physics sees capsules, cylinders and boxes (mass and contacts; not
+drawn, geom group ``HIDDEN_GROUP``); the cameras see convex shapes generated in
+:mod:`panda_shapes` that trace the real links (white shells, dark joint caps, the hand and its
+fingers), massless and contact-free in ``VISUAL_GROUP``. The hand is rotated -45 deg about the flange axis and
 carries two prismatic fingers (0 to 0.04 m each) and the gripper camera. The tool centre point
 (TCP) site sits 0.14 m beyond the flange along the gripper axis, between the finger pads.
 
@@ -16,6 +18,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from susie_bench.envs.calvin import panda_shapes
 from susie_bench.envs.calvin.transforms import camera_xyaxes
 
 NEUTRAL_JOINTS = np.array([-1.21779, 1.03988, 2.11978, -2.34205, -0.87016, 1.64119, 0.55345])
@@ -53,6 +56,16 @@ ARM_TARGET_TAU = 0.01  # s; the control step is 1/30 s
 WHITE = (0.93, 0.93, 0.92, 1.0)
 DARK = (0.18, 0.18, 0.2, 1.0)
 FINGER_PAD = (0.25, 0.25, 0.27, 1.0)
+_MATERIAL_RGBA = {
+    panda_shapes.SHELL: WHITE,
+    panda_shapes.CAP: (0.24, 0.24, 0.26, 1.0),
+    panda_shapes.HAND: (0.9, 0.91, 0.92, 1.0),
+    panda_shapes.FINGER: (0.8, 0.8, 0.81, 1.0),
+}
+# Geom groups: what the cameras draw (MuJoCo's default render option draws groups 0-2) and the
+# robot's mass- and contact-carrying primitives, which are not drawn.
+VISUAL_GROUP = 1
+HIDDEN_GROUP = 3
 
 # Collision bits shared with the furniture module: the robot collides with the world, blocks
 # and moving furniture, never with itself.
@@ -65,15 +78,27 @@ def _collision(collides: bool) -> dict:
 
 
 def _capsule(body: mujoco.MjsBody, a, b, radius: float, collides: bool) -> None:
+    """A link capsule: it gives the link its mass (and, where ``collides``, its contacts) but is
+    not drawn; the link's look comes from its :mod:`panda_shapes` parts."""
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_CAPSULE, fromto=[*a, *b], size=[radius, 0, 0],
-                  rgba=WHITE, group=1, **_collision(collides))
+                  rgba=WHITE, group=HIDDEN_GROUP, **_collision(collides))
 
 
 def _hub(body: mujoco.MjsBody, radius: float, half_length: float) -> None:
-    """A dark cylinder along the body's local z: the joint housing (visual; the link capsules
-    around it collide)."""
+    """A cylinder along the body's local z around the joint: mass only (not drawn, no contacts)."""
     body.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[radius, half_length, 0], rgba=DARK,
-                  group=1, **_collision(False))
+                  group=HIDDEN_GROUP, **_collision(False))
+
+
+def _add_visuals(spec: mujoco.MjSpec, body: mujoco.MjsBody, shape: str) -> None:
+    """Draw ``body`` with the convex parts of ``panda_shapes`` for ``shape`` (massless,
+    contact-free geoms in the visual group; each mesh is built once per spec)."""
+    for part in panda_shapes.link_parts()[shape]:
+        mesh = f"panda_{part.name}"
+        if spec.mesh(mesh) is None:
+            spec.add_mesh(name=mesh, uservert=part.points.ravel().tolist())
+        body.add_geom(type=mujoco.mjtGeom.mjGEOM_MESH, meshname=mesh, density=0,
+                      rgba=_MATERIAL_RGBA[part.material], group=VISUAL_GROUP, **_collision(False))
 
 
 def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
@@ -81,8 +106,9 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
     world = spec.worldbody
     base = world.add_body(name=ROBOT_BODY_PREFIX + "link0", pos=list(base_pos))
     base.add_geom(type=mujoco.mjtGeom.mjGEOM_CYLINDER, size=[0.09, 0.05, 0], pos=[0, 0, 0.05],
-                  rgba=WHITE, **_collision(False))
+                  rgba=WHITE, group=HIDDEN_GROUP, **_collision(False))
     _capsule(base, (0, 0, 0.08), (0, 0, 0.2), 0.07, collides=False)
+    _add_visuals(spec, base, "link0")
 
     parent = base
     for i, (pos, quat) in enumerate(_LINK_FRAMES):
@@ -95,6 +121,7 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
             armature=0.1, damping=1.0,
         )
         _hub(link, 0.062 if i < 4 else 0.05, 0.065 if i < 4 else 0.05)
+        _add_visuals(spec, link, f"link{i + 1}")
         # Shell from this joint to the next one (axis-aligned segments trace the real links'
         # offsets: the 0.0825 m elbow, the 0.088 m wrist).
         # The base and shoulder (links 0-2) stay well above the desk and cabinet in every
@@ -108,7 +135,7 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
             elif np.linalg.norm([nx, ny, nz]) > 0:
                 _capsule(link, (0, 0, 0), (nx, ny, nz), radius, collides)
         parent = link
-    _add_hand(parent)
+    _add_hand(spec, parent)
 
     for i, joint in enumerate(ARM_JOINTS):
         # The joint target passes through a first-order filter (time constant ARM_TARGET_TAU):
@@ -142,7 +169,7 @@ def add_panda(spec: mujoco.MjSpec, base_pos=(-0.34, -0.46, 0.24)) -> None:
     )
 
 
-def _add_hand(link7: mujoco.MjsBody) -> None:
+def _add_hand(spec: mujoco.MjSpec, link7: mujoco.MjsBody) -> None:
     # -45 deg about the flange axis, as on the real robot.
     c, s = np.cos(-np.pi / 8), np.sin(-np.pi / 8)
     hand = link7.add_body(
@@ -152,8 +179,9 @@ def _add_hand(link7: mujoco.MjsBody) -> None:
     _hub(hand, 0.045, 0.012)
     hand.add_geom(  # the hand housing, long along the finger travel (local y)
         type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.028, 0.1, 0.028], pos=[0, 0, 0.035],
-        rgba=WHITE, group=1, **_collision(True),
+        rgba=WHITE, group=HIDDEN_GROUP, **_collision(True),
     )
+    _add_visuals(spec, hand, "hand")
     hand.add_site(name=TCP_SITE, pos=[0, 0, TCP_OFFSET], size=[0.005, 0, 0], rgba=[1, 0, 0, 0])
     # The gripper camera sits on the side of the hand, clear of the housing, and looks along the
     # gripper axis, tilted so the fingertips appear at the bottom of its image as in CALVIN.
@@ -174,8 +202,9 @@ def _add_hand(link7: mujoco.MjsBody) -> None:
         )
         finger.add_geom(  # the finger body, set back from the pad
             type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.01, 0.008, 0.03], pos=[0, 0.016, 0.03],
-            rgba=WHITE, group=1, **_collision(True),
+            rgba=WHITE, group=HIDDEN_GROUP, **_collision(True),
         )
+        _add_visuals(spec, finger, "finger")
         # The pad's inner face lies at local y = 0, so the opening width is exactly the sum of
         # both finger joints. Torsional friction (condim 4) stops a held block from spinning.
         # Stiffer than MuJoCo's default contact (time constant 0.02 s): at 40 N the soft default
