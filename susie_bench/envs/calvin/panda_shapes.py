@@ -171,8 +171,10 @@ def link_parts() -> dict[str, list[Part]]:
         Part("hand", _hull(
             housing((0, -0.072, 0.03), _Y, 0.03, -0.032, 0.0, bevel=0.008, bevel_end=False),
             housing((0, 0.072, 0.03), _Y, 0.03, 0.0, 0.032, bevel=0.008, bevel_start=False),
-            np.array([[sx * 0.031, sy * 0.09, z] for sx in (-1, 1) for sy in (-1, 1)
-                      for z in (0.01, 0.064)]),
+            # narrower toward the fingers: the gripper camera, 0.1 m off the hand's side,
+            # sees past it as CALVIN's does
+            np.array([[sx * w, sy * 0.09, z] for sx in (-1, 1) for sy in (-1, 1)
+                      for w, z in ((0.031, 0.01), (0.031, 0.035), (0.02, 0.056))]),
         ), HAND),
         Part("hand_strip", np.array([[sx * 0.0315, sy * 0.08, z] for sx in (-1, 1)
                                      for sy in (-1, 1) for z in (0.012, 0.02)]), CAP),

@@ -71,12 +71,11 @@ GRIPPER_CAMERA_UP = np.array([0.9636, 0.0008, -0.2675])
 
 WHITE = (0.93, 0.93, 0.92, 1.0)
 DARK = (0.18, 0.18, 0.2, 1.0)
-FINGER_PAD = (0.25, 0.25, 0.27, 1.0)
 _MATERIAL_RGBA = {
     panda_shapes.SHELL: WHITE,
     panda_shapes.CAP: (0.24, 0.24, 0.26, 1.0),
     panda_shapes.HAND: (0.9, 0.91, 0.92, 1.0),
-    panda_shapes.FINGER: (0.8, 0.8, 0.81, 1.0),
+    panda_shapes.FINGER: WHITE,  # CALVIN's long fingers are white
 }
 # Geom groups: what the cameras draw (MuJoCo's default render option draws groups 0-2) and the
 # robot's mass- and contact-carrying primitives, which are not drawn.
@@ -230,6 +229,6 @@ def _add_hand(spec: mujoco.MjSpec, link7: mujoco.MjsBody) -> None:
         # diagonal pad corners and pivots out of the hand while it is turned.
         finger.add_geom(
             name=f"{name}_pad", type=mujoco.mjtGeom.mjGEOM_BOX, size=[0.011, 0.007, 0.022],
-            pos=[0, 0.007, 0.075], rgba=FINGER_PAD, friction=[1.5, 0.02, 0.001], condim=4,
-            solref=[0.01, 1.0], group=1, **_collision(True),
+            pos=[0, 0.007, 0.075], rgba=WHITE, friction=[1.5, 0.02, 0.001], condim=4,
+            solref=[0.01, 1.0], group=HIDDEN_GROUP, **_collision(True),
         )
