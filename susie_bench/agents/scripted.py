@@ -56,7 +56,7 @@ DRAWER_HOOK_Z = 0.366
 # the hand housing (0.077 m above the TCP) passes over the top of the loop.
 DOOR_PUSH_Y, DOOR_PUSH_Z = 0.016, 0.578
 DOOR_HANDLE_FRONT_Y, DOOR_HANDLE_HALF_X = -0.035, (L.DOOR_HANDLE_X[1] - L.DOOR_HANDLE_X[0]) / 2
-CLEAR_OF_HANDLE_Y = -0.09  # a hand this far out passes the door's handle
+CLEAR_OF_HANDLE_Y = -0.10  # a hand this far out passes the door's handle, open and turning
 # The door's handle leans out over the desk: its front is at y 0.011 at a block's top (z 0.48)
 # and at y -0.016 where a pusher's hand housing starts (z 0.537).
 HANDLE_FRONT_AT_BLOCK_TOP_Y, HANDLE_FRONT_AT_HOUSING_Y = 0.011, -0.016
@@ -75,6 +75,7 @@ HOUSING_HALF_LENGTH, HOUSING_HALF_WIDTH = 0.1, 0.028
 HOUSING_SWEEP = float(np.hypot(HOUSING_HALF_LENGTH, HOUSING_HALF_WIDTH))
 SWITCH_FRONT_Y, SWITCH_HALF_X = 0.0015, L.SWITCH_BAR_X  # the switch bar's front, at rest
 FINGERTIP_BELOW_TCP = 0.015  # the closed fingers' pads reach this far below the TCP
+FINGER_REACH_X = 0.024  # closed, the fingers reach this far either side along their travel
 SWITCH_PUSHER_Y = 0.011 + 0.002  # TCP in front of what the fingers' back (pads 0.011) pushes
 SWITCH_PUSHER_HALF_X = 0.02  # the closed fingers are 0.028 m across x; a little margin
 SWITCH_FAR_LEAN = -0.5
@@ -82,7 +83,10 @@ SWITCH_FAR_LEAN = -0.5
 # the TCP) under the top plate at the back.
 SHELF_GRIP_DZ = -0.002  # TCP height relative to the block centre when gripping on the shelf
 SHELF_MAX_TCP_Z = L.TOP_PLATE_Z - 0.133 - 0.004
-SHELF_DESCENT_Y = -0.10  # in front of the cabinet, where the hand goes down and up
+# In front of the cabinet, where the hand goes down and comes up: behind the button (y -0.088)
+# with a held block (long side along y) below it, and clear of the door handle's lowest corner
+# (y -0.034) with the fingers open.
+SHELF_DESCENT_Y, SHELF_APPROACH_Y = -0.04, -0.07
 SHELF_PLACE_Y = 0.085
 
 
@@ -542,8 +546,9 @@ class ScriptedAgent:
         x, y, z = self._block_pos(block)
         above = z + SHELF_GRIP_DZ + 0.03
         self._gripper = OPEN
-        yield from self._travel(x, SHELF_DESCENT_Y, z=LOW_TRAVEL_Z, tol=0.01)
-        yield from self._move((x, SHELF_DESCENT_Y, above), tol=0.006, yaw_tol=0.03)
+        # low over the table but clear of the door's handle while the open hand turns, then in
+        yield from self._travel(x, CLEAR_OF_HANDLE_Y, z=LOW_TRAVEL_Z, tol=0.01)
+        yield from self._move((x, SHELF_APPROACH_Y, above), tol=0.006, yaw_tol=0.03)
         yield from self._maybe_pause()
         x, y, z = self._block_pos(block)
         yield from self._move((x, y, above), tol=0.005, speed=0.6)
@@ -867,14 +872,14 @@ class ScriptedAgent:
         self._gripper = CLOSED
         # Everything of the hand stays in front of the door's plane (the housing reaches 0.028 m
         # behind the TCP), so only the finger pads meet the handle, never the cabinet.
-        start_x, y, z = handle_x - sign * 0.045, DOOR_PUSH_Y, DOOR_PUSH_Z
+        start_x, y, z = handle_x - sign * (DOOR_HANDLE_HALF_X + FINGER_REACH_X + 0.012), DOOR_PUSH_Y, DOOR_PUSH_Z
         yield from self._travel(start_x, -0.06, z=z + 0.03)
         yield from self._move((start_x, y, z), tol=0.006)
         yield from self._maybe_pause()
         joint, travel = self._info["joints"]["slider"], lay.slider_travel
         room = joint if direction == "right" else travel - joint  # how far the door can go
-        # pushing, the pads' centre trails the handle's by its half width and the pads' 0.014
-        end_x = handle_x + sign * (min(room, 0.24) - DOOR_HANDLE_HALF_X - 0.014 - 0.01)
+        # pushing, the fingers' centre trails the handle's by its half width and their reach
+        end_x = handle_x + sign * (min(room, 0.24) - DOOR_HANDLE_HALF_X - FINGER_REACH_X - 0.01)
         yield from self._move((end_x, y, z), tol=0.01, max_steps=150)
         x, _, _ = self._tcp()
         yield from self._move((x, CLEAR_OF_HANDLE_Y, 0.56), tol=0.015)

@@ -147,7 +147,7 @@ def add_wood_material(spec: mujoco.MjSpec, name: str, wood: Wood, seed: int) -> 
 def add_floor(spec: mujoco.MjSpec) -> None:
     texture = spec.add_texture(
         name="floor_texture", type=mujoco.mjtTexture.mjTEXTURE_2D,
-        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=2, height=2,
+        builtin=mujoco.mjtBuiltin.mjBUILTIN_CHECKER, width=64, height=64,  # sharp edges when magnified
         rgb1=list(FLOOR_LIGHT), rgb2=list(FLOOR_DARK),
     )
     # One texture tile holds 2 x 2 squares; uniform mapping repeats it per metre.
