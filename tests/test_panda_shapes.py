@@ -84,7 +84,8 @@ def test_visual_geoms_are_drawn_and_touch_no_physics(spec_and_model):
             hidden += 1
         else:  # only the finger pads are drawn primitives
             assert model.geom(g).name.endswith("_pad"), model.geom(g).name
-    assert drawn == sum(len(p) for p in panda_shapes.link_parts().values()) + 1  # 2 fingers
+    parts = panda_shapes.link_parts()
+    assert drawn == sum(len(p) for p in parts.values()) + len(parts["finger"])  # 2 finger bodies
     assert hidden > 0
     # MuJoCo's default render option draws the visual group and not the hidden one.
     opt = mujoco.MjvOption()

@@ -179,13 +179,19 @@ def link_parts() -> dict[str, list[Part]]:
         Part("hand_strip", np.array([[sx * 0.0315, sy * 0.08, z] for sx in (-1, 1)
                                      for sy in (-1, 1) for z in (0.012, 0.02)]), CAP),
     ]
-    # Finger (left; the right one is the same body turned about z): tapers from its root on
-    # the hand to the pad, the pad's inner face at local y 0.
+    # Finger (left; the right one is the same body turned about z): CALVIN's "longer finger"
+    # (panda_longer_finger), fitted to its gripper-camera renders (fingers open and closed):
+    # a root block on the finger slide, set out from the pad line, and a slim prong that tapers
+    # along y to a point 0.0985 below the slide. The prong's inner face sits 1.8 mm outside
+    # the pad's (local y 0), so the closed fingers show CALVIN's narrow slit between them; its
+    # top face, stepping in from the root, catches the light as CALVIN's does.
     parts["finger"] = [
+        Part("finger_root", np.array(
+            [[sx * 0.008, y, z] for sx in (-1, 1) for y in (0.0105, 0.0265) for z in (0.0, 0.032)]
+        ), FINGER),
         Part("finger", np.array(
-            [[sx * 0.011, y, 0.0] for sx in (-1, 1) for y in (0.004, 0.026)]
-            + [[sx * 0.011, y, 0.032] for sx in (-1, 1) for y in (0.002, 0.024)]
-            + [[sx * 0.01, y, 0.099] for sx in (-1, 1) for y in (0.0005, 0.012)]
+            [[-0.001 + sx * 0.006, y, 0.032] for sx in (-1, 1) for y in (0.0018, 0.0187)]
+            + [[-0.001 + sx * 0.006, y, 0.0985] for sx in (-1, 1) for y in (0.0018, 0.0033)]
         ), FINGER),
     ]
     return parts
