@@ -5,7 +5,7 @@
 
 Actions are random in [-0.5, 0.5] (arm moving, gripper toggling now and then), seeded, the same
 for every configuration; single-process figures are the median of ``--repeats`` runs. The reference figures are CALVIN (PyBullet) on this kind of 2-core
-machine: about 10 steps/s with both cameras and 250 without (shared/spec/calvin.md).
+machine: about 10 steps/s with both cameras and 250 without (calvin_env, PyBullet 3.2.7, TinyRenderer).
 """
 
 from __future__ import annotations

@@ -749,7 +749,9 @@ class ScriptedAgent:
         self._yaw_target = min((0.0, np.pi), key=lambda target: abs(_wrap(target - yaw)))
         x = self._free_shelf_x(block)
         z_in = SHELF_MAX_TCP_Z - 0.004
-        yield from self._travel(x, SHELF_DESCENT_Y, tol=0.01)
+        # across clear of the door's handle, then down behind the button
+        yield from self._travel(x, CLEAR_OF_HANDLE_Y - 0.03, tol=0.01)
+        yield from self._move((x, SHELF_DESCENT_Y, SAFE_Z), tol=0.01)
         yield from self._move((x, SHELF_DESCENT_Y, z_in), tol=0.004, yaw_tol=0.05)
         yield from self._move((x, SHELF_PLACE_Y, z_in), tol=0.006)
         yield from self._lower_held(block, L.SLIDER_REST_Z + 0.004)
@@ -763,12 +765,11 @@ class ScriptedAgent:
         """x on the uncovered half of the shelf, as far as possible from blocks already there
         (the held block lies along x, the hand across it)."""
         lay, info = self._layout, self._info
-        # the door covers [origin - joint, origin + travel - joint]; take the wider open part
-        # (a door left half-way by a previous push leaves less than half the shelf open)
+        # take the wider part the door leaves open (a door left half-way by a previous push
+        # leaves less than half the shelf open)
         shelf_lo, shelf_hi = lay.slider_x
-        door_lo = lay.door_origin_x - info["joints"]["slider"]
-        lo, hi = max([(shelf_lo, door_lo), (door_lo + lay.slider_travel, shelf_hi)],
-                     key=lambda part: part[1] - part[0])
+        door_lo, door_hi = lay.door_x(info["joints"]["slider"])
+        lo, hi = max([(shelf_lo, door_lo), (door_hi, shelf_hi)], key=lambda part: part[1] - part[0])
         margin = max(lay.block_extent(block)[0] / 2 + 0.03, 0.07)  # the hand is 0.056 m wide
         hi = min(hi, L.reach_x(SHELF_PLACE_Y) + margin)
         if hi - lo < 2 * margin:

@@ -146,14 +146,17 @@ DARK_FURNITURE = Wood(DARK_WOOD, along_y=False)
 
 # The Panda's TCP reaches about 0.79 m (horizontally) from its base at shelf height; shelf spots
 # keep a margin from that for the approach.
-ARM_REACH = 0.76
+ARM_REACH = 0.77
 # The hand housing reaches 0.1 m either side of the fingers: a block nearer a side wall of the
 # shelf than this cannot be gripped with the fingers across the shelf; the door's edge needs
 # as much.
 SHELF_WALL_CLEARANCE = 0.105
 SHELF_DOOR_CLEARANCE = 0.105
 TABLE_SLOT_PUSH_ROOM = 0.13  # a 0.1 m push and then some, for a block 0.04 m wide along x
-SLOT_Y, SLOT_Y_NEAR = 0.0924, 0.065  # CALVIN's shelf-spot depth; as near the front as fits
+# CALVIN's shelf-spot depth; and as near the front as fits: the sliding door's back face leans
+# over the shelf (y 0.044 at a block's top), which the front of a block there clears unless it
+# is the big one lying along y.
+SLOT_Y, SLOT_Y_NEAR = 0.0924, 0.08
 
 
 def reach_x(y: float) -> float:
@@ -210,9 +213,10 @@ class SceneLayout:
     def liftable_shelf_x(self, side: Literal["left", "right"]) -> tuple[float, float]:
         """x range of a shelf half (uncovered, the door at its end) where the hand fits beside a
         block: clear of the side wall and of the door's edge."""
-        if side == "left":
-            return self.slider_x[0] + SHELF_WALL_CLEARANCE, self.door_origin_x - SHELF_DOOR_CLEARANCE
-        return self.door_origin_x + SHELF_DOOR_CLEARANCE, self.slider_x[1] - SHELF_WALL_CLEARANCE
+        if side == "left":  # the door at 0, its left edge at its origin
+            return self.slider_x[0] + SHELF_WALL_CLEARANCE, self.door_x(0.0)[0] - SHELF_DOOR_CLEARANCE
+        # the door at the end of its travel, which is not its width in B and C
+        return self.door_x(self.slider_travel)[1] + SHELF_DOOR_CLEARANCE, self.slider_x[1] - SHELF_WALL_CLEARANCE
 
     @staticmethod
     def _shelf_slot(x: float, lo: float, hi: float) -> np.ndarray:
