@@ -162,3 +162,16 @@ def test_joints_move_as_calvins(scene_env):
     assert model.joint("drawer").range[1] == pytest.approx(0.22)
     assert model.joint("switch").range[1] == pytest.approx(0.088)
     assert model.joint("button").range[1] == pytest.approx(0.02)
+
+
+def test_gripper_camera_sits_on_calvins_mount():
+    """At CALVIN's neutral pose calvin_env's gripper camera is at (0.0114, -0.3346, 0.7081),
+    looking along (0.0702, 0.2911, -0.9541) with image-up (0.0546, 0.9539, 0.2951)."""
+    env = gym.make(calvin_env_id("D"), obs_mode="state").unwrapped
+    env.reset(seed=0)  # the neutral joints
+    cam = env.model.camera("gripper_camera").id
+    axes = env.data.cam_xmat[cam].reshape(3, 3)
+    np.testing.assert_allclose(env.data.cam_xpos[cam], [0.0114, -0.3346, 0.7081], atol=1e-3)
+    np.testing.assert_allclose(-axes[:, 2], [0.0702, 0.2911, -0.9541], atol=1e-3)  # MuJoCo looks along -z
+    np.testing.assert_allclose(axes[:, 1], [0.0546, 0.9539, 0.2951], atol=1e-3)
+    env.close()

@@ -11,8 +11,10 @@ it runs, so pushes track the block and placements use where the block really sit
 Scripts are parametrised by block, direction and surface; there is one per kind of task.
 
 Motion: a proportional controller on the measured TCP (gain <= 0.5; higher gains oscillate
-against the env's commanded-pose servo) for position, and on the rotation error to the wanted
-gripper orientation (pointing straight down, a chosen yaw) for orientation.
+against the env's commanded-pose servo) for position, and on the wrapped euler-angle differences
+to the wanted gripper orientation (pointing straight down, or leaning for the far end of the
+switch, at a chosen yaw) for orientation, keeping the env's commanded pose within a few
+centimetres of the measured one (CALVIN never pulls it back itself).
 
 ``variation=True`` draws gains, speed limits, approach offsets, pauses and small recoveries (a
 missed approach point, corrected) from the agent's seed, so repeated runs of one task are not

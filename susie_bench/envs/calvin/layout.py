@@ -51,7 +51,6 @@ CABINET_TOP_Z = 0.6479
 SLOPE_ANGLE = np.pi / 3
 SLOPE_UP = (0.0, float(np.cos(SLOPE_ANGLE)), float(np.sin(SLOPE_ANGLE)))  # up the front face
 SLOPE_OUT = (0.0, -float(np.sin(SLOPE_ANGLE)), float(np.cos(SLOPE_ANGLE)))  # its outward normal
-SLOPE_LENGTH = (CABINET_TOP_Z - TABLE_TOP_Z) / np.sin(SLOPE_ANGLE)
 # Over the shelf opening: a back wall and a 2 cm top plate that covers only the back.
 BACK_WALL_Y = 0.16
 TOP_PLATE_Y = 0.1285
