@@ -41,6 +41,7 @@ Script = Iterator[Action]
 OPEN, CLOSED = 1.0, -1.0
 POS_STEP, ROT_STEP = 0.02, 0.05  # the env's scale of one unit of relative action
 EXPERT_LEAD, EXPERT_LEAD_ANGLE = 0.04, 0.2  # how far the expert lets the commanded pose lead
+WRIST_YAW_LOW = -2.6  # gripper yaw from neutral where the yaw window starts (see _yaw_in_wrist_range)
 LOW_TRAVEL_Z = 0.53  # clears blocks standing on the table, not stacks
 SAFE_Z = 0.60  # travel height: clears stacked blocks, stays under the arm's comfortable reach
 # The gripper pointing straight down at the neutral yaw. Level rather than CALVIN's neutral
@@ -216,6 +217,12 @@ def _housing_reach_y(yaw: float) -> float:
     return HOUSING_HALF_LENGTH * abs(np.sin(yaw)) + HOUSING_HALF_WIDTH * abs(np.cos(yaw))
 
 
+def _yaw_in_wrist_range(yaw: float) -> float:
+    """A gripper yaw (world euler) as an angle from neutral inside the window that the last
+    wrist joint can turn through (its limit comes at about 2.8 rad clockwise of neutral)."""
+    return float((yaw - NEUTRAL_TCP_EULER[2] - WRIST_YAW_LOW) % (2 * np.pi) + WRIST_YAW_LOW)
+
+
 def _wrap_angles(angles: np.ndarray) -> np.ndarray:
     return (angles + np.pi) % (2 * np.pi) - np.pi
 
@@ -341,7 +348,11 @@ class ScriptedAgent:
             # steer each angle by its wrapped difference to the wanted one.
             wanted = mat_to_euler(self._wanted_mat())
             current = np.asarray(self._obs["robot_obs"][3:6], dtype=float)
-            action[3:6] = np.clip(0.5 * _wrap_angles(wanted - current) / ROT_STEP, -1.0, 1.0)
+            error = _wrap_angles(wanted - current)
+            # Yaw turns the way that stays inside the last wrist joint's range, not the shorter
+            # way round, which can run it into its limit.
+            error[2] = _yaw_in_wrist_range(wanted[2]) - _yaw_in_wrist_range(current[2])
+            action[3:6] = np.clip(0.5 * error / ROT_STEP, -1.0, 1.0)
             self._limit_lead(action, current)
         action[6] = gripper
         return action.astype(np.float32)
@@ -558,11 +569,13 @@ class ScriptedAgent:
         self._yaw_target = self._grasp_yaw(block, self._yaw_target)
         yield from self._move((x, y, z + SHELF_GRIP_DZ), tol=0.0015, max_steps=40, yaw_tol=GRASP_YAW_TOL)
         yield from self._grip(CLOSED, 15)
-        # up and toward the robot at once, so the turned housing comes out from under the plate
+        # draw it toward the robot just clear of the shelf, so a turned housing comes out from
+        # under the plate, then lift (the task's test fires 0.03 m up: nothing may touch then)
         out_y = y - 0.04
         lift_z = z + SHELF_GRIP_DZ + 0.05
         if out_y + _housing_reach_y(self._yaw_target) > L.TOP_PLATE_Y - 0.005:
             lift_z = min(lift_z, SHELF_MAX_TCP_Z)
+        yield from self._move((x, out_y, z + SHELF_GRIP_DZ + 0.008), tol=0.004, max_steps=40)
         yield from self._move((x, out_y, lift_z), tol=0.003, max_steps=60)
         yield from self._move((x, SHELF_DESCENT_Y, lift_z), tol=0.01)
 

@@ -146,10 +146,11 @@ DARK_FURNITURE = Wood(DARK_WOOD, along_y=False)
 # The Panda's TCP reaches about 0.79 m (horizontally) from its base at shelf height; shelf spots
 # keep a margin from that for the approach.
 ARM_REACH = 0.77
-# The hand housing reaches 0.1 m either side of the fingers: a block nearer a side wall of the
-# shelf than this cannot be gripped with the fingers across the shelf; the door's edge needs
-# as much.
-SHELF_WALL_CLEARANCE = 0.105
+# The hand housing reaches 0.1 m either side of the fingers (0.104 m turned by a grasp's small
+# yaw): a block nearer a side wall of the shelf than this cannot be gripped with the fingers
+# across the shelf, and the walls' slanted fronts lean over the shelf's front; the door's edge
+# needs a little less.
+SHELF_WALL_CLEARANCE = 0.11
 SHELF_DOOR_CLEARANCE = 0.105
 TABLE_SLOT_PUSH_ROOM = 0.13  # a 0.1 m push and then some, for a block 0.04 m wide along x
 # CALVIN's shelf-spot depth; and as near the front as fits: the sliding door's back face leans
