@@ -136,3 +136,16 @@ def test_bundled_file_equals_fresh_generation():
 @pytest.mark.slow  # 2 to 4 minutes: CALVIN's procedure in plain Python
 def test_bundled_file_equals_calvins_procedure():
     assert calvin_reference(1000) == eval_sequences(1000)
+
+
+@pytest.mark.parametrize("n", [1, 3, pytest.param(193, marks=pytest.mark.slow),
+                               pytest.param(232, marks=pytest.mark.slow), pytest.param(999, marks=pytest.mark.slow)])
+def test_fewer_chains_come_from_the_bundled_file(n):
+    """n <= 1000 is derived from the bundled 1000 without sampling; it equals a fresh draw."""
+    assert eval_sequences(n) == chains.generate_sequences(n)
+
+
+def test_hundred_chains_without_sampling(monkeypatch):
+    monkeypatch.setattr(chains, "_chains_for_state", None)  # sampling would fail
+    chains._cached.cache_clear()
+    assert len(eval_sequences(100)) == 100 and len(eval_sequences(1000)) == 1000

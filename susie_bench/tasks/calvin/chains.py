@@ -160,8 +160,9 @@ def generate_sequences(n: int) -> list[tuple[SymbolicState, tuple[str, ...]]]:
     return pairs
 
 
-# CALVIN's standard 1000 chains ship with the package, as sampling them takes a while;
-# tests/test_chains.py checks that the file matches generate_sequences(1000).
+# CALVIN's standard 1000 chains ship with the package, as sampling them takes a while (about
+# 5 s even for 100: most draws go to finding each state's first chains); every n <= 1000 is
+# derived from them. tests/test_chains.py checks the file against generate_sequences(1000).
 BUNDLED_COUNT = 1000
 _BUNDLED_FILE = "eval_chains_1000.json"
 
@@ -180,9 +181,34 @@ def _write_bundled(path: str | Path) -> None:
     Path(path).write_text("[\n" + ",\n".join(lines) + "\n]\n", encoding="utf-8")
 
 
+def _from_bundled(n: int) -> list[tuple[SymbolicState, tuple[str, ...]]]:
+    """``generate_sequences(n)`` for ``n <= BUNDLED_COUNT``, taken from the bundled chains.
+
+    Each state's chains are the first valid draws of its own RNG, so the chains of ``n`` are,
+    state by state, the first ``chains_per_state(n)[i]`` of the 1000's (never more than those,
+    for ``n <= 1000``). Undo the final shuffle of the 1000, take those prefixes, shuffle again.
+    """
+    bundled = _read_bundled()
+    if n == BUNDLED_COUNT:
+        return bundled
+    order = np.arange(BUNDLED_COUNT)
+    np.random.RandomState(0).shuffle(order)  # bundled[k] is the order[k]-th unshuffled pair
+    unshuffled: list = [None] * BUNDLED_COUNT
+    for k, pair in zip(order, bundled):
+        unshuffled[k] = pair
+    starts = np.cumsum([0] + chains_per_state(BUNDLED_COUNT))
+    pairs = [
+        unshuffled[start + k]
+        for start, count in zip(starts, chains_per_state(n))
+        for k in range(count)
+    ]
+    np.random.RandomState(0).shuffle(pairs)
+    return pairs
+
+
 @lru_cache(maxsize=8)
 def _cached(n: int) -> tuple[tuple[tuple[tuple[str, Value], ...], tuple[str, ...]], ...]:
-    pairs = _read_bundled() if n == BUNDLED_COUNT else generate_sequences(n)
+    pairs = _from_bundled(n) if n <= BUNDLED_COUNT else generate_sequences(n)
     return tuple((tuple(state.items()), chain) for state, chain in pairs)
 
 
@@ -190,8 +216,8 @@ def eval_sequences(n: int = 1000) -> list[tuple[SymbolicState, tuple[str, ...]]]
     """CALVIN's ``n`` evaluation chains: (symbolic start state, five task names) pairs.
 
     Identical to CALVIN's ``get_sequences(n)``; leaves numpy's global RNG as it was. The
-    standard 1000 are read from the package, other counts sampled once per process. Every
-    call returns fresh dicts, so callers may modify what they get.
+    chains for ``n <= 1000`` come from the bundled 1000 (no sampling), larger counts are
+    sampled once per process. Every call returns fresh dicts, so callers may modify them.
     """
     _check_count(n)
     return [(dict(state), chain) for state, chain in _cached(int(n))]
