@@ -34,7 +34,12 @@ def load_object(target: str) -> Any:
     module_name, sep, attribute = target.partition(":")
     if not sep or not module_name or not attribute:
         raise ValueError(f"expected 'module:attribute', got {target!r}")
-    obj: Any = importlib.import_module(module_name)
+    try:
+        obj: Any = importlib.import_module(module_name)
+    except ModuleNotFoundError as e:
+        if e.name is None or not (module_name == e.name or module_name.startswith(e.name + ".")):
+            raise  # the module exists, but something it imports is missing: say so as is
+        raise ImportError(f"cannot import {target!r}: no module named {e.name!r}") from None
     for part in attribute.split("."):
         try:
             obj = getattr(obj, part)

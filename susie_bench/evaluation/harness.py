@@ -293,13 +293,14 @@ def evaluate(
     records: dict[int, dict[str, Any]] = {}
     started_at, elapsed_before = _now(), 0.0
     if run_dir is not None:
-        if resume and run_dir.has_run():
+        if resume and run_dir.check_resumable():
             stored, old_records = run_dir.load_for_resume(plan.run_settings)
             for record in old_records:
                 _check_stored_record(record, plan.jobs, run_dir)
                 if record["status"] in SCORED_STATUSES:
                     records[record["chain"]] = record
             started_at, elapsed_before = stored["started_at"], stored["elapsed_s"]
+            _note_videos_of_finished_chains(video, records, run_dir)
             if stored.get("source_sha256") != source_fingerprint():
                 logger.warning(
                     "susie_bench's sources changed since this run started (git revision %s, now %s); "
@@ -307,9 +308,9 @@ def evaluate(
                     _git_revision()["git_revision"],
                 )
         else:
+            run_dir.create()
             if resume:
                 logger.warning("no run in %s to resume; starting a new one", run_dir.path)
-            run_dir.create()
 
     session_start = time.monotonic()
     provenance = {
@@ -369,6 +370,33 @@ def evaluate(
         run_dir.rewrite_chains(chains)  # the final file: one record per chain, in chain order
         run_dir.write_results(results)
     return EvaluationResult(results, chains, run_dir.path if run_dir else None)
+
+
+def _note_videos_of_finished_chains(video: int, records: Mapping[int, Any], run_dir: RunDirectory) -> None:
+    """On resume, say which of the chains to film finished earlier: they are not run (or filmed) again."""
+    done = [i for i in range(video) if i in records]
+    if not done:
+        return
+    filmed = [i for i in done if (run_dir.videos_path / f"chain_{i:04d}.mp4").is_file()]
+    chains = f"chain {done[0]}" if len(done) == 1 else f"chains {_ranges(done)}"
+    note = f"note: video={video}: {chains} of the first {video} finished before this resume and are not run again"
+    if len(filmed) == len(done):
+        note += f"; their videos are in {run_dir.videos_path}"
+    else:
+        note += f", so {len(done) - len(filmed)} of them will have no video (filmed earlier: {len(filmed)})"
+    if len(done) < video:
+        note += f"; the other {video - len(done)} are filmed now"
+    logger.warning(note)
+
+
+def _ranges(indices: list[int]) -> str:
+    """[0, 1, 2, 5] -> '0-2, 5'."""
+    parts, start = [], indices[0]
+    for previous, current in zip(indices, [*indices[1:], None]):
+        if current is None or current != previous + 1:
+            parts.append(f"{start}-{previous}" if previous > start else f"{start}")
+            start = current
+    return ", ".join(parts)
 
 
 def _check_stored_record(record: Mapping[str, Any], jobs: list[ChainJob], run_dir: RunDirectory) -> None:

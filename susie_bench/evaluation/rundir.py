@@ -53,15 +53,56 @@ class RunDirectory:
     # -- opening ---------------------------------------------------------------------------
     def create(self) -> None:
         """Start a new run here; refuses a directory that already has anything in it."""
+        if self.path.exists() and not self.path.is_dir():
+            raise RunDirError(f"output directory {self.path} is an existing file, not a directory")
         if self.path.exists() and any(self.path.iterdir()):
+            if not self.has_run():
+                raise RunDirError(
+                    f"output directory {self.path} is not empty and holds no run ({RESULTS_FILE} is "
+                    f"missing): {self._listing()}; choose a new directory"
+                )
             raise RunDirError(
                 f"output directory {self.path} is not empty; pass --resume (resume=True) to "
                 "continue the run in it, or choose a new directory"
             )
-        self.path.mkdir(parents=True, exist_ok=True)
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+        except OSError as e:
+            raise RunDirError(f"cannot create output directory {self.path}: {e.strerror or e}") from None
+        self._check_writable()
+
+    def check_resumable(self) -> bool:
+        """Whether there is a run here to resume (False: nothing here, a new run may start).
+
+        Refuses a directory with files but no ``results.json``: without it the run's settings
+        are unknown, so neither resuming nor starting afresh over those files is safe.
+        """
+        if self.has_run():
+            return True
+        if self.path.exists() and not self.path.is_dir():
+            raise RunDirError(f"output directory {self.path} is an existing file, not a directory")
+        if self.path.exists() and any(self.path.iterdir()):
+            raise RunDirError(
+                f"cannot resume the run in {self.path}: its {RESULTS_FILE} is missing (it holds "
+                f"{self._listing()}), so the run's settings are unknown. Start the run afresh in a new "
+                "or empty directory"
+            )
+        return False
+
+    def _listing(self, limit: int = 5) -> str:
+        names = sorted(p.name for p in self.path.iterdir())
+        return ", ".join(names[:limit]) + (f" and {len(names) - limit} more" if len(names) > limit else "")
+
+    def _check_writable(self) -> None:
+        probe = self.path / ".susie_bench_write_test"
+        try:
+            probe.write_bytes(b"")
+            probe.unlink()
+        except OSError as e:
+            raise RunDirError(f"cannot write to output directory {self.path}: {e.strerror or e}") from None
 
     def has_run(self) -> bool:
-        return self.results_path.exists()
+        return self.results_path.is_file()
 
     def load_for_resume(self, run_settings: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
         """The stored results and chain records, after checking the run settings match.
@@ -69,8 +110,25 @@ class RunDirectory:
         A last line cut short by a kill is dropped (and cut from the file, so appending
         continues cleanly); a broken line anywhere else means the file is corrupt.
         """
-        with open(self.results_path) as f:
-            stored = json.load(f)
+        try:
+            text = self.results_path.read_text()
+        except OSError as e:
+            raise RunDirError(f"cannot read {self.results_path}: {e.strerror or e}") from None
+        try:
+            stored = json.loads(text)
+        except json.JSONDecodeError as e:
+            what = "is empty" if not text.strip() else f"is not valid JSON ({e})"
+            raise RunDirError(
+                f"cannot resume the run in {self.path}: {self.results_path} {what}, so the run's "
+                "settings are unknown. Start the run afresh in a new or empty directory"
+            ) from None
+        missing = [key for key in (*RESUME_KEYS, "started_at", "elapsed_s")
+                   if not isinstance(stored, dict) or key not in stored]
+        if missing:
+            raise RunDirError(
+                f"cannot resume the run in {self.path}: {self.results_path} is not a results file of "
+                f"susie-bench run (it lacks {', '.join(missing)})"
+            )
         mismatched = [
             key for key in RESUME_KEYS
             if _normalised(stored.get(key)) != _normalised(run_settings[key])
@@ -83,6 +141,7 @@ class RunDirectory:
                 f"cannot resume the run in {self.path}: its settings differ ({details}). "
                 "Use the original settings, or a new output directory."
             )
+        self._check_writable()
         return stored, self._read_chain_records()
 
     def _read_chain_records(self) -> list[dict[str, Any]]:
