@@ -34,6 +34,9 @@ FOOTNOTE = (
 )
 
 
+RESULT_KEYS = ("agent", "complete", "num_chains", "num_chains_scored", "chain_sr", "avg_seq_len", "instructions")
+
+
 @dataclass(frozen=True)
 class TableRow:
     method: str
@@ -43,6 +46,8 @@ class TableRow:
     rates: tuple[float, ...]  # success with 1..5 instructions in a row
     avg_len: float
     avg_len_derived: bool = False
+    mujoco: str | None = None  # the simulator version a results.json was made with
+    path: str | None = None  # the results.json it came from
 
 
 def paper_rows() -> list[TableRow]:
@@ -52,13 +57,33 @@ def paper_rows() -> list[TableRow]:
     ]
 
 
-def results_row(path: str | os.PathLike) -> TableRow:
-    """A row from a ``results.json`` (or a run directory holding one)."""
+def read_results(path: str | os.PathLike) -> tuple[Path, dict]:
+    """The path and content of a ``results.json`` (or of the one in a run directory); ValueError
+    naming the path when it is missing, unreadable or not a results file of ``susie-bench run``."""
     path = Path(path)
     if path.is_dir():
+        if not (path / RESULTS_FILE).is_file():
+            raise ValueError(f"{path} is a directory without a {RESULTS_FILE} (not a run directory)")
         path = path / RESULTS_FILE
-    with open(path) as f:
-        results = json.load(f)
+    elif not path.exists():
+        raise ValueError(f"{path} does not exist")
+    try:
+        text = path.read_text(encoding="utf-8")
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"cannot read {path}: {getattr(e, 'strerror', None) or e}") from None
+    try:
+        results = json.loads(text)
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{path} is {'empty' if not text.strip() else f'not valid JSON ({e})'}") from None
+    missing = [key for key in RESULT_KEYS if not isinstance(results, dict) or key not in results]
+    if missing:
+        raise ValueError(f"{path} is not a results file of susie-bench run (it lacks {', '.join(missing)})")
+    return path, results
+
+
+def results_row(path: str | os.PathLike) -> TableRow:
+    """A row from a ``results.json`` (or a run directory holding one)."""
+    path, results = read_results(path)
     if results.get("avg_seq_len") is None:
         raise ValueError(f"{path} has no finished chains yet")
     method = results["agent"]["name"]
@@ -69,7 +94,24 @@ def results_row(path: str | os.PathLike) -> TableRow:
     if results["instructions"]["set"] != "eval":
         evaluation += f", {results['instructions']['set']} instructions"
     rates = tuple(results["chain_sr"][str(i)] for i in range(1, len(results["chain_sr"]) + 1))
-    return TableRow(method, "ours", evaluation, results["num_chains_scored"], rates, results["avg_seq_len"])
+    versions = results.get("versions")
+    mujoco = versions.get("mujoco") if isinstance(versions, dict) else None
+    return TableRow(method, "ours", evaluation, results["num_chains_scored"], rates, results["avg_seq_len"],
+                    mujoco=mujoco, path=str(path))
+
+
+def simulator_note(rows: Sequence[TableRow], *, paths: bool = False) -> str | None:
+    """A warning when our rows were made with different MuJoCo versions (None when they agree).
+
+    Physics changes between MuJoCo releases, so such rows compare the simulators as well as the
+    agents. Rows whose results.json records no version are left out of the comparison.
+    """
+    ours = [row for row in rows if row.source != PAPER_SOURCE and row.mujoco is not None]
+    if len({row.mujoco for row in ours}) < 2:
+        return None
+    made = "; ".join(f"{row.path if paths else row.method}: {row.mujoco}" for row in ours)
+    return (f"Warning: these results were made with different MuJoCo versions ({made}); "
+            "the physics differs between versions, so their numbers do not compare like for like.")
 
 
 def _cells(row: TableRow) -> list[str]:
@@ -83,9 +125,16 @@ HEADER = ["Method", "Source", "Eval", "Chains", "1", "2", "3", "4", "5", "Avg. L
 def markdown_table(rows: Sequence[TableRow]) -> str:
     lines = ["| " + " | ".join(HEADER) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * 6) + "|"]
     lines += ["| " + " | ".join(_cells(row)) + " |" for row in rows]
-    if any(row.source == PAPER_SOURCE for row in rows):
-        lines += ["", FOOTNOTE]
+    notes = _notes(rows)
+    if notes:
+        lines += ["", *notes]
     return "\n".join(lines)
+
+
+def _notes(rows: Sequence[TableRow]) -> list[str]:
+    notes = [FOOTNOTE] if any(row.source == PAPER_SOURCE for row in rows) else []
+    note = simulator_note(rows)
+    return notes + ([note] if note else [])
 
 
 def _latex_escape(text: str) -> str:
@@ -111,8 +160,7 @@ def latex_table(rows: Sequence[TableRow]) -> str:
         lines.append(" & ".join(_latex_escape(cell) for cell in _cells(row)) + r" \\")
         previous_source = row.source
     lines += [r"\bottomrule", r"\end{tabular}"]
-    if any(row.source == PAPER_SOURCE for row in rows):
-        lines.append("% " + FOOTNOTE)
+    lines += ["% " + note for note in _notes(rows)]
     return "\n".join(lines)
 
 
