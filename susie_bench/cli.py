@@ -8,7 +8,9 @@
     susie-bench collect --zero-shot --frames 300000 --out data/abc_d            # ABC -> D split
 
 Agent constructor arguments: ``--agent-kwarg key=value`` (repeatable); a value that parses as
-JSON is used as such (``steps=20``, ``ckpt=null``, ``sizes=[1,2]``), anything else is a string.
+JSON is used as such (``steps=20``, ``ckpt=null``, ``sizes=[1,2]``, ``name='"007"'``), anything
+else is a string (``ckpt=runs/a.pt``). ``--agent my_module:Class`` imports from the current
+directory too.
 
 Exit status: 0 done; 1 the agent (or a worker) failed, the run is incomplete: fix the cause and
 ``--resume``; 2 bad arguments or settings; 130 interrupted (resumable).
@@ -18,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from collections.abc import Sequence
 from typing import Any
@@ -33,24 +36,34 @@ class UsageError(Exception):
     """Bad input to a subcommand: printed without a traceback, exit status 2."""
 
 
-def _positive_int(text: str) -> int:
-    value = int(text)
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 1, got {text}")
+def _integer(text: str, minimum: int) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+    if value < minimum:
+        raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text}")
     return value
+
+
+def _positive_int(text: str) -> int:
+    return _integer(text, 1)
 
 
 def _non_negative_int(text: str) -> int:
-    value = int(text)
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text}")
-    return value
+    return _integer(text, 0)
 
 
 def _agent_kwarg(text: str) -> tuple[str, Any]:
+    """``NAME=VALUE``: VALUE as JSON when it parses (``20``, ``null``, ``[1, 2]``, ``"x"``),
+    else the text itself."""
     key, sep, value = text.partition("=")
     if not sep or not key.isidentifier():
-        raise argparse.ArgumentTypeError(f"expected key=value with key a Python identifier, got {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected NAME=VALUE with NAME a Python identifier, got {text!r}")
+    if not value:
+        raise argparse.ArgumentTypeError(
+            f"{key}= has no value; for an empty string write {key}='\"\"' (JSON), or leave the argument out")
     try:
         return key, json.loads(value)
     except json.JSONDecodeError:
@@ -128,6 +141,7 @@ def _collect(args: argparse.Namespace) -> int:
         parse_scene,
         zero_shot_configs,
     )
+    from susie_bench.tasks.calvin.language import require_encoder
 
     settings = {"seed": args.seed, "episode_len": args.episode_len, "depth": args.depth,
                 "variation": not args.no_variation, "task_steps": args.task_steps, "expert": args.expert}
@@ -144,6 +158,10 @@ def _collect(args: argparse.Namespace) -> int:
                                      first_index=args.first_index, **settings),)
     except ValueError as e:
         raise UsageError(str(e)) from e
+    try:  # before recording anything: the language annotations are embedded at the end
+        require_encoder()
+    except ImportError as e:
+        raise UsageError(f"collect: {e}") from e
     try:
         for config in configs:
             split_dir = collect_split(args.out, config, workers=args.workers, resume=args.resume,
@@ -169,10 +187,20 @@ def _interrupted() -> int:
     return EXIT_INTERRUPTED
 
 
+def _cwd_on_path() -> None:
+    """Let ``--agent my_module:Class`` (and ``--env my_module:Id``) import from the current
+    directory, as ``python -m`` would; the console script alone does not put it on sys.path."""
+    cwd = os.getcwd()
+    if not any(os.path.abspath(entry or os.curdir) == cwd for entry in sys.path):
+        sys.path.insert(0, cwd)
+
+
 def _run(args: argparse.Namespace) -> int:
     from susie_bench.evaluation import AgentError, WorkerError, evaluate
     from susie_bench.tables import markdown_table, results_row
 
+    if ":" in args.agent or ":" in args.env:
+        _cwd_on_path()
     try:
         result = evaluate(
             args.agent, args.env, args.num_chains, ep_len=args.ep_len, seed=args.seed,
@@ -190,12 +218,18 @@ def _run(args: argparse.Namespace) -> int:
 
 
 def _table(args: argparse.Namespace) -> int:
-    from susie_bench.tables import calvin_table, latex_table, markdown_table
+    from susie_bench.tables import calvin_table, latex_table, markdown_table, simulator_note
 
     try:
         rows = calvin_table(args.results, include_paper=not args.no_paper)
-    except (OSError, ValueError, KeyError) as e:  # missing, unreadable or not a results.json
-        raise UsageError(f"cannot read results: {e!r}") from e
+    except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
+        # read_results names the path for a missing, unreadable or foreign file; the rest is a
+        # results.json with the right keys but values of the wrong kind
+        message = str(e) if isinstance(e, ValueError) else f"a results file is malformed ({e!r})"
+        raise UsageError(f"table: {message}") from e
+    note = simulator_note(rows, paths=True)
+    if note:
+        print(f"susie-bench: {note[0].lower()}{note[1:]}", file=sys.stderr)
     blocks = []
     if args.format in ("markdown", "both"):
         blocks.append(markdown_table(rows))

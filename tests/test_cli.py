@@ -126,3 +126,140 @@ def test_resume_after_sigkill_gives_the_uninterrupted_numbers(tmp_path):
     for key in ("avg_seq_len", "chain_sr", "task_info", "num_chains_scored"):
         assert resumed[key] == expected[key]
     assert (out / CHAINS_FILE).read_text() == (reference / CHAINS_FILE).read_text()
+
+
+# -- clean errors: "susie-bench: error: ...", exit 2, no traceback ---------------------------------
+def usage_error(capsys, argv: list[str]) -> str:
+    """main(argv) fails as a usage error (its own or argparse's); the message it printed."""
+    try:
+        code = main(argv)
+    except SystemExit as e:  # argparse
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert "error: " in err and "Traceback" not in err
+    return err
+
+
+def test_resume_of_an_empty_or_corrupt_results_json(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(run_args(out)) == 0
+    for content, says in (("", "is empty"), ("{not json", "is not valid JSON"),
+                          ('{"a": 1}', "is not a results file")):
+        (out / RESULTS_FILE).write_text(content)
+        err = usage_error(capsys, run_args(out, "--resume"))
+        assert f"cannot resume the run in {out}" in err and says in err
+
+
+def test_resume_after_results_json_was_deleted_says_one_thing(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert main(run_args(out)) == 0
+    capsys.readouterr()
+    (out / RESULTS_FILE).unlink()
+    err = usage_error(capsys, run_args(out, "--resume"))
+    assert "results.json is missing" in err and "chains.jsonl" in err
+    assert "starting a new one" not in err and "pass --resume" not in err
+    err = usage_error(capsys, run_args(out))  # and without --resume: no advice to add it
+    assert "holds no run" in err and "--resume" not in err
+    # --resume on a directory that is not there yet simply starts the run
+    assert main(run_args(tmp_path / "fresh", "--resume")) == 0
+
+
+def test_unusable_out(tmp_path, capsys):
+    a_file = tmp_path / "file"
+    a_file.write_text("x")
+    for extra in ((), ("--resume",)):
+        assert "is an existing file, not a directory" in usage_error(capsys, run_args(a_file, *extra))
+        assert "cannot create output directory /proc/susie" in usage_error(
+            capsys, run_args(Path("/proc/susie"), *extra))
+    if os.geteuid() != 0:  # root writes anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        assert "cannot write to output directory" in usage_error(capsys, run_args(locked))
+        assert "cannot create output directory" in usage_error(capsys, run_args(locked / "run"))
+
+
+def test_table_errors_name_the_path(tmp_path, capsys):
+    missing = tmp_path / "missing"
+    assert f"{missing} does not exist" in usage_error(capsys, ["table", str(missing)])
+    other = tmp_path / "other.json"
+    other.write_text('{"loss": 0.1}')
+    assert f"{other} is not a results file of susie-bench run" in usage_error(capsys, ["table", str(other)])
+    other.write_text("")
+    assert f"{other} is empty" in usage_error(capsys, ["table", str(other)])
+    assert "without a results.json" in usage_error(capsys, ["table", str(tmp_path)])
+
+
+def test_bad_numbers_do_not_name_internals(tmp_path, capsys):
+    out = tmp_path / "run"
+    for flag, value, says in (("--num-chains", "abc", "expected an integer >= 1, got 'abc'"),
+                              ("--workers", "0", "expected an integer >= 1, got 0"),
+                              ("--seed", "-1", "expected an integer >= 0, got -1"),
+                              ("--video", "1.5", "expected an integer >= 0, got '1.5'")):
+        err = usage_error(capsys, [*run_args(out), flag, value])
+        assert f"argument {flag}: {says}" in err and "_int" not in err
+    err = usage_error(capsys, ["collect", "--env", "calvin-A", "--frames", "many", "--out", str(out)])
+    assert "argument --frames: expected an integer >= 1, got 'many'" in err
+
+
+def test_agent_kwarg_forms(tmp_path, capsys):
+    for bad, says in (("name", "expected NAME=VALUE"), ("=x", "expected NAME=VALUE"),
+                      ("name=", "name= has no value")):
+        assert says in usage_error(capsys, run_args(tmp_path / "run", "--agent-kwarg", bad))
+    from susie_bench.cli import _agent_kwarg
+    assert _agent_kwarg("steps=20") == ("steps", 20)
+    assert _agent_kwarg("ckpt=null") == ("ckpt", None)
+    assert _agent_kwarg("sizes=[1, 2]") == ("sizes", [1, 2])
+    assert _agent_kwarg('tag="007"') == ("tag", "007")
+    assert _agent_kwarg("ckpt=runs/a=b.pt") == ("ckpt", "runs/a=b.pt")  # not JSON: the text
+
+
+def test_agent_module_in_the_current_directory(tmp_path, monkeypatch, capsys):
+    (tmp_path / "my_cwd_agent.py").write_text(
+        "from susie_bench.agents.random_agent import RandomAgent\n\n\nclass MyAgent(RandomAgent):\n    pass\n")
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(sys, "path", [p for p in sys.path if p not in ("", ".", str(tmp_path))])
+    args = run_args(tmp_path / "run", num_chains=2)
+    args[args.index("random")] = "my_cwd_agent:MyAgent"
+    assert main(args) == 0
+    assert load_results(tmp_path / "run")["agent"]["name"] == "my_cwd_agent:MyAgent"
+    args[args.index("my_cwd_agent:MyAgent")] = "no_such_cwd_agent:MyAgent"
+    assert "cannot import 'no_such_cwd_agent:MyAgent': no module named" in usage_error(capsys, args)
+
+
+def test_collect_checks_the_encoder_first(tmp_path, monkeypatch, capsys):
+    from susie_bench.tasks.calvin import language
+
+    monkeypatch.setattr(language, "ENCODER_MODULE", "no_such_encoder_package")
+    monkeypatch.setenv(language.CACHE_ENV_VAR, str(tmp_path / "empty_cache"))
+    out = tmp_path / "data"
+    err = usage_error(capsys, ["collect", "--env", "calvin-A", "--frames", "10", "--out", str(out), "--no-progress"])
+    assert "MiniLM encoder" in err and "pip install" in err
+    assert not out.exists()  # nothing recorded
+
+
+def test_video_on_resume_of_finished_chains_is_a_note(tmp_path, capsys, caplog):
+    out = tmp_path / "run"
+    assert main(run_args(out, "--video", "1")) == 0
+    capsys.readouterr()
+    assert main(run_args(out, "--video", "2", "--resume")) == 0  # a warning on stderr, not an error
+    err = caplog.text
+    assert "note: video=2: chains 0-1" in err and "not run again" in err and "1 of them will have no video" in err
+    assert "error" not in err
+
+
+def test_table_warns_about_different_simulator_versions(tmp_path, capsys):
+    a, b = tmp_path / "a", tmp_path / "b"
+    assert main(run_args(a)) == 0 and main(run_args(b)) == 0
+    capsys.readouterr()
+    assert main(["table", "--no-paper", str(a), str(b)]) == 0
+    assert "MuJoCo" not in capsys.readouterr().err  # same versions: nothing to say
+    results = load_results(b)
+    results["versions"]["mujoco"] = "0.0.1"
+    (b / RESULTS_FILE).write_text(json.dumps(results))
+    assert main(["table", "--no-paper", str(a), str(b)]) == 0
+    printed = capsys.readouterr()
+    assert "susie-bench: warning: these results were made with different MuJoCo versions" in printed.err
+    assert f"{b / RESULTS_FILE}: 0.0.1" in printed.err
+    assert "Warning: these results were made with different MuJoCo versions" in printed.out  # footnote
+    assert "% Warning: these results" in printed.out  # and in the LaTeX
