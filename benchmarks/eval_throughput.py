@@ -5,14 +5,20 @@ The random agent fails every instruction after ``ep_len`` steps, so a chain is `
 the chains with each worker count, prints wall time, chains/minute and steps/second, and the
 wall time a full 1000-chain run would take at that rate; ``--num-chains`` runs a smaller sample.
 
-    python benchmarks/eval_throughput.py                        # the full 1000 chains, 1 and 2 workers
+    python benchmarks/eval_throughput.py                        # the full 1000 chains, 1 and 2 workers, 3 rounds
     python benchmarks/eval_throughput.py --num-chains 50 --workers 1 2 4
+    python benchmarks/eval_throughput.py --num-chains 20 --repeats 5   # 1, 2, 1, 2, ...: median ratio
+
+Single runs of each worker count swing (1.2x to 2.8x for 2 workers over 1 on a busy machine), so
+``--repeats`` interleaves the worker counts round by round and reports the median of the
+per-round wall-time ratios.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import statistics
 import tempfile
 import time
 from pathlib import Path
@@ -26,38 +32,55 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--num-chains", type=int, default=FULL_RUN_CHAINS)
     parser.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    parser.add_argument("--repeats", type=int, default=3,
+                        help="rounds (default 3); each runs every worker count once, in turn (1, 2, 1, 2, ...)")
     parser.add_argument("--env", default="calvin-D")
     parser.add_argument("--ep-len", type=int, default=360)
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args()
 
-    print(f"random agent, {args.env}, {args.num_chains} chains, ep_len {args.ep_len}, {os.cpu_count()} CPUs")
-    rows, reference = [], None
+    print(f"random agent, {args.env}, {args.num_chains} chains, ep_len {args.ep_len}, {os.cpu_count()} CPUs, "
+          f"{args.repeats} round(s)")
+    walls: dict[int, list[float]] = {workers: [] for workers in args.workers}
+    steps_of: dict[int, int] = {}
+    reference = None
     with tempfile.TemporaryDirectory() as tmp:
-        for workers in args.workers:
-            start = time.perf_counter()
-            result = evaluate("random", args.env, args.num_chains, ep_len=args.ep_len, workers=workers,
-                              out_dir=Path(tmp) / f"workers{workers}", progress=not args.no_progress)
-            wall = time.perf_counter() - start
-            steps = sum(s["steps"] for chain in result.chains for s in chain["subtasks"])
-            rows.append((workers, wall, steps))
-            if reference is None:
-                reference = result
-            elif result.chains != reference.chains:
-                changed = result.results["source_sha256"] != reference.results["source_sha256"]
-                raise SystemExit(
-                    f"workers={workers} gave different chain records than workers={args.workers[0]}"
-                    + (" (susie_bench's sources changed between the two runs)" if changed else "")
-                )
+        # Interleaved rounds: a slow spell of the machine (other load, clock changes) then hits
+        # every worker count alike instead of one of them, so the per-round ratios agree.
+        for round_no in range(args.repeats):
+            for workers in args.workers:
+                start = time.perf_counter()
+                result = evaluate("random", args.env, args.num_chains, ep_len=args.ep_len, workers=workers,
+                                  out_dir=Path(tmp) / f"round{round_no}_workers{workers}",
+                                  progress=not args.no_progress)
+                walls[workers].append(time.perf_counter() - start)
+                steps_of[workers] = sum(s["steps"] for chain in result.chains for s in chain["subtasks"])
+                if reference is None:
+                    reference = result
+                elif result.chains != reference.chains:
+                    changed = result.results["source_sha256"] != reference.results["source_sha256"]
+                    raise SystemExit(
+                        f"workers={workers} gave different chain records than workers={args.workers[0]}"
+                        + (" (susie_bench's sources changed between the two runs)" if changed else "")
+                    )
 
-    print(f"\n| workers | chains | steps | wall (s) | chains/min | steps/s | est. {FULL_RUN_CHAINS}-chain wall (min) |")
-    print("|---:|---:|---:|---:|---:|---:|---:|")
-    for workers, wall, steps in rows:
+    print(f"\n| workers | chains | steps | wall (s), median | wall (s), each round | chains/min | steps/s "
+          f"| est. {FULL_RUN_CHAINS}-chain wall (min) |")
+    print("|---:|---:|---:|---:|---|---:|---:|---:|")
+    for workers in args.workers:
+        wall, steps = statistics.median(walls[workers]), steps_of[workers]
         per_minute = args.num_chains / wall * 60
-        print(f"| {workers} | {args.num_chains} | {steps} | {wall:.1f} | {per_minute:.1f} | {steps / wall:.0f} "
-              f"| {FULL_RUN_CHAINS / per_minute:.1f} |")
-    if len(rows) > 1:
-        print("\nrecords identical across worker counts: yes")
+        each = ", ".join(f"{w:.1f}" for w in walls[workers])
+        print(f"| {workers} | {args.num_chains} | {steps} | {wall:.1f} | {each} | {per_minute:.1f} "
+              f"| {steps / wall:.0f} | {FULL_RUN_CHAINS / per_minute:.1f} |")
+    if len(args.workers) > 1:
+        base = args.workers[0]
+        for workers in args.workers[1:]:
+            # the ratio within each round (its runs were back to back), then the median over rounds
+            ratios = [b / w for b, w in zip(walls[base], walls[workers])]
+            print(f"\nspeed-up of {workers} over {base} worker(s): median {statistics.median(ratios):.2f}x "
+                  f"(rounds: {', '.join(f'{r:.2f}x' for r in ratios)})")
+        print("records identical across worker counts and rounds: yes")
 
 
 if __name__ == "__main__":
