@@ -18,6 +18,7 @@ from susie_bench.envs.calvin import layout as L
 from susie_bench.envs.calvin.env import PhysicsError
 from susie_bench.envs.calvin.robot import FINGER_JOINTS
 from susie_bench.envs.calvin.scene import STATIC_EYE, STATIC_LOOKAT
+from susie_bench.envs.calvin.transforms import mat_to_euler
 
 from conftest import drive_to, hold, scene_obs
 
@@ -391,6 +392,86 @@ def test_bad_reset_options_raise(state_env):
         state_env.reset(options={"scene_obs": bad})
     with pytest.raises(ValueError, match="outside"):
         state_env.reset(options={"scene_obs": scene_obs(drawer=0.5)})
+
+
+def _neutral_tcp_robot_obs(env):
+    obs, _ = env.reset(seed=0)
+    return obs["robot_obs"].copy()
+
+
+@pytest.mark.parametrize(
+    "field, change, message",
+    [
+        ("scene_obs", lambda s, r: s.__setitem__(slice(6, 9), (10.0, 10.0, 10.0)),
+         r"scene_obs\[6:9\] \(red_block position\).*outside the workspace box x in \[-0.74, 0.74\]"),
+        ("scene_obs", lambda s, r: s.__setitem__(14, -0.01),
+         r"scene_obs\[12:15\] \(blue_block position\).*z in \[0.00, 1.00\]"),
+        # the red block's centre at the desk top: half of it inside the desk
+        ("scene_obs", lambda s, r: s.__setitem__(8, L.TABLE_TOP_Z),
+         r"scene_obs\[6:9\] \(red_block position\) puts it 20.\d mm deep into the desk or cabinet \(table\); "
+         r"at most 10 mm"),
+        # pink 2 cm into blue
+        ("scene_obs", lambda s, r: s.__setitem__(slice(18, 21), s[12:15] + (0.02, 0.0, 0.0)),
+         r"scene_obs\[(12:15|18:21)\] \((blue|pink)_block position\) puts it \d+\.\d mm deep into (pink|blue)_block; at most 10 mm"),
+        # a block 10 cm above the TCP: inside the hand
+        ("scene_obs", lambda s, r: s.__setitem__(slice(6, 9), r[0:3] + (0.0, 0.0, 0.10)),
+         r"scene_obs\[6:9\] \(red_block position\).*into the robot \(robot_obs\); at most 15 mm"),
+        ("robot_obs", lambda s, r: r.__setitem__(0, r[0] + 0.02),
+         r"robot_obs\[0:3\] TCP position .* 0.0200 m from the joints' forward kinematics .*allowed 0.01 m"),
+        ("robot_obs", lambda s, r: r.__setitem__(5, r[5] + 0.1),
+         r"robot_obs\[3:6\] TCP orientation .* 0.1000 rad from the joints' forward kinematics .*allowed 0.05 rad"),
+        ("robot_obs", lambda s, r: r.__setitem__(7, 5.0), r"robot_obs\[7:14\] joint angles .* outside the Panda's limits"),
+        ("robot_obs", lambda s, r: r.__setitem__(6, 0.2), r"robot_obs\[6\] gripper width 0.2 outside \[0, 0.08"),
+        ("scene_obs", lambda s, r: s.__setitem__(4, 1.0), r"scene_obs\[4\] \(lightbulb 1.0\) contradicts the switch"),
+        ("scene_obs", lambda s, r: s.__setitem__(1, 0.5), r"scene_obs\[1\] \(drawer\) = 0.5 outside \[0, 0.22\]"),
+    ],
+)
+def test_bad_reset_states_raise_naming_the_field(state_env, field, change, message):
+    robot_obs, scene = _neutral_tcp_robot_obs(state_env), scene_obs()
+    state_env.reset(options={"robot_obs": robot_obs, "scene_obs": scene})  # valid as it stands
+    change(scene, robot_obs)
+    with pytest.raises(ValueError, match=message):
+        state_env.reset(options={"robot_obs": robot_obs, "scene_obs": scene})
+
+
+def test_tcp_within_tolerance_and_equivalent_euler_angles_pass(state_env):
+    robot_obs = _neutral_tcp_robot_obs(state_env)
+    near = robot_obs.copy()
+    near[0:3] += 0.005  # 8.7 mm
+    near[3:6] += (0.02, -0.02, 0.02)
+    state_env.reset(options={"robot_obs": near})
+    # the same rotation written with other euler angles
+    roll, pitch, yaw = robot_obs[3:6]
+    other = robot_obs.copy()
+    other[3:6] = (roll - np.pi, np.pi - pitch, yaw + np.pi)
+    obs, _ = state_env.reset(options={"robot_obs": other})
+    np.testing.assert_allclose(obs["robot_obs"], robot_obs, atol=1e-9)
+
+
+def test_one_reset_option_alone_keeps_the_other_default(state_env):
+    neutral, seeded = _neutral_tcp_robot_obs(state_env), state_env.reset(seed=5)[0]
+    obs, _ = state_env.reset(seed=5, options={"scene_obs": scene_obs()})
+    np.testing.assert_allclose(obs["robot_obs"], neutral, atol=1e-12)
+    np.testing.assert_allclose(obs["scene_obs"][6:], scene_obs()[6:], atol=1e-12)
+    moved = neutral.copy()
+    moved[7:14] = neutral[7:14] + 0.1
+    pos, mat = state_env._controller.forward(moved[7:14])
+    moved[0:3], moved[3:6] = pos, mat_to_euler(mat)
+    obs, _ = state_env.reset(seed=5, options={"robot_obs": moved})
+    np.testing.assert_allclose(obs["robot_obs"][7:14], moved[7:14], atol=1e-12)
+    np.testing.assert_allclose(obs["scene_obs"][6:], seeded["scene_obs"][6:], atol=1e-12)
+
+
+@pytest.mark.parametrize("scene", ["A", "B", "C", "D"])
+def test_calvin_starts_and_random_resets_pass_validation(scene):
+    from susie_bench.tasks.calvin import eval_sequences, initial_obs
+
+    env = gym.make(f"susie_bench/Calvin{scene}-v0", obs_mode="state").unwrapped
+    for i, (state, _) in enumerate(eval_sequences(50)):
+        env.reset(options=initial_obs(state, scene, np.random.default_rng(i)))
+        obs, _ = env.reset(seed=i)
+        env.reset(options=obs)  # an observation is a valid reset state
+    env.close()
 
 
 def test_bad_constructor_arguments_raise():

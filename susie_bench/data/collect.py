@@ -139,17 +139,25 @@ def _episode_seeds(config: CollectConfig, episode: int, attempt: int = 0) -> tup
 
 def _start_state(env, env_seed: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
     """CALVIN's random block placement, with the door, drawer, switch and LED at random ends of
-    their travel, so play starts from every combination the evaluation uses."""
-    obs, _ = env.reset(seed=env_seed)
-    scene_obs = obs["scene_obs"].copy()
-    scene_obs[0] = env.layout.slider_travel * rng.integers(2)
-    scene_obs[1] = scene_layout.DRAWER_TRAVEL * rng.integers(2)
+    their travel, so play starts from every combination the evaluation uses. The blocks are
+    placed with the door at 0: a placement that the moved door cuts into (the env refuses to
+    reset there) is redrawn from the env's continuing random stream."""
+    slider = env.layout.slider_travel * rng.integers(2)
+    drawer = scene_layout.DRAWER_TRAVEL * rng.integers(2)
     bulb = rng.integers(2)
-    scene_obs[2] = 0.0
-    scene_obs[3] = scene_layout.SWITCH_TRAVEL * bulb
-    scene_obs[4] = bulb
-    scene_obs[5] = rng.integers(2)
-    return {"robot_obs": obs["robot_obs"].copy(), "scene_obs": scene_obs}
+    led = rng.integers(2)
+    obs, _ = env.reset(seed=env_seed)
+    for _ in range(100):
+        scene_obs = obs["scene_obs"].copy()
+        scene_obs[0:6] = [slider, drawer, 0.0, scene_layout.SWITCH_TRAVEL * bulb, bulb, led]
+        start = {"robot_obs": obs["robot_obs"].copy(), "scene_obs": scene_obs}
+        try:
+            env.reset(options=start)
+        except ValueError:
+            obs, _ = env.reset()
+            continue
+        return start
+    raise RuntimeError(f"no block placement clear of the door in 100 draws (env seed {env_seed})")
 
 
 def _frame_arrays(obs: dict[str, np.ndarray], applied: np.ndarray, next_obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:

@@ -32,6 +32,25 @@ picklable values:
 * ``lights``: ``{"lightbulb", "led"}`` as 0/1.
 * ``blocks``: block name -> ``{"pos", "quat" (wxyz), "lin_vel", "ang_vel"}`` (world frame).
 
+Reset: ``reset(seed=s)`` samples CALVIN's random start (neutral robot, blocks on the table or
+the shelf halves). ``reset(options={"robot_obs": r, "scene_obs": s})`` sets that state; either
+option alone sets its part and leaves the other as without options: ``robot_obs`` alone gets a
+random scene from the seed (blocks placed clear of the given arm), ``scene_obs`` alone the
+neutral robot. Rejected with a ``ValueError`` naming the field and the allowed range:
+
+* ``robot_obs[7:14]`` outside the Panda's joint limits, ``robot_obs[6]`` (gripper width) outside
+  [0, 0.08]; ``robot_obs[0:6]`` (TCP position, xyz euler) more than 1 cm / 0.05 rad from the
+  joints' forward kinematics (the joints decide the pose; the TCP is only checked);
+* ``scene_obs[0:4]`` outside the door's, drawer's, button's or switch's travel;
+  ``scene_obs[4]`` (lightbulb) other than "on exactly when the switch is past 0.044";
+* a block position ``scene_obs[6+6i:9+6i]`` outside the workspace box (x, y within 0.3 m of
+  the desk's edges, z in [0, 1] m);
+* a block (with ``scene_obs`` given) that sinks more than 1 cm into another block or the
+  furniture (the desk, cabinet, shelf, door, drawer, switch, button, floor), or more than
+  1.5 cm into the robot, by MuJoCo's contact depths after placing. Resting and gripped blocks
+  are within that: the simulation itself reaches ~8 mm (the fingers' grip, a block pressed
+  into the drawer).
+
 The env has no task of its own: reward is always 0 and it never terminates (tasks and their
 success tests live in :mod:`susie_bench.tasks`). A physics blow-up raises :class:`PhysicsError`.
 """
@@ -62,6 +81,17 @@ SWITCH_ON = 0.044  # the lightbulb is on while the switch is past this
 OBS_MODES = ("rgb", "rgbd", "state")
 ACTION_MODES = ("relative", "absolute")
 RESET_OPTIONS = frozenset({"robot_obs", "scene_obs"})
+# Reset validation (see the module docstring, "Reset"): a block's centre must lie within
+# BLOCK_REACH of the desk in x and y and inside BLOCK_Z; no block may sink deeper than
+# MAX_PENETRATION into another block or the furniture, or MAX_ROBOT_PENETRATION into the robot;
+# robot_obs[0:6] must match the joints' TCP within TCP_TOLERANCE. The simulation itself reaches
+# ~8 mm: a block pressed into the drawer, the fingers' 100 N grip, and B's and C's evaluation
+# start with the long block on the shelf's right half behind the closed door (7 mm into it).
+BLOCK_REACH = 0.3
+BLOCK_Z = (0.0, 1.0)
+MAX_PENETRATION = 0.01
+MAX_ROBOT_PENETRATION = 0.015
+TCP_TOLERANCE = (0.01, 0.05)  # metres, radians (geodesic angle between the rotations)
 _INSTABILITY_WARNINGS = (
     mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC,
 )
@@ -153,7 +183,7 @@ class CalvinEnv(gym.Env):
         mujoco.mj_resetData(self.model, self.data)
         self._bad_physics_count = 0
         if "robot_obs" in options:
-            self._set_robot(_vector(options["robot_obs"], 15, "robot_obs"))
+            self._set_robot(_vector(options["robot_obs"], 15, "robot_obs"), check_tcp=True)
         else:
             self._set_robot_neutral()
         if "scene_obs" in options:
@@ -161,6 +191,8 @@ class CalvinEnv(gym.Env):
         else:
             self._sample_scene()
         mujoco.mj_forward(self.model, self.data)
+        if "scene_obs" in options:
+            self._check_penetration()
         self._update_lights()
         return self._observation(), self._info()
 
@@ -218,14 +250,34 @@ class CalvinEnv(gym.Env):
         robot_obs[6] = 2 * robot.FINGER_TRAVEL
         robot_obs[7:14] = robot.NEUTRAL_JOINTS
         robot_obs[14] = 1.0
-        self._set_robot(robot_obs)
+        self._set_robot(robot_obs, check_tcp=False)
 
-    def _set_robot(self, robot_obs: np.ndarray) -> None:
+    def _set_robot(self, robot_obs: np.ndarray, check_tcp: bool) -> None:
         joints, width = robot_obs[7:14], robot_obs[6]
         if np.any(joints < robot.JOINT_LOWER - 1e-6) or np.any(joints > robot.JOINT_UPPER + 1e-6):
-            raise ValueError(f"robot_obs[7:14] joint angles {joints} outside the Panda's limits")
+            raise ValueError(
+                f"robot_obs[7:14] joint angles {joints} outside the Panda's limits "
+                f"[{robot.JOINT_LOWER}, {robot.JOINT_UPPER}]"
+            )
         if not -1e-6 <= width <= 2 * robot.FINGER_TRAVEL + 1e-6:
             raise ValueError(f"robot_obs[6] gripper width {width} outside [0, {2 * robot.FINGER_TRAVEL}]")
+        tcp_pos, tcp_mat = self._controller.forward(joints)
+        if check_tcp:
+            # The joints are authoritative; the TCP pose beside them must be theirs.
+            pos_err = float(np.linalg.norm(robot_obs[0:3] - tcp_pos))
+            rot_err = float(np.linalg.norm(rotation_error(euler_to_mat(robot_obs[3:6]), tcp_mat)))
+            max_pos, max_rot = TCP_TOLERANCE
+            if pos_err > max_pos:
+                raise ValueError(
+                    f"robot_obs[0:3] TCP position {robot_obs[0:3]} is {pos_err:.4f} m from the joints' "
+                    f"forward kinematics {np.round(tcp_pos, 4)}; allowed {max_pos} m (robot_obs[7:14] decide)"
+                )
+            if rot_err > max_rot:
+                raise ValueError(
+                    f"robot_obs[3:6] TCP orientation {robot_obs[3:6]} is {rot_err:.4f} rad from the joints' "
+                    f"forward kinematics {np.round(mat_to_euler(tcp_mat), 4)}; allowed {max_rot} rad "
+                    "(robot_obs[7:14] decide)"
+                )
         d, cm = self.data, self._cm
         d.qpos[cm.arm_qpos] = joints
         d.qpos[cm.finger_qpos] = np.clip(width, 0, 2 * robot.FINGER_TRAVEL) / 2
@@ -234,8 +286,7 @@ class CalvinEnv(gym.Env):
         d.ctrl[cm.arm_actuators] = joints
         d.act[self.model.actuator_actadr[cm.arm_actuators]] = joints  # the filtered set points
         d.ctrl[cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
-        self._target_pos, mat = self._controller.forward(joints)
-        self._target_euler = mat_to_euler(mat)
+        self._target_pos, self._target_euler = tcp_pos, mat_to_euler(tcp_mat)
 
     def _set_scene(self, scene_obs: np.ndarray) -> None:
         d, cm = self.data, self._cm
@@ -253,14 +304,52 @@ class CalvinEnv(gym.Env):
                 f"the bulb is on exactly when the switch is past {SWITCH_ON}"
             )
         self._led = int(round(scene_obs[5]))
+        low, high = self._block_box()
         for i, block in enumerate(L.BLOCK_NAMES):
             pose = scene_obs[6 + 6 * i: 12 + 6 * i]
+            if np.any(pose[:3] < low) or np.any(pose[:3] > high):
+                raise ValueError(
+                    f"scene_obs[{6 + 6 * i}:{9 + 6 * i}] ({block} position) = {pose[:3]} outside the "
+                    f"workspace box x in [{low[0]:.2f}, {high[0]:.2f}], y in [{low[1]:.2f}, {high[1]:.2f}], "
+                    f"z in [{low[2]:.2f}, {high[2]:.2f}]"
+                )
             adr = cm.block_qpos[block]
             d.qpos[adr:adr + 3] = pose[:3]
             d.qpos[adr + 3:adr + 7] = euler_to_quat(pose[3:])
         # The LED state is authoritative; the edge detector starts from the button's actual
         # depth so a reset never counts as a press (one press always toggles).
         self._button_was_pressed = bool(d.qpos[cm.furniture_qpos["button"]] > BUTTON_PRESSED)
+
+    @staticmethod
+    def _block_box() -> tuple[np.ndarray, np.ndarray]:
+        """Where a block's centre may be set: the desk's x, y extent +- BLOCK_REACH, z in BLOCK_Z."""
+        low = np.array([L.DESK_X[0] - BLOCK_REACH, L.DESK_Y[0] - BLOCK_REACH, BLOCK_Z[0]])
+        high = np.array([L.DESK_X[1] + BLOCK_REACH, L.DESK_Y[1] + BLOCK_REACH, BLOCK_Z[1]])
+        return low, high
+
+    def _check_penetration(self) -> None:
+        """After mj_forward: no block may sink deeper than MAX_PENETRATION into another block or
+        the furniture, or than MAX_ROBOT_PENETRATION into the robot (MuJoCo's contact depths)."""
+        label, d = self._cm.geom_label, self.data
+        for (g1, g2), dist in zip(d.contact.geom[: d.ncon].tolist(), d.contact.dist[: d.ncon].tolist()):
+            if dist >= -MAX_PENETRATION:
+                continue
+            a, b = label[g1], label[g2]
+            if a not in L.BLOCK_NAMES:
+                a, b = b, a
+            if a not in L.BLOCK_NAMES:
+                continue
+            allowed = MAX_ROBOT_PENETRATION if b == ROBOT_LABEL else MAX_PENETRATION
+            if -dist <= allowed:
+                continue
+            i = L.BLOCK_NAMES.index(a)
+            what = {ROBOT_LABEL: "the robot (robot_obs)", "table": "the desk or cabinet (table)",
+                    "slider": "the shelf (slider)", "drawer": "the drawer",
+                    "furniture": "the furniture (door, switch, button or floor)"}.get(b, b)
+            raise ValueError(
+                f"scene_obs[{6 + 6 * i}:{9 + 6 * i}] ({a} position) puts it {-dist * 1e3:.1f} mm deep "
+                f"into {what}; at most {allowed * 1e3:.0f} mm is allowed"
+            )
 
     def _sample_scene(self) -> None:
         """CALVIN's random start: each block on a uniformly chosen surface (table, slider left,
