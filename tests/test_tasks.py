@@ -579,9 +579,10 @@ def test_furniture_and_light_tasks_on_the_env(state_env):
 def test_block_tasks_on_the_env(state_env):
     start = _settled(state_env, _start(START))
 
-    def red(dx=0.0, dyaw=0.0, pos=None):
+    def red(dx=0.0, dyaw=0.0, pos=None, dy=0.0):
         def edit(scene_obs):
             scene_obs[6] += dx
+            scene_obs[7] += dy
             scene_obs[11] += dyaw
             if pos is not None:
                 scene_obs[6:9] = pos
@@ -595,7 +596,8 @@ def test_block_tasks_on_the_env(state_env):
     assert achieved(_start(START, red(dyaw=np.pi / 2))) == {"rotate_red_block_left"}
     assert achieved(_start(START, red(dyaw=-np.pi / 2))) == {"rotate_red_block_right"}
     assert achieved(_start(START, red(dx=0.15))) == {"push_red_block_right"}
-    assert achieved(_start(START, red(dx=-0.15))) == {"push_red_block_left"}
+    # (0.15 m left of its slot is the button's collar: go past it 7 cm further back)
+    assert achieved(_start(START, red(dx=-0.15, dy=0.07))) == {"push_red_block_left"}
 
     # Stacking: the blue block moved next to red on the table, then red put on top of it.
     two = {**START, "blue_block": "table"}
