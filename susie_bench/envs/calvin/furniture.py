@@ -76,7 +76,8 @@ def _prism(spec: mujoco.MjSpec, body, name: str, x: tuple[float, float], polygon
     """A convex polygon in the (y, z) plane extruded over ``x``: a textured mesh geom (one set
     of vertices per face, so each face gets its own planar texture coordinates)."""
     poly = np.asarray(polygon_yz, float)
-    if np.cross(poly[1] - poly[0], poly[2] - poly[1]) < 0:
+    (ay, az), (by, bz) = poly[1] - poly[0], poly[2] - poly[1]
+    if ay * bz - az * by < 0:  # the 2-d cross product (numpy 2 deprecates np.cross on 2-d)
         poly = poly[::-1]  # counter-clockwise seen from +x
     n = len(poly)
     verts, faces, uvs = [], [], []
