@@ -110,7 +110,7 @@ def main() -> None:
         curve.init_callback(model)
         curve.record()  # step 0: the untrained policy
         model.learn(total_timesteps=args.steps, callback=curve)
-        if not rows or rows[-1]["step"] != model.num_timesteps or rows[-1]["task"] != task:
+        if rows[-1]["step"] < args.steps:  # PPO rolls out whole batches: the last one may overshoot
             curve.record()
         env.close()
         eval_env.close()
