@@ -2,6 +2,7 @@
 
     susie-bench run --agent random --env calvin-D --num-chains 1000 --workers 2 --out results/random
     susie-bench run ... --out results/random --resume       # continue a killed run
+    susie-bench run ... --backend ray --address auto         # chains as tasks on a Ray cluster
     susie-bench table results/random results/susie           # Markdown + LaTeX, paper rows beside
     susie-bench tasks [--instructions train]
     susie-bench collect --env calvin-D --frames 100000 --workers 2 --out data/D   # CALVIN's layout
@@ -69,7 +70,14 @@ def build_parser() -> argparse.ArgumentParser:
                      help="agent constructor argument (repeatable; JSON values, else strings)")
     run.add_argument("--env", required=True, help="calvin-A..calvin-D, or a registered gymnasium id")
     run.add_argument("--num-chains", type=_positive_int, required=True)
-    run.add_argument("--workers", type=_positive_int, default=1, help="processes running chains (default 1)")
+    run.add_argument("--workers", type=_positive_int, default=None,
+                     help="processes running chains (default 1); with --backend ray, Ray tasks in flight "
+                          "(default: as many as the cluster runs)")
+    run.add_argument("--backend", choices=("local", "ray"), default="local",
+                     help="local processes (default) or tasks on a Ray cluster (pip install 'susie_bench[ray]')")
+    run.add_argument("--address", default=None,
+                     help="with --backend ray: the cluster to join (auto, HOST:PORT, ray://HOST:PORT); "
+                          "default: a private local instance")
     run.add_argument("--ep-len", type=_positive_int, default=360, help="steps per instruction (default 360)")
     run.add_argument("--seed", type=_non_negative_int, default=0)
     run.add_argument("--instructions", default="eval", metavar="eval|train|FILE",
@@ -176,7 +184,7 @@ def _run(args: argparse.Namespace) -> int:
     try:
         result = evaluate(
             args.agent, args.env, args.num_chains, ep_len=args.ep_len, seed=args.seed,
-            workers=args.workers, agent_kwargs=dict(args.agent_kwarg), out_dir=args.out,
+            workers=args.workers, backend=args.backend, address=args.address, agent_kwargs=dict(args.agent_kwarg), out_dir=args.out,
             resume=args.resume, instructions=args.instructions, video=args.video,
             batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
         )

@@ -25,18 +25,18 @@ from tqdm.auto import tqdm
 from susie_bench.agents.base import DEFAULT_BATCH_SIZE, agent_obs_mode, check_agent, is_batch_agent
 from susie_bench.agents.registry import agent_target, load_agent_class
 from susie_bench.envs import calvin_env_id
+from susie_bench.evaluation.backends import ChainBackend, LocalBackend, make_backend
 from susie_bench.evaluation.chains import (
     CHAIN_SEED_RULE,
     DEFAULT_TASK_SUITE,
     ChainJob,
     ChainSettings,
-    ChainStepper,
     load_task_suite,
 )
 from susie_bench.evaluation.errors import AgentError, RunConfigError
 from susie_bench.evaluation.metrics import SCORED_STATUSES, format_rates, summarize
 from susie_bench.evaluation.rundir import RunDirectory
-from susie_bench.evaluation.workers import AgentRecipe, run_in_workers
+from susie_bench.evaluation.workers import AgentRecipe
 
 INSTRUCTION_SETS = ("eval", "train")
 logger = logging.getLogger(__name__)
@@ -169,12 +169,12 @@ class _Plan:
 
 
 def _plan(
-    agent: Any, env_id: str, num_chains: int, ep_len: int, seed: int, workers: int,
+    agent: Any, env_id: str, num_chains: int, ep_len: int, seed: int, backend: ChainBackend,
     agent_kwargs: Mapping[str, Any] | None, instructions: str, video: int, video_dir: Path | None,
     batch_size: int | None, task_suite: str,
 ) -> _Plan:
     for name, value, minimum in (("num_chains", num_chains, 1), ("ep_len", ep_len, 1), ("seed", seed, 0),
-                                 ("workers", workers, 1), ("video", video, 0)):
+                                 ("video", video, 0)):
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     if video > num_chains:
@@ -198,12 +198,13 @@ def _plan(
         if agent_kwargs:
             raise ValueError("agent_kwargs only apply to an agent given by name")
         check_agent(agent)
-        if workers > 1:
+        if backend.sends_agent:
             try:
                 pickle.dumps(agent)
             except Exception as e:
+                what = "workers > 1" if isinstance(backend, LocalBackend) else f"the {backend.name} backend"
                 raise TypeError(
-                    f"workers > 1 sends the agent to each worker, but it cannot be pickled ({e}); "
+                    f"{what} sends the agent to each worker, but it cannot be pickled ({e}); "
                     "pass the agent by name (or 'module:Class') so each worker builds its own"
                 ) from None
         recipe, described = AgentRecipe(instance=agent), agent
@@ -245,8 +246,10 @@ def evaluate(
     num_chains: int,
     ep_len: int = 360,
     seed: int = 0,
-    workers: int = 1,
+    workers: int | None = None,
     *,
+    backend: str | ChainBackend = "local",
+    address: str | None = None,
     agent_kwargs: Mapping[str, Any] | None = None,
     out_dir: str | os.PathLike | None = None,
     resume: bool = False,
@@ -265,7 +268,13 @@ def evaluate(
         num_chains: how many of CALVIN's evaluation chains (CALVIN's sampling for that count).
         ep_len: steps allowed per instruction (CALVIN and SuSIE: 360).
         seed: the run seed; every chain's randomness derives from (seed, chain index).
-        workers: processes that run chains; the numbers do not depend on it.
+        workers: processes that run chains (default 1); with ``backend="ray"``, the most Ray
+            tasks in flight at once (default: as many as the cluster's CPUs run). The numbers
+            do not depend on it.
+        backend: ``"local"`` (processes on this machine), ``"ray"`` (tasks on a Ray cluster,
+            see :mod:`susie_bench.evaluation.backends`) or a backend object; the numbers do
+            not depend on it.
+        address: the Ray cluster to join (``None``: start a local loopback-only instance).
         out_dir: where ``results.json``, ``chains.jsonl`` and ``videos/`` go; ``None`` keeps
             the run in memory. Must be empty or missing unless ``resume``.
         resume: continue the run in ``out_dir`` (same settings), skipping its finished chains.
@@ -283,7 +292,11 @@ def evaluate(
     """
     run_dir = RunDirectory(out_dir) if out_dir is not None else None
     try:
-        plan = _plan(agent, env_id, num_chains, ep_len, seed, workers, agent_kwargs, instructions, video,
+        if workers is not None and (not isinstance(workers, (int, np.integer)) or isinstance(workers, bool)
+                                    or workers < 1):
+            raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        chain_backend = make_backend(backend, workers, address)
+        plan = _plan(agent, env_id, num_chains, ep_len, seed, chain_backend, agent_kwargs, instructions, video,
                      run_dir.videos_path if run_dir else None, batch_size, task_suite)
     except (ValueError, TypeError, ImportError, OSError, gym.error.Error) as e:
         if isinstance(e, RunConfigError):
@@ -326,7 +339,8 @@ def evaluate(
         results.update(plan.run_settings)
         results.update(provenance)
         results.update(
-            workers=workers, batch_size=plan.settings.batch_size, started_at=started_at,
+            backend=chain_backend.name, workers=getattr(chain_backend, "workers", workers),
+            batch_size=plan.settings.batch_size, started_at=started_at,
             updated_at=_now(), elapsed_s=round(elapsed_before + time.monotonic() - session_start, 3),
         )
         if agent_error is not None:
@@ -339,15 +353,11 @@ def evaluate(
 
     todo = [job for job in plan.jobs if job.index not in records]
     save()
-    # The agent is built only now that the run is known to go ahead (it may load a model).
-    stepper = ChainStepper(plan.recipe.build(), plan.settings) if todo and workers == 1 else None
     bar = tqdm(total=num_chains, initial=len(records), unit="chain", disable=not progress,
                desc=f"{plan.agent_label} on {plan.settings.env_id}", dynamic_ncols=True)
+    # The agent is built only now that the run is known to go ahead (it may load a model).
+    source = chain_backend.chains(plan.recipe, plan.settings, todo)
     try:
-        if stepper is not None:
-            source = stepper.run(todo)
-        else:
-            source = run_in_workers(plan.recipe, plan.settings, todo, workers) if todo else iter(())
         for record in source:
             if run_dir is not None:
                 run_dir.append_chain(record)
@@ -360,8 +370,9 @@ def evaluate(
             bar.update(1)
     finally:
         bar.close()
-        if stepper is not None:
-            stepper.close()
+        close = getattr(source, "close", None)
+        if close is not None:  # a generator: ends its workers now, not whenever it is collected
+            close()
 
     chains = [records[i] for i in sorted(records)]
     results = results_json()
