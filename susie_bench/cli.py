@@ -18,6 +18,7 @@ Exit status: 0 done; 1 the agent (or a worker) failed, the run is incomplete: fi
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import sys
 from collections.abc import Sequence
@@ -113,7 +114,11 @@ def build_parser() -> argparse.ArgumentParser:
                          help="CALVIN's ABC->D split: training from A, B, C and validation from D")
     collect.add_argument("--val-frames", type=_positive_int, default=None,
                          help="with --zero-shot: validation frames from D (default frames // 10)")
-    collect.add_argument("--workers", type=_positive_int, default=1, help="processes recording episodes (default 1)")
+    collect.add_argument("--workers", type=_positive_int, default=None,
+                         help="processes recording episodes (default 1); with --backend ray, Ray tasks in flight")
+    collect.add_argument("--backend", choices=("local", "ray"), default="local",
+                         help="local processes (default) or one Ray task per episode")
+    collect.add_argument("--address", default=None, help="with --backend ray: the cluster to join (default: local)")
     collect.add_argument("--seed", type=_non_negative_int, default=0)
     collect.add_argument("--episode-len", type=_positive_int, default=1000, help="frames per recording (default 1000)")
     collect.add_argument("--task-steps", type=_positive_int, default=360, help="step budget per task (default 360)")
@@ -152,12 +157,17 @@ def _collect(args: argparse.Namespace) -> int:
                                      first_index=args.first_index, **settings),)
     except ValueError as e:
         raise UsageError(str(e)) from e
+    from susie_bench.ray_cluster import RayUnavailable, connected
+
     try:
-        for config in configs:
-            split_dir = collect_split(args.out, config, workers=args.workers, resume=args.resume,
-                                      progress=not args.no_progress)
-            print(f"{config.split}: {config.frames} frames in {split_dir}")
-    except OutputDirError as e:
+        # One Ray connection (or private instance) for every split.
+        with connected(args.address) if args.backend == "ray" else contextlib.nullcontext():
+            for config in configs:
+                split_dir = collect_split(args.out, config, workers=args.workers, resume=args.resume,
+                                          progress=not args.no_progress, backend=args.backend,
+                                          address=args.address)
+                print(f"{config.split}: {config.frames} frames in {split_dir}")
+    except (OutputDirError, RayUnavailable) as e:
         raise UsageError(str(e)) from e
     except CollectionError as e:
         return _incomplete("collection", args.out, e)

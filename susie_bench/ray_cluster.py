@@ -11,13 +11,22 @@ from __future__ import annotations
 
 import contextlib
 import os
-from collections.abc import Iterator
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from typing import Any
 
 # Ray retries a task whose worker process or node died (not one whose code raised) this many
 # times; the chain records it returns depend on (seed, chain index) only, so a retry costs time,
 # never different numbers.
 DEFAULT_MAX_RETRIES = 3
+
+
+class RayTaskFailed(Exception):
+    """A task raised, or lost its worker more often than it may be retried."""
+
+    def __init__(self, batch: Sequence[Any], error: Exception) -> None:
+        super().__init__(f"a Ray task failed: {error}")
+        self.batch, self.error = batch, error
 
 
 class RayUnavailable(ImportError):
@@ -79,3 +88,38 @@ def _loopback_only(ray: Any) -> Iterator[None]:
 
 
 _LOCAL_ENV = {"RAY_USAGE_STATS_ENABLED": "0", "RAY_ENABLE_WINDOWS_OR_OSX_CLUSTER": "0"}
+
+
+def run_batches(
+    ray: Any, fn: Callable[..., list], shared: Sequence[Any], batches: Iterable[Sequence[Any]], *,
+    max_in_flight: int | None = None, max_retries: int = DEFAULT_MAX_RETRIES, num_cpus: float = 1,
+) -> Iterator[Any]:
+    """``fn(*shared, batch)`` as one Ray task per batch; yields the items of each task's list as
+    the task finishes (completion order).
+
+    ``shared`` goes to the object store once; at most ``max_in_flight`` tasks are submitted at a
+    time (``None``: all). A task whose worker process or node dies is re-run up to
+    ``max_retries`` times; one whose code raises is not (it would raise again): either failure
+    raises :class:`RayTaskFailed`. Leaving early (an error, an interrupt, ``close()``) cancels the
+    tasks still in flight.
+    """
+    task = ray.remote(fn).options(max_retries=max_retries, retry_exceptions=False, num_cpus=num_cpus)
+    shared_refs = [ray.put(obj) for obj in shared]
+    todo = deque(batches)
+    pending: dict[Any, Sequence[Any]] = {}
+    try:
+        while todo or pending:
+            while todo and (max_in_flight is None or len(pending) < max_in_flight):
+                batch = todo.popleft()
+                pending[task.remote(*shared_refs, batch)] = batch
+            done, _ = ray.wait(list(pending), num_returns=1)
+            for ref in done:
+                batch = pending.pop(ref)
+                try:
+                    results = ray.get(ref)
+                except ray.exceptions.RayError as e:
+                    raise RayTaskFailed(batch, e) from None
+                yield from results
+    finally:
+        for ref in pending:
+            ray.cancel(ref, force=True)

@@ -1,9 +1,13 @@
 """``--backend ray``: chains as Ray tasks give the local backend's records byte for byte, resume
-after an interrupted run, and a worker lost mid-run costs only its chains' re-run.
+after an interrupted run, and a worker lost mid-run costs only its chains' re-run; collected
+play data has the local backend's bytes.
 
-One private Ray instance (2 CPUs, loopback only, started by :func:`susie_bench.ray_cluster.connected`)
-serves the whole module and is shut down at its end; starting it takes most of the module's
-time (about 10 s on two cores). Skipped without Ray (``pip install 'susie_bench[ray]'``).
+One private Ray instance (2 CPUs, loopback only, started by :func:`susie_bench.ray_cluster.connected`,
+this directory on its workers' PYTHONPATH for the fake expert) serves the whole module and is
+shut down at its end; starting it takes most of the module's time (about 10 s on two cores).
+Skipped without Ray (``pip install 'susie_bench[ray]'``). The default suite runs the
+byte-for-byte and resume tests (~25 s with the start-up); the lost worker and collection are
+``-m slow`` (~15 s more).
 """
 
 from __future__ import annotations
@@ -41,7 +45,8 @@ def ray_instance():
     pytest.importorskip("ray", reason="Ray is not installed: pip install 'susie_bench[ray]'")
     from susie_bench.ray_cluster import connected
 
-    with connected(num_cpus=2) as ray:
+    path = os.pathsep.join(p for p in (str(Path(__file__).parent), os.environ.get("PYTHONPATH")) if p)
+    with connected(num_cpus=2, runtime_env={"env_vars": {"PYTHONPATH": path}}) as ray:
         yield ray
     assert not ray.is_initialized()
 
@@ -124,6 +129,7 @@ def doomed_agent(tmp_path: Path, chain: int) -> DiesOnceAgent:
     return DiesOnceAgent(str(tmp_path / "died"), ChainSeeds.derive(0, chain).agent)
 
 
+@pytest.mark.slow
 def test_a_lost_worker_costs_only_a_rerun_of_its_chains(ray_instance, pickle_this_module_by_value, tmp_path):
     reference = evaluate("random", ENV, NUM_CHAINS, ep_len=EP_LEN, progress=False)
     out = tmp_path / "ray"
@@ -148,3 +154,13 @@ def test_ray_backend_without_ray_is_a_settings_error(monkeypatch, tmp_path):
     with pytest.raises(RunConfigError, match=r"pip install 'susie_bench\[ray\]'"):
         evaluate("random", ENV, 1, ep_len=2, backend="ray", progress=False)
     assert main(run_args(tmp_path / "out", "--backend", "ray", agent="random")) == 2
+
+
+@pytest.mark.slow
+def test_ray_collection_writes_the_local_bytes(ray_instance, tmp_path):
+    from susie_bench.data.collect import CollectConfig, collect_split
+    from test_data import SMALL, assert_same_files
+
+    collect_split(tmp_path / "local", CollectConfig(**SMALL), progress=False)
+    collect_split(tmp_path / "ray", CollectConfig(**SMALL), backend="ray", workers=2, progress=False)
+    assert_same_files(tmp_path / "ray", tmp_path / "local")

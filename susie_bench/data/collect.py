@@ -43,6 +43,7 @@ from susie_bench.envs import calvin_env_id
 from susie_bench.envs.calvin import layout as scene_layout
 from susie_bench.envs.calvin.env import CalvinEnv, PhysicsError
 from susie_bench.processes import parent_gone, spawn_context, stream_messages
+from susie_bench.ray_cluster import RayTaskFailed, connected, import_ray, run_batches
 from susie_bench.tasks.calvin import TASKS_BY_NAME, embed, get_task, instructions
 
 MANIFEST_VERSION = 1
@@ -333,6 +334,25 @@ def _episodes_in_workers(jobs: Sequence[EpisodeJob], config: CollectConfig, spli
             yield payload
 
 
+def _ray_task(config: CollectConfig, split_dir: Path, jobs: Sequence[EpisodeJob]) -> list[dict[str, Any]]:
+    return list(_episodes_here(jobs, config, split_dir, lambda n: None))
+
+
+def _episodes_on_ray(jobs: Sequence[EpisodeJob], config: CollectConfig, split_dir: Path, address: str | None,
+                     max_in_flight: int | None, on_frames: Callable[[int], None]) -> Iterator[dict[str, Any]]:
+    # One episode per task: the worker writes its files into split_dir (so a cluster of several
+    # machines needs split_dir on a filesystem they share) and returns the record; a task that
+    # loses its worker is re-run by Ray and writes the same bytes again.
+    with connected(address) as ray:
+        try:
+            for record in run_batches(ray, _ray_task, (config, split_dir), [[job] for job in jobs],
+                                      max_in_flight=max_in_flight):
+                on_frames(record["end"] - record["start"] + 1)
+                yield record
+        except RayTaskFailed as e:
+            raise CollectionError(f"episode {e.batch[0].episode}: the Ray task failed:\n{e.error}") from None
+
+
 # -- the split directory ------------------------------------------------------------------------
 @dataclass
 class Manifest:
@@ -414,10 +434,24 @@ def write_index_files(split_dir: Path, config: CollectConfig, records: Sequence[
     layout.save_npy(split_dir / layout.EP_START_END_FILE, ep_start_end)
 
 
-def collect_split(root: str | os.PathLike, config: CollectConfig, *, workers: int = 1, resume: bool = False,
-                  progress: bool = True, embed_fn: Callable[[list[str]], np.ndarray] = embed) -> Path:
-    """Collect (or finish collecting) ``<root>/<config.split>``; returns the split directory."""
+def collect_split(root: str | os.PathLike, config: CollectConfig, *, workers: int | None = None, resume: bool = False,
+                  progress: bool = True, embed_fn: Callable[[list[str]], np.ndarray] = embed,
+                  backend: str = "local", address: str | None = None) -> Path:
+    """Collect (or finish collecting) ``<root>/<config.split>``; returns the split directory.
+
+    ``backend="local"``: ``workers`` processes here (default 1); ``"ray"``: one Ray task per
+    episode on the cluster at ``address`` (``None``: a private local instance), at most
+    ``workers`` in flight (default: as many as the cluster runs). The bytes do not depend on
+    either.
+    """
     from tqdm import tqdm
+
+    if backend not in ("local", "ray"):
+        raise ValueError(f"unknown backend {backend!r}: local or ray")
+    if backend == "ray":
+        import_ray()
+    elif address is not None:
+        raise ValueError("address is for the ray backend")
 
     split_dir = Path(root) / config.split
     manifest = _open_split(split_dir, config, resume)
@@ -427,8 +461,12 @@ def collect_split(root: str | os.PathLike, config: CollectConfig, *, workers: in
     bar = tqdm(total=config.frames, initial=done_frames, unit="frame", disable=not progress,
                desc=f"{config.split} {'+'.join(s for s, _ in config.parts)}", dynamic_ncols=True)
     try:
-        episodes = (_episodes_here(todo, config, split_dir, bar.update) if workers == 1
-                    else _episodes_in_workers(todo, config, split_dir, workers, bar.update))
+        if backend == "ray":
+            episodes = _episodes_on_ray(todo, config, split_dir, address, workers, bar.update) if todo else iter(())
+        elif (workers or 1) == 1:
+            episodes = _episodes_here(todo, config, split_dir, bar.update)
+        else:
+            episodes = _episodes_in_workers(todo, config, split_dir, workers, bar.update)
         prefix = _done_prefix(jobs, manifest)
         for record in episodes:
             manifest.episodes[f"{record['episode']:07d}"] = record

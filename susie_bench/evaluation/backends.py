@@ -17,7 +17,6 @@ the cluster has other machines.
 
 from __future__ import annotations
 
-from collections import deque
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -25,7 +24,7 @@ from typing import Any, Protocol
 from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
 from susie_bench.evaluation.errors import WorkerError
 from susie_bench.evaluation.workers import AgentRecipe, run_in_workers
-from susie_bench.ray_cluster import DEFAULT_MAX_RETRIES, connected, import_ray
+from susie_bench.ray_cluster import DEFAULT_MAX_RETRIES, RayTaskFailed, connected, import_ray, run_batches
 
 BACKENDS = ("local", "ray")
 
@@ -102,30 +101,14 @@ class RayBackend:
         if not jobs:
             return
         size = self.chains_per_task or settings.batch_size
-        batches = deque(list(jobs[i:i + size]) for i in range(0, len(jobs), size))
+        batches = [list(jobs[i:i + size]) for i in range(0, len(jobs), size)]
         with connected(self.address) as ray:
-            task = ray.remote(_ray_task).options(
-                max_retries=self.max_retries, retry_exceptions=False, num_cpus=self.num_cpus,
-            )
-            recipe_ref, settings_ref = ray.put(recipe), ray.put(settings)
-            pending: dict[Any, list[ChainJob]] = {}
             try:
-                while batches or pending:
-                    while batches and (self.max_in_flight is None or len(pending) < self.max_in_flight):
-                        batch = batches.popleft()
-                        pending[task.remote(recipe_ref, settings_ref, batch)] = batch
-                    done, _ = ray.wait(list(pending), num_returns=1)
-                    for ref in done:
-                        batch = pending.pop(ref)
-                        try:
-                            records = ray.get(ref)
-                        except ray.exceptions.RayError as e:
-                            chains = ", ".join(str(job.index) for job in batch)
-                            raise WorkerError(f"the Ray task for chains {chains} failed:\n{e}") from None
-                        yield from records
-            finally:
-                for ref in pending:  # interrupted or failed: stop what is still running
-                    ray.cancel(ref, force=True)
+                yield from run_batches(ray, _ray_task, (recipe, settings), batches, max_in_flight=self.max_in_flight,
+                                       max_retries=self.max_retries, num_cpus=self.num_cpus)
+            except RayTaskFailed as e:
+                chains = ", ".join(str(job.index) for job in e.batch)
+                raise WorkerError(f"the Ray task for chains {chains} failed:\n{e.error}") from None
 
 
 def make_backend(backend: str | ChainBackend, workers: int | None = None, address: str | None = None) -> ChainBackend:
