@@ -19,7 +19,7 @@ from __future__ import annotations
 
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
-from typing import Any, Protocol
+from typing import Protocol
 
 from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
 from susie_bench.evaluation.errors import WorkerError
