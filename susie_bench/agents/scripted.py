@@ -831,7 +831,9 @@ class ScriptedAgent:
     def _unstack(self) -> Script:
         yield from self._get_clear(keep_block=False)
         places = _block_places(self._layout, self._info)
-        top = next(b for b in L.BLOCK_NAMES if places[b] == "stacked_top")
+        top = next((b for b in L.BLOCK_NAMES if places[b] == "stacked_top"), None)
+        if top is None:  # knocked over while the hand got clear
+            raise PreconditionError("unstack_block: no block is stacked any more")
         z = self._block_pos(top)[2]
         yield from self._grasp_from_above(top, lift_to=z + 0.08)
         yield from self._put_down_on_table(top)
