@@ -75,13 +75,12 @@ def test_ssim():
 
 def test_rotation_metrics():
     e = np.array([0.3, -0.2, 1.5])
-    np.testing.assert_allclose(F.euler_to_matrix(e), euler_to_mat(e), atol=1e-12)
-    assert F.rotation_angle_deg(F.euler_to_matrix(e), F.euler_to_matrix(e)) == pytest.approx(0.0, abs=1e-6)
-    assert F.rotation_angle_deg(F.euler_to_matrix([0, 0, 0]), F.euler_to_matrix([0, 0, 0.1])) == pytest.approx(
+    assert F.rotation_angle_deg(euler_to_mat(e), euler_to_mat(e)) == pytest.approx(0.0, abs=1e-6)
+    assert F.rotation_angle_deg(euler_to_mat([0, 0, 0]), euler_to_mat([0, 0, 0.1])) == pytest.approx(
         np.degrees(0.1))
     # roll wrapping through +-pi is the same rotation
-    assert F.rotation_angle_deg(F.euler_to_matrix([np.pi - 0.01, 0, 0]),
-                                F.euler_to_matrix([-np.pi + 0.01, 0, 0])) == pytest.approx(np.degrees(0.02))
+    assert F.rotation_angle_deg(euler_to_mat([np.pi - 0.01, 0, 0]),
+                                euler_to_mat([-np.pi + 0.01, 0, 0])) == pytest.approx(np.degrees(0.02))
     a = np.zeros(15)
     b = a.copy()
     b[:3] = [0.003, 0.004, 0.0]

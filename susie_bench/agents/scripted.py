@@ -228,7 +228,7 @@ def _wrap_angles(angles: np.ndarray) -> np.ndarray:
 
 
 def _wrap(angle: float) -> float:
-    return float((angle + np.pi) % (2 * np.pi) - np.pi)
+    return float(_wrap_angles(angle))
 
 
 # -- the agent ------------------------------------------------------------------------------------

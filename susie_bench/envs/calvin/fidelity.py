@@ -14,6 +14,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from susie_bench.envs.calvin.transforms import euler_to_mat, rotation_error
+
 BLOCK_COLOURS = ("red", "blue", "pink")
 # Colour classifier thresholds (0-255 scale). The darkest block face CALVIN renders is
 # 0.60 x 255 = 153; MIN_BRIGHT leaves room for darker shading or resampling at the edges.
@@ -101,20 +103,9 @@ def ssim(a: np.ndarray, b: np.ndarray) -> float:
 
 
 # -- poses -------------------------------------------------------------------------------------
-def euler_to_matrix(euler) -> np.ndarray:
-    """CALVIN's ``robot_obs[3:6]`` euler angles (x, y, z) -> rotation R = Rz(ez) Ry(ey) Rx(ex)."""
-    ex, ey, ez = (float(v) for v in euler)
-    cx, sx, cy, sy, cz, sz = np.cos(ex), np.sin(ex), np.cos(ey), np.sin(ey), np.cos(ez), np.sin(ez)
-    rx = np.array([[1, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    ry = np.array([[cy, 0, sy], [0, 1, 0], [-sy, 0, cy]])
-    rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1]])
-    return rz @ ry @ rx
-
-
 def rotation_angle_deg(ra: np.ndarray, rb: np.ndarray) -> float:
-    """Geodesic angle (degrees) between two rotation matrices: the angle of ra^T rb."""
-    cos = (np.trace(ra.T @ rb) - 1.0) / 2.0
-    return float(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
+    """Geodesic angle (degrees) between two rotation matrices."""
+    return float(np.degrees(np.linalg.norm(rotation_error(ra, rb))))
 
 
 def robot_obs_deviation(ours, reference) -> dict[str, float]:
@@ -123,7 +114,7 @@ def robot_obs_deviation(ours, reference) -> dict[str, float]:
     ours, reference = np.asarray(ours, float), np.asarray(reference, float)
     return {
         "pos_mm": float(np.linalg.norm(ours[:3] - reference[:3]) * 1e3),
-        "orn_deg": rotation_angle_deg(euler_to_matrix(ours[3:6]), euler_to_matrix(reference[3:6])),
+        "orn_deg": rotation_angle_deg(euler_to_mat(ours[3:6]), euler_to_mat(reference[3:6])),
         "width_mm": float(abs(ours[6] - reference[6]) * 1e3),
     }
 
