@@ -112,6 +112,12 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--no-paper", action="store_true", help="leave out the paper's Table 1 rows")
     table.set_defaults(func=_table)
 
+    train = commands.add_parser("train", help="train a policy on play data in CALVIN's layout")
+    from susie_bench.training import add_policy_arguments
+
+    add_policy_arguments(train)
+    train.set_defaults(func=_train)
+
     tasks = commands.add_parser("tasks", help="list the tasks and their instructions")
     tasks.add_argument("--instructions", default="eval", metavar="eval|train|FILE")
     tasks.add_argument("--task-suite", default=DEFAULT_TASK_SUITE, help=argparse.SUPPRESS)
@@ -137,6 +143,11 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--task-steps", type=_positive_int, default=360, help="step budget per task (default 360)")
     collect.add_argument("--first-index", type=_non_negative_int, default=0, help="global index of the first frame")
     collect.add_argument("--depth", action="store_true", help="also record depth_static and depth_gripper")
+    collect.add_argument("--static-size", type=_positive_int, default=None,
+                         help="store rgb_static at this side in pixels (default: the camera's 200)")
+    collect.add_argument("--gripper-size", type=_positive_int, default=None,
+                         help="store rgb_gripper at this side in pixels (default: the camera's 84)")
+    collect.add_argument("--compress", action="store_true", help="zlib-compress the frame files (~2.6x smaller)")
     collect.add_argument("--no-variation", action="store_true", help="the expert without natural variation")
     collect.add_argument("--resume", action="store_true", help="continue the collection in --out")
     collect.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -151,13 +162,16 @@ def _collect(args: argparse.Namespace) -> int:
         CollectionError,
         OutputDirError,
         collect_split,
+        format_windows_per_task,
         parse_scene,
+        windows_per_task,
         zero_shot_configs,
     )
     from susie_bench.tasks.calvin.language import require_encoder
 
     settings = {"seed": args.seed, "episode_len": args.episode_len, "depth": args.depth,
-                "variation": not args.no_variation, "task_steps": args.task_steps, "expert": args.expert}
+                "variation": not args.no_variation, "task_steps": args.task_steps, "expert": args.expert,
+                "static_size": args.static_size, "gripper_size": args.gripper_size, "compress": args.compress}
     try:
         if args.zero_shot:
             if args.env or args.split != "training":
@@ -184,7 +198,8 @@ def _collect(args: argparse.Namespace) -> int:
                 split_dir = collect_split(args.out, config, workers=args.workers, resume=args.resume,
                                           progress=not args.no_progress, backend=args.backend,
                                           address=args.address)
-                print(f"{config.split}: {config.frames} frames in {split_dir}")
+                print(f"{config.split}: {config.frames} frames in {split_dir}; task windows:")
+                print(format_windows_per_task(windows_per_task(split_dir)))
     except (OutputDirError, RayUnavailable) as e:
         raise UsageError(str(e)) from e
     except CollectionError as e:
@@ -254,6 +269,23 @@ def _table(args: argparse.Namespace) -> int:
     if args.format in ("latex", "both"):
         blocks.append(latex_table(rows))
     print("\n\n".join(blocks))
+    return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    try:
+        from susie_bench.training.policy import TrainingError, args_from_namespace, main as train_policy
+        from susie_bench.data.calvin_dataset import DatasetError
+        from susie_bench.models.checkpoint import CheckpointError
+    except ImportError as e:
+        raise UsageError(f"train needs the agents extra (pip install 'susie_bench[agents]'): {e}") from e
+    try:
+        final = train_policy(args_from_namespace(args))
+    except (TrainingError, DatasetError, CheckpointError) as e:
+        raise UsageError(f"train: {e}") from e
+    except KeyboardInterrupt:
+        return _interrupted()
+    print(f"model: {final}")
     return 0
 
 

@@ -14,6 +14,8 @@ ENTRY_POINT_GROUP = "susie_bench.agents"
 BUILTIN_AGENTS: dict[str, str] = {
     "random": "susie_bench.agents.random_agent:RandomAgent",
     "scripted": "susie_bench.agents.scripted:ScriptedAgent",
+    "lcbc": "susie_bench.agents.lcbc:LCBCAgent",
+    "oracle-gcbc": "susie_bench.agents.oracle_gcbc:OracleGCBCAgent",
 }
 
 

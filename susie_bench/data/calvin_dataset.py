@@ -19,6 +19,7 @@ Every read error (missing, unreadable, truncated, wrong-shaped file) is a
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import pickle
@@ -120,6 +121,20 @@ class CalvinDataset:
         embs = embs.reshape(len(anns), embs.shape[-1]).astype(np.float32, copy=False)  # CALVIN: (N, 1, 384)
         return [Annotation(int(s), int(e), str(t), str(a), embs[k])
                 for k, ((s, e), t, a) in enumerate(zip(indx, tasks, anns))]
+
+    def fingerprint(self) -> str:
+        """sha256 of what defines the split's content: its index files and, for our
+        collections, the collection settings and episode records (deterministic, unlike file
+        times). Training records it beside every checkpoint."""
+        digest = hashlib.sha256()
+        for name in (layout.EP_START_END_FILE, layout.SCENE_INFO_FILE, f"{layout.LANG_DIR}/{layout.LANG_FILE}"):
+            path = self.dir / name
+            digest.update(name.encode() + (path.read_bytes() if path.exists() else b"-"))
+        manifest = self.dir / layout.MANIFEST_FILE
+        if manifest.exists():
+            stored = json.loads(manifest.read_text())
+            digest.update(json.dumps([stored.get("config"), stored.get("episodes")], sort_keys=True).encode())
+        return digest.hexdigest()
 
     # -- lookups ---------------------------------------------------------------------------
     def __len__(self) -> int:

@@ -39,6 +39,7 @@ from typing import Any
 import numpy as np
 
 from susie_bench.data import layout
+from susie_bench.data.images import resize_rgb
 from susie_bench.envs import calvin_env_id
 from susie_bench.envs.calvin import layout as scene_layout
 from susie_bench.envs.calvin.env import CalvinEnv, PhysicsError
@@ -46,7 +47,7 @@ from susie_bench.processes import parent_gone, spawn_context, stream_messages
 from susie_bench.ray_cluster import RayTaskFailed, connected, import_ray, run_batches
 from susie_bench.tasks.calvin import TASKS_BY_NAME, embed, get_task, instructions
 
-MANIFEST_VERSION = 1
+MANIFEST_VERSION = 2  # 2: weighted task choice, task-balanced labels, image sizes
 SPLIT_CODES = {"training": 0, "validation": 1}  # seeds of the two splits never coincide
 DEFAULT_EPISODE_LEN = 1000
 DEFAULT_TASK_STEPS = 360  # CALVIN's per-instruction budget
@@ -80,6 +81,11 @@ class CollectConfig:
     coverage: float = DEFAULT_COVERAGE
     window: int = DEFAULT_WINDOW
     expert: str = DEFAULT_EXPERT  # module with ScriptedAgent and feasible_tasks
+    # Stored image sides (None: the camera's, 200 and 84 px). Models that train on smaller
+    # images can be collected at their size (see data.images.resize_rgb) to save disk.
+    static_size: int | None = None
+    gripper_size: int | None = None
+    compress: bool = False  # zlib-compressed npz entries (about 2.6x smaller)
 
     def __post_init__(self) -> None:
         if self.split not in layout.SPLITS:
@@ -93,6 +99,11 @@ class CollectConfig:
             raise ValueError("episode_len must be >= 2, task_steps and window >= 1")
         if not 0.0 <= self.coverage <= 1.0:
             raise ValueError(f"coverage must lie in [0, 1], got {self.coverage}")
+        if self.depth and (self.static_size or self.gripper_size):
+            raise ValueError("depth is recorded at the camera's size: drop static_size/gripper_size or depth")
+        for name in ("static_size", "gripper_size"):
+            if getattr(self, name) is not None and getattr(self, name) < 8:
+                raise ValueError(f"{name} must be at least 8 pixels, got {getattr(self, name)}")
 
     @property
     def frames(self) -> int:
@@ -161,15 +172,19 @@ def _start_state(env, env_seed: int, rng: np.random.Generator) -> dict[str, np.n
     raise RuntimeError(f"no block placement clear of the door in 100 draws (env seed {env_seed})")
 
 
-def _frame_arrays(obs: dict[str, np.ndarray], applied: np.ndarray, next_obs: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+def _frame_arrays(obs: dict[str, np.ndarray], applied: np.ndarray, next_obs: dict[str, np.ndarray],
+                  config: CollectConfig) -> dict[str, np.ndarray]:
+    def sized(image: np.ndarray, size: int | None) -> np.ndarray:
+        return image if size is None else resize_rgb(image, size)
+
     arrays = {
         # CALVIN's absolute action at t is the TCP pose reached at t+1, plus the gripper command.
         "actions": np.concatenate([next_obs["robot_obs"][:6], applied[6:]]),
         "rel_actions": applied,
         "robot_obs": obs["robot_obs"],
         "scene_obs": obs["scene_obs"],
-        "rgb_static": obs["rgb_static"],
-        "rgb_gripper": obs["rgb_gripper"],
+        "rgb_static": sized(obs["rgb_static"], config.static_size),
+        "rgb_gripper": sized(obs["rgb_gripper"], config.gripper_size),
     }
     if "depth_static" in obs:
         arrays["depth_static"] = obs["depth_static"]
@@ -185,15 +200,24 @@ def _applied_action(action: np.ndarray) -> np.ndarray:
 
 
 def choose_windows(windows: Sequence[tuple[int, int]], frame_ids: np.ndarray, coverage: float,
-                   rng: np.random.Generator) -> list[int]:
-    """Indices of the windows (inclusive global frame ranges) to label: visited in a seeded
-    random order, each taken if it brings the labelled fraction of ``frame_ids`` closer to
-    ``coverage``. Chosen over the whole split, so recordings where the expert completed many
-    tasks make up for those where it completed few."""
+                   rng: np.random.Generator, tasks: Sequence[str] | None = None) -> list[int]:
+    """Indices of the windows (inclusive global frame ranges) to label: each taken if it brings
+    the labelled fraction of ``frame_ids`` closer to ``coverage``. Chosen over the whole split,
+    so recordings where the expert completed many tasks make up for those where it completed
+    few. The visiting order is seeded and random; given each window's task, it goes round the
+    tasks (every task's first window, in random order, then every task's second, ...) so that
+    the labels are spread as evenly over the tasks as the candidates allow."""
     first = int(frame_ids.min()) if len(frame_ids) else 0
     covered = np.zeros(int(frame_ids.max()) - first + 1 if len(frame_ids) else 0, dtype=bool)
     target, count, chosen = coverage * len(frame_ids), 0, []
-    for k in rng.permutation(len(windows)):
+    order = rng.permutation(len(windows))
+    if tasks is not None:
+        seen: dict[str, int] = {}
+        rounds = np.empty(len(windows), dtype=np.int64)
+        for k in order:
+            rounds[k] = seen[tasks[k]] = seen.get(tasks[k], -1) + 1
+        order = order[np.argsort(rounds[order], kind="stable")]
+    for k in order:
         start, end = windows[k][0] - first, windows[k][1] - first
         gain = int((~covered[start:end + 1]).sum())
         if abs(count + gain - target) < abs(count - target):
@@ -244,7 +268,8 @@ def run_episode(env, job: EpisodeJob, config: CollectConfig, split_dir: Path,
             action = agent.act(obs)
         applied = _applied_action(action)
         next_obs, _, _, _, next_info = env.step(applied)
-        layout.save_frame(layout.frame_path(split_dir, job.start + t), _frame_arrays(obs, applied, next_obs))
+        layout.save_frame(layout.frame_path(split_dir, job.start + t), _frame_arrays(obs, applied, next_obs, config),
+                          compress=config.compress)
         obs, info = next_obs, next_info
         if task is not None:
             task_steps += 1
@@ -272,11 +297,33 @@ def run_episode(env, job: EpisodeJob, config: CollectConfig, split_dir: Path,
     }
 
 
+def task_weight(task: str) -> float:
+    """How much more often than others the expert picks ``task`` when it is feasible.
+
+    Uniform choice starves the tasks whose precondition rarely holds. Measured over 4,000
+    frames each of A and C with uniform choice (about 80 frames between choices): a block is
+    in hand (place_in_slider, place_in_drawer, stack_block) at 3-15% of choice points, a
+    block on the shelf (lift_*_slider) at 5-23%, a block in the drawer or a stack (lift_*_drawer,
+    push_into_drawer, unstack_block) at under 4%; every other task at 12-88%. Those rare
+    tasks get weight 8, the table lifts (which lead to a block in hand) weight 2.
+    """
+    if task in ("place_in_slider", "place_in_drawer", "stack_block", "unstack_block", "push_into_drawer") \
+            or task.endswith(("_slider", "_drawer")) and task.startswith("lift_"):
+        return 8.0
+    if task.startswith("lift_") and task.endswith("_table"):
+        return 2.0
+    return 1.0
+
+
 def _next_task(agent, feasible: Sequence[str], paraphrases: dict[str, list[str]], rng: np.random.Generator,
                precondition_error: type[Exception]) -> tuple[str | None, str | None]:
-    """A random feasible task the expert accepts, with a random training paraphrase."""
-    for k in rng.permutation(len(feasible)):
-        task = get_task(feasible[k]).name  # ValueError naming an unknown task
+    """A feasible task the expert accepts, drawn by :func:`task_weight`, with a random training
+    paraphrase."""
+    if not feasible:
+        return None, None
+    weights = np.array([task_weight(get_task(name).name) for name in feasible])  # ValueError naming an unknown task
+    for k in rng.choice(len(feasible), size=len(feasible), replace=False, p=weights / weights.sum()):
+        task = get_task(feasible[k]).name
         sentences = paraphrases[task]
         instruction = sentences[rng.integers(len(sentences))]
         try:
@@ -429,7 +476,7 @@ def write_index_files(split_dir: Path, config: CollectConfig, records: Sequence[
     candidates = [w for r in records for w in r["windows"]]
     frame_ids = np.concatenate([np.arange(s, e + 1) for s, e in ep_start_end]) if len(records) else np.zeros(0, int)
     chosen = choose_windows([(w["start"], w["end"]) for w in candidates], frame_ids, config.coverage,
-                            np.random.default_rng(label_seed(config)))
+                            np.random.default_rng(label_seed(config)), [w["task"] for w in candidates])
     annotations = [candidates[k] for k in chosen]
     sentences = [a["ann"] for a in annotations]
     embeddings = embed_fn(sentences) if sentences else np.zeros((0, 384), np.float32)
@@ -490,6 +537,34 @@ def collect_split(root: str | os.PathLike, config: CollectConfig, *, workers: in
     manifest.complete = True
     _write_manifest(split_dir, manifest)
     return split_dir
+
+
+def windows_per_task(split_dir: str | os.PathLike) -> dict[str, dict[str, tuple[int, int]]]:
+    """Per task and scene letter, (completed task windows, labelled windows) of a split that
+    this module collected."""
+    split_dir = Path(split_dir)
+    manifest = json.loads((split_dir / layout.MANIFEST_FILE).read_text())
+    lang = np.load(split_dir / layout.LANG_DIR / layout.LANG_FILE, allow_pickle=True).item()
+    scene_of: dict[int, str] = {}
+    counts: dict[str, dict[str, list[int]]] = {task.name: {} for task in TASKS_BY_NAME.values()}
+    for record in manifest["episodes"].values():
+        for w in record["windows"]:
+            scene_of[w["end"]] = record["scene"]
+            counts[w["task"]].setdefault(record["scene"], [0, 0])[0] += 1
+    for (_, end), task in zip(lang["info"]["indx"], lang["language"]["task"]):
+        counts[task].setdefault(scene_of[end], [0, 0])[1] += 1
+    return {task: {scene: (c[0], c[1]) for scene, c in sorted(by_scene.items())} for task, by_scene in counts.items()}
+
+
+def format_windows_per_task(counts: dict[str, dict[str, tuple[int, int]]]) -> str:
+    """A Markdown table: one row per task, labelled / completed windows per scene."""
+    scenes = sorted({scene for by_scene in counts.values() for scene in by_scene})
+    lines = ["| task | " + " | ".join(f"{s}: labelled / completed" for s in scenes) + " |",
+             "|---|" + "---|" * len(scenes)]
+    for task, by_scene in counts.items():
+        cells = [f"{by_scene.get(s, (0, 0))[1]} / {by_scene.get(s, (0, 0))[0]}" for s in scenes]
+        lines.append(f"| {task} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def _done_prefix(jobs: Sequence[EpisodeJob], manifest: Manifest) -> list[dict[str, Any]]:

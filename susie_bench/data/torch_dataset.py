@@ -14,6 +14,13 @@ One sample is built around a frame ``i`` of a recording ``[start, end]``:
   (window, frame) pair is a sample, as in CALVIN's language datasets);
 - ``robot_obs`` float32 (15,), ``frame_id``.
 
+``image_size`` resizes every image to that side (with :func:`susie_bench.data.images.resize_rgb`,
+as the collector and the agents do), for CALVIN's own 200 px files and a smaller model.
+
+An index may be ``(index, seed)``: the goal offset is then drawn from that seed instead of
+torch's generator, which makes a batch a function of its indices and seeds alone (the
+trainer's exact resume).
+
 Frames come from a packed cache (:mod:`susie_bench.data.packed`, built on first use) unless
 ``cache=False``; per-frame npz reads are several times slower (``benchmarks/data_throughput.py``).
 Random goal offsets come from torch's generator, which ``DataLoader`` seeds per worker.
@@ -29,7 +36,9 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset
 
-from susie_bench.data.calvin_dataset import CalvinDataset
+from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
+from susie_bench.data.images import resize_rgb
+from susie_bench.data.layout import LANG_DIR, LANG_FILE
 from susie_bench.data.packed import build_packed
 
 ACTION_KEY = "rel_actions"
@@ -49,6 +58,7 @@ class CalvinTrainingDataset(Dataset):
         goal_keys: Sequence[str] = ("rgb_static",),
         cache: bool = True,
         cache_dir: str | os.PathLike | None = None,
+        image_size: int | None = None,
     ):
         low, high = goal_range
         if not 0 <= low < high:
@@ -56,6 +66,10 @@ class CalvinTrainingDataset(Dataset):
         if action_chunk < 1:
             raise ValueError(f"action_chunk must be >= 1, got {action_chunk}")
         self.ds = CalvinDataset(root, split)
+        if labelled_only and not self.ds.annotations:
+            raise DatasetError(f"{self.ds.dir / LANG_DIR / LANG_FILE}: no language annotations, and this dataset "
+                               "needs language-labelled windows")
+        self.image_size = image_size
         self.action_chunk, self.goal_range, self.labelled_only = action_chunk, (low, high), labelled_only
         self.image_keys, self.goal_keys = tuple(image_keys), tuple(goal_keys)
         keys = sorted({*self.image_keys, *self.goal_keys, ACTION_KEY, "robot_obs"})
@@ -99,16 +113,23 @@ class CalvinTrainingDataset(Dataset):
             return {key: self.packed.get(key, frame_ids) for key in keys}
         return self.ds.frames(frame_ids, keys)
 
-    def __getitem__(self, index: int) -> dict[str, object]:
+    def _image(self, image: np.ndarray) -> torch.Tensor:
+        if self.image_size is not None:
+            image = resize_rgb(image, self.image_size)
+        return torch.from_numpy(np.ascontiguousarray(image)).permute(2, 0, 1)
+
+    def __getitem__(self, index: int | tuple[int, int]) -> dict[str, object]:
+        index, seed = index if isinstance(index, tuple) else (index, None)
         i, end, clip_end, a = (int(v[index]) for v in (self.frame, self.episode_end, self.clip_end, self.annotation))
         low, high = self.goal_range
-        j = min(i + int(torch.randint(low, high, ())), clip_end)
+        offset = int(np.random.default_rng(seed).integers(low, high)) if seed is not None else int(torch.randint(low, high, ()))
+        j = min(i + offset, clip_end)
         chunk = np.minimum(np.arange(i, i + self.action_chunk), end)  # repeat the last action
         now = self._read(np.array([i]), (*self.image_keys, "robot_obs"))
         goal = self._read(np.array([j]), self.goal_keys)
-        sample: dict[str, object] = {key: torch.from_numpy(now[key][0]).permute(2, 0, 1) for key in self.image_keys}
+        sample: dict[str, object] = {key: self._image(now[key][0]) for key in self.image_keys}
         for key in self.goal_keys:
-            sample[f"goal_{key}"] = torch.from_numpy(goal[key][0]).permute(2, 0, 1)
+            sample[f"goal_{key}"] = self._image(goal[key][0])
         sample["actions"] = torch.from_numpy(self._read(chunk, (ACTION_KEY,))[ACTION_KEY].astype(np.float32))
         sample["robot_obs"] = torch.from_numpy(now["robot_obs"][0].astype(np.float32))
         ann = self.ds.annotations[a] if a >= 0 else None

@@ -11,7 +11,6 @@ import logging
 import os
 import pickle
 import platform
-import subprocess
 import time
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -37,6 +36,7 @@ from susie_bench.evaluation.errors import AgentError, RunConfigError
 from susie_bench.evaluation.metrics import SCORED_STATUSES, format_rates, summarize
 from susie_bench.evaluation.rundir import RunDirectory
 from susie_bench.evaluation.workers import AgentRecipe
+from susie_bench.provenance import git_revision
 
 INSTRUCTION_SETS = ("eval", "train")
 logger = logging.getLogger(__name__)
@@ -120,28 +120,6 @@ def _versions() -> dict[str, str]:
         "numpy": np.__version__,
         "python": platform.python_version(),
     }
-
-
-def _git_revision() -> dict[str, Any]:
-    """HEAD and whether tracked files differ from it, if susie_bench runs from a git checkout."""
-    package_root = Path(__file__).resolve().parents[2]
-
-    def git(*args: str) -> str:
-        return subprocess.run(
-            ["git", *args], cwd=package_root, capture_output=True, text=True, check=True, timeout=10
-        ).stdout.strip()
-
-    try:
-        # An installed copy inside some other repository (a venv in a checkout) must not
-        # report that repository's revision.
-        if Path(git("rev-parse", "--show-toplevel")).resolve() != package_root:
-            return {"git_revision": None, "git_dirty": None}
-        return {
-            "git_revision": git("rev-parse", "HEAD"),
-            "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
-        }
-    except (OSError, subprocess.SubprocessError):
-        return {"git_revision": None, "git_dirty": None}
 
 
 def source_fingerprint() -> str:
@@ -318,7 +296,7 @@ def evaluate(
                 logger.warning(
                     "susie_bench's sources changed since this run started (git revision %s, now %s); "
                     "its finished chains ran on the old code", stored.get("git_revision"),
-                    _git_revision()["git_revision"],
+                    git_revision()["git_revision"],
                 )
         else:
             run_dir.create()
@@ -329,7 +307,7 @@ def evaluate(
     provenance = {
         "seeds": {"run": seed, "per_chain": CHAIN_SEED_RULE},  # each chain record has its seeds too
         "versions": _versions(),
-        **_git_revision(),
+        **git_revision(),
         "source_sha256": source_fingerprint(),
     }
 

@@ -1,0 +1,41 @@
+"""Oracle GCBC: the goal-conditioned policy given, as its goal, an image of the scene with the
+instruction completed (computed by running the scripted expert on the env's own simulation and
+putting it back: the only privileged step)."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import torch
+
+from susie_bench.agents.base import InstructionRefused, Observation
+from susie_bench.agents.policy_agent import DiffusionPolicyAgent
+from susie_bench.models.preprocess import frames_to_batch
+from susie_bench.tasks.calvin.language import task_from_instruction
+from susie_bench.tasks.calvin.oracle import PreconditionError, oracle_goal
+
+
+class OracleGCBCAgent(DiffusionPolicyAgent):
+    """``--agent oracle-gcbc``: options as LCBC's, default checkpoint ``oracle-gcbc-cpu``."""
+
+    conditioning = "goal"
+    default_checkpoint = "oracle-gcbc-cpu"
+
+    def attach(self, env: Any, slot: int = 0) -> None:
+        self._slot(slot)["env"] = env
+
+    def reset(self, instruction: str, slot: int = 0) -> None:
+        super().reset(instruction, slot)
+        state = self._slot(slot)
+        if state.get("env") is None:
+            raise RuntimeError("oracle-gcbc needs the env (attach) to make its goal image")
+        task = task_from_instruction(instruction)
+        try:
+            goal = oracle_goal(state["env"], task)
+        except (PreconditionError, RuntimeError) as e:
+            raise InstructionRefused(f"no oracle goal image for {task}: {e}") from None
+        state["goal"] = frames_to_batch([goal], self.policy.config.image_size)[0]
+
+    def _condition(self, observations: Sequence[Observation], slots: Sequence[int]) -> dict[str, torch.Tensor]:
+        return {"goal_rgb_static": torch.stack([self._slot(s)["goal"] for s in slots])}

@@ -1,0 +1,115 @@
+"""What every agent that acts with a diffusion policy shares: loading the checkpoint, per-chain
+slots, one batched forward pass, and SuSIE's temporal ensembling.
+
+Every step each slot's policy predicts a chunk of ``horizon`` actions; the executed action is
+the element-wise mean of every stored prediction that covers the current step (up to
+``horizon`` of them, made 0 .. horizon-1 steps ago), with the gripper binarised.
+"""
+
+from __future__ import annotations
+
+import os
+from collections import deque
+from collections.abc import Sequence
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from susie_bench.agents.base import Observation
+from susie_bench.models.checkpoint import CheckpointError
+from susie_bench.models.diffusion_policy import DiffusionPolicy
+from susie_bench.models.preprocess import frames_to_batch
+
+SHIPPED_CHECKPOINTS = "checkpoints"  # inside the susie_bench package
+
+
+def shipped_checkpoint(name: str) -> Path:
+    """The model directory of a checkpoint that ships with susie_bench."""
+    path = Path(str(resources.files("susie_bench") / SHIPPED_CHECKPOINTS / name))
+    if not path.is_dir():
+        raise CheckpointError(f"{path}: the shipped {name!r} checkpoint is missing from this installation; "
+                              "pass checkpoint=PATH to a model directory")
+    return path
+
+
+class TemporalEnsemble:
+    """The last ``horizon`` chunk predictions of one chain; :meth:`add` returns the action for
+    the current step."""
+
+    def __init__(self, horizon: int):
+        self.horizon = horizon
+        self.chunks: deque[np.ndarray] = deque(maxlen=horizon)  # newest last
+
+    def clear(self) -> None:
+        self.chunks.clear()
+
+    def add(self, chunk: np.ndarray) -> np.ndarray:
+        """Store this step's chunk (horizon, action_dim); the mean over stored chunks of the
+        element for this step (the chunk made k steps ago contributes its element k)."""
+        if chunk.shape[0] != self.horizon:
+            raise ValueError(f"expected a chunk of {self.horizon} actions, got {chunk.shape}")
+        self.chunks.append(np.asarray(chunk, dtype=np.float64))
+        age = len(self.chunks) - 1
+        return np.mean([c[age - k] for k, c in enumerate(self.chunks)], axis=0)
+
+
+class DiffusionPolicyAgent:
+    """Base of the policy agents; subclasses say what conditions the policy
+    (:meth:`_condition`) and which conditioning their checkpoint must have."""
+
+    obs_mode = "rgb"
+    batch_size = 8
+    conditioning: str = ""
+    default_checkpoint: str = ""
+
+    def __init__(self, checkpoint: str | os.PathLike | None = None, device: str = "cpu", deterministic: bool = True,
+                 threads: int | None = None):
+        if threads is not None:
+            torch.set_num_threads(int(threads))
+        path = Path(checkpoint) if checkpoint is not None else shipped_checkpoint(self.default_checkpoint)
+        self.checkpoint = str(path)
+        self.device = torch.device(device)
+        self.policy = DiffusionPolicy.from_pretrained(path, self.device)
+        if self.policy.config.conditioning != self.conditioning:
+            raise CheckpointError(f"{path}/config.json: a {self.policy.config.conditioning!r}-conditioned policy, "
+                                  f"but {type(self).__name__} needs {self.conditioning!r}")
+        self.deterministic = deterministic
+        self._slots: dict[int, dict[str, Any]] = {}
+
+    # -- per-chain state ------------------------------------------------------------------------
+    def _slot(self, slot: int) -> dict[str, Any]:
+        if slot not in self._slots:
+            self._slots[slot] = {"ensemble": TemporalEnsemble(self.policy.config.horizon),
+                                 "generator": torch.Generator().manual_seed(slot), "instruction": None}
+        return self._slots[slot]
+
+    def seed(self, seed: int, slot: int = 0) -> None:
+        self._slot(slot)["generator"].manual_seed(int(seed))
+
+    def reset(self, instruction: str, slot: int = 0) -> None:
+        state = self._slot(slot)
+        state["ensemble"].clear()
+        state["instruction"] = instruction
+
+    # -- acting ---------------------------------------------------------------------------------
+    def _condition(self, observations: Sequence[Observation], slots: Sequence[int]) -> dict[str, torch.Tensor]:
+        """The batch entries besides the current image (goal image, language, mask)."""
+        raise NotImplementedError
+
+    def act_batch(self, observations: Sequence[Observation], slots: Sequence[int]) -> np.ndarray:
+        size = self.policy.config.image_size
+        batch = {"rgb_static": frames_to_batch([o["rgb_static"] for o in observations], size)}
+        batch.update(self._condition(observations, slots))
+        batch = {k: v.to(self.device) for k, v in batch.items()}
+        generators = None if self.deterministic else [self._slot(s)["generator"] for s in slots]
+        chunks = self.policy.sample(batch, generators).cpu().numpy()
+        actions = np.stack([self._slot(s)["ensemble"].add(chunk) for s, chunk in zip(slots, chunks)])
+        actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
+        return np.clip(actions, -1.0, 1.0).astype(np.float32)
+
+    def act(self, obs: Observation) -> np.ndarray:
+        return self.act_batch([obs], [0])[0]
+

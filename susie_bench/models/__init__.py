@@ -1,0 +1,8 @@
+"""The learned models (torch only: nothing here imports an env, a task or the harness).
+
+- :mod:`.encoders`: ResNet image encoder with GroupNorm, xy-coordinate channels and FiLM.
+- :mod:`.preprocess`: observation images <-> tensors, and the training augmentation.
+- :mod:`.diffusion_policy`: the goal- / language-conditioned diffusion policy that every
+  image-based agent (SuSIE's low level, LCBC, Oracle GCBC, MOO) acts with.
+- :mod:`.checkpoint`: ``save_pretrained`` / ``from_pretrained`` directories (safetensors + JSON).
+"""

@@ -1,0 +1,85 @@
+"""Model directories in the ``save_pretrained`` / ``from_pretrained`` style of diffusers:
+
+    <dir>/config.json         {"kind": ..., "format_version": 1, "config": {...}}
+    <dir>/model.safetensors   the weights (the EMA weights, for a trained policy)
+    <dir>/meta.json           how they were made: step, data fingerprint, git revision, command
+
+Directories are written to a temporary sibling and renamed into place, so a kill never leaves
+half a model under the final name. Every read error is a :class:`CheckpointError` naming the file.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+from pathlib import Path
+from typing import Any
+
+import torch
+from safetensors import SafetensorError
+from safetensors.torch import load_file, save_file
+
+FORMAT_VERSION = 1
+CONFIG_FILE, WEIGHTS_FILE, META_FILE = "config.json", "model.safetensors", "meta.json"
+
+
+class CheckpointError(ValueError):
+    """A model directory is missing, unreadable, or holds another kind of model."""
+
+
+def write_json(path: Path, data: Any) -> None:
+    path.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
+
+
+def save_model_dir(path: str | os.PathLike, kind: str, config: dict[str, Any], state_dict: dict[str, torch.Tensor],
+                   meta: dict[str, Any], dtype: torch.dtype | None = None) -> Path:
+    """Write a model directory atomically; ``dtype`` (e.g. float16) casts floating weights."""
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    tensors = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v).detach().cpu().contiguous()
+               for k, v in state_dict.items()}
+    save_file(tensors, tmp / WEIGHTS_FILE)
+    write_json(tmp / CONFIG_FILE, {"kind": kind, "format_version": FORMAT_VERSION, "config": config})
+    write_json(tmp / META_FILE, meta)
+    if path.exists():
+        shutil.rmtree(path)
+    os.replace(tmp, path)
+    return path
+
+
+def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], dict[str, torch.Tensor], dict[str, Any]]:
+    """(config, float32 state dict, meta) of a model directory holding a model of ``kind``."""
+    path = Path(path)
+    if not path.is_dir():
+        raise CheckpointError(f"{path}: no such model directory")
+    header = _read_json(path / CONFIG_FILE)
+    if header.get("kind") != kind:
+        raise CheckpointError(f"{path / CONFIG_FILE}: holds a {header.get('kind')!r} model, expected {kind!r}")
+    if header.get("format_version") != FORMAT_VERSION:
+        raise CheckpointError(f"{path / CONFIG_FILE}: format version {header.get('format_version')}, "
+                              f"this susie_bench reads {FORMAT_VERSION}")
+    weights = path / WEIGHTS_FILE
+    if not weights.is_file():
+        raise CheckpointError(f"{weights}: file not found")
+    try:
+        state = load_file(weights)
+    except (SafetensorError, OSError, ValueError) as e:
+        raise CheckpointError(f"{weights}: unreadable ({e})") from None
+    state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
+    meta = _read_json(path / META_FILE) if (path / META_FILE).exists() else {}
+    return header["config"], state, meta
+
+
+def _read_json(path: Path) -> dict[str, Any]:
+    try:
+        data = json.loads(path.read_text())
+    except FileNotFoundError:
+        raise CheckpointError(f"{path}: file not found") from None
+    except (OSError, json.JSONDecodeError) as e:
+        raise CheckpointError(f"{path}: unreadable ({e})") from None
+    if not isinstance(data, dict):
+        raise CheckpointError(f"{path}: expected a JSON object")
+    return data

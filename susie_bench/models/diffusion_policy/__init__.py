@@ -1,0 +1,6 @@
+"""The SuSIE policy family (config, model, loss, sampling) shared by every image-based agent."""
+
+from susie_bench.models.diffusion_policy.config import ARCHITECTURES, DiffusionPolicyConfig, named_config
+from susie_bench.models.diffusion_policy.model import DiffusionPolicy
+
+__all__ = ["ARCHITECTURES", "DiffusionPolicy", "DiffusionPolicyConfig", "named_config"]

@@ -1,0 +1,97 @@
+"""The diffusion policy's configuration, and the named configs ``paper``, ``cpu`` and ``tiny``."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from dataclasses import dataclass
+from typing import Any
+
+CONDITIONINGS = ("goal", "language", "language_mask")
+
+
+@dataclass(frozen=True)
+class DiffusionPolicyConfig:
+    """Architecture and sampling of the SuSIE policy family.
+
+    ``conditioning``: ``"goal"`` stacks the goal image on the observation's channels (SuSIE's
+    policy, Oracle GCBC); ``"language"`` injects the 384-d instruction embedding by FiLM after
+    every residual block (LCBC); ``"language_mask"`` adds MOO's mask as a 4th image channel.
+    """
+
+    conditioning: str
+    image_size: int = 96
+    widths: tuple[int, ...] = (32, 64, 128, 256)
+    blocks: tuple[int, ...] = (1, 1, 1, 1)
+    groups: int = 8
+    lang_dim: int = 384
+    obs_embedding_dim: int = 256
+    horizon: int = 4  # actions per predicted chunk
+    action_dim: int = 7
+    head_width: int = 256
+    head_blocks: int = 3
+    head_dropout: float = 0.1
+    time_dim: int = 32
+    diffusion_steps: int = 20
+    beta_schedule: str = "squaredcos_cap_v2"  # diffusers' name for the cosine schedule
+    clip_sample: float = 2.0
+
+    def __post_init__(self) -> None:
+        if self.conditioning not in CONDITIONINGS:
+            raise ValueError(f"conditioning must be one of {CONDITIONINGS}, got {self.conditioning!r}")
+        object.__setattr__(self, "widths", tuple(int(w) for w in self.widths))
+        object.__setattr__(self, "blocks", tuple(int(b) for b in self.blocks))
+        if len(self.widths) != len(self.blocks) or not self.widths or min(self.blocks) < 1:
+            raise ValueError(f"widths {self.widths} and blocks {self.blocks}: equally long, every stage >= 1 block")
+        if self.image_size < 16:
+            raise ValueError(f"image_size must be >= 16, got {self.image_size}")
+        if self.horizon < 1 or self.diffusion_steps < 1:
+            raise ValueError("horizon and diffusion_steps must be >= 1")
+
+    @property
+    def uses_goal(self) -> bool:
+        return self.conditioning == "goal"
+
+    @property
+    def uses_language(self) -> bool:
+        return self.conditioning in ("language", "language_mask")
+
+    @property
+    def image_channels(self) -> int:
+        return {"goal": 6, "language": 3, "language_mask": 4}[self.conditioning]
+
+    def to_dict(self) -> dict[str, Any]:
+        return json.loads(json.dumps(dataclasses.asdict(self)))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> DiffusionPolicyConfig:
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ValueError(f"unknown DiffusionPolicyConfig fields {unknown}")
+        return cls(**data)
+
+
+# Named configs: the architecture; the trainer's matching settings are in training.policy.
+ARCHITECTURES: dict[str, dict[str, Any]] = {
+    # The spec's: ResNet-34 (3, 4, 6, 3 blocks; 64-512 channels) at CALVIN's 200 px. For a GPU.
+    "paper": dict(image_size=200, widths=(64, 128, 256, 512), blocks=(3, 4, 6, 3), obs_embedding_dim=512),
+    # For 2 CPU cores. Measured fwd+bwd of the encoder alone, batch 64, 2 threads (torch 2.13):
+    #   64 px, stem stride 2, widths 32-256, 2 blocks/stage: 146 samples/s; 1 block: 284
+    #   96 px, stem stride 2, 2 blocks: 70; 1 block: 160; widths 16-128, 2 blocks: 227
+    #   96 px, ResNet stem (stride 4), widths 32-256, 1 block/stage: 447
+    #   128 px, ResNet stem, 1 block/stage: 289
+    # 96 px with ResNet's stride-4 stem keeps three times the pixels of the 64 px probe at a
+    # higher rate; whole training steps (data, augmentation, head) run at about 250 samples/s
+    # (benchmarks/policy_throughput.py), so 2 hours is ~1.8M samples (28k steps of 64).
+    "cpu": dict(image_size=96, widths=(32, 64, 128, 256), blocks=(1, 1, 1, 1)),
+    # For tests: trains and samples in seconds.
+    "tiny": dict(image_size=32, widths=(8, 16), blocks=(1, 1), obs_embedding_dim=32, head_width=32,
+                 head_blocks=1, time_dim=8),
+}
+
+
+def named_config(name: str, conditioning: str) -> DiffusionPolicyConfig:
+    if name not in ARCHITECTURES:
+        raise ValueError(f"unknown policy config {name!r}; expected one of {sorted(ARCHITECTURES)}")
+    return DiffusionPolicyConfig(conditioning=conditioning, **ARCHITECTURES[name])

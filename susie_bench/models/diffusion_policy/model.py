@@ -1,0 +1,178 @@
+"""The diffusion policy: a ResNet encoder of the observation (with the goal image stacked on its
+channels, or the instruction by FiLM) and a DDPM head over chunks of future actions.
+
+Training (:meth:`DiffusionPolicy.compute_loss`): noise a chunk of ``horizon`` recorded actions
+at a random step of diffusers' ``DDPMScheduler`` (cosine schedule, ``diffusion_steps`` steps)
+and regress the noise (epsilon prediction), the squared error summed over action dimensions.
+
+Sampling (:meth:`DiffusionPolicy.sample`): ``diffusion_steps`` reverse steps from Gaussian noise,
+each sample drawn from its own ``torch.Generator`` (so a chain's actions do not depend on
+which other chains share its batch), or deterministically (``generators=None``: start at zero
+and add no noise, every step the posterior mean), as SuSIE's CALVIN evaluation does.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import torch
+from diffusers import DDPMScheduler
+from torch import nn
+
+from susie_bench.models.checkpoint import CheckpointError, load_model_dir, save_model_dir
+from susie_bench.models.diffusion_policy.config import DiffusionPolicyConfig
+from susie_bench.models.encoders import ResNetEncoder
+from susie_bench.models.preprocess import Augmentation, uint8_to_float
+
+
+class ZeroNoiseDDPMScheduler(DDPMScheduler):
+    """DDPM whose reverse steps add no noise: each step returns the posterior mean."""
+
+    def _get_variance(self, t, predicted_variance=None, variance_type=None):  # noqa: ANN001 - diffusers' signature
+        return torch.zeros(())
+
+
+class FourierTimeEmbedding(nn.Module):
+    """Learned Fourier features of the diffusion step, then an MLP."""
+
+    def __init__(self, dim: int):
+        super().__init__()
+        self.frequencies = nn.Parameter(torch.randn(dim // 2) * 0.2)
+        self.mlp = nn.Sequential(nn.Linear(2 * (dim // 2), 2 * dim), nn.SiLU(), nn.Linear(2 * dim, dim))
+
+    def forward(self, t: torch.Tensor) -> torch.Tensor:
+        angles = 2 * math.pi * t.float()[:, None] * self.frequencies[None]
+        return self.mlp(torch.cat([angles.cos(), angles.sin()], dim=1))
+
+
+class MLPResidualBlock(nn.Module):
+    def __init__(self, width: int, dropout: float):
+        super().__init__()
+        self.net = nn.Sequential(nn.Dropout(dropout), nn.LayerNorm(width), nn.Linear(width, 4 * width), nn.SiLU(),
+                                 nn.Linear(4 * width, width))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x + self.net(x)
+
+
+class DenoisingHead(nn.Module):
+    """(noisy chunk, step, observation embedding) -> predicted noise, an MLP with residual blocks."""
+
+    def __init__(self, config: DiffusionPolicyConfig):
+        super().__init__()
+        chunk = config.horizon * config.action_dim
+        self.time = FourierTimeEmbedding(config.time_dim)
+        self.inp = nn.Linear(chunk + config.time_dim + config.obs_embedding_dim, config.head_width)
+        self.blocks = nn.Sequential(*[MLPResidualBlock(config.head_width, config.head_dropout)
+                                      for _ in range(config.head_blocks)])
+        self.out = nn.Sequential(nn.SiLU(), nn.Linear(config.head_width, chunk))
+
+    def forward(self, noisy: torch.Tensor, t: torch.Tensor, obs_embedding: torch.Tensor) -> torch.Tensor:
+        x = torch.cat([noisy.flatten(1), self.time(t), obs_embedding], dim=1)
+        return self.out(self.blocks(self.inp(x))).view_as(noisy)
+
+
+class DiffusionPolicy(nn.Module):
+    kind = "diffusion_policy"  # config.json's "kind"
+
+    def __init__(self, config: DiffusionPolicyConfig):
+        super().__init__()
+        self.config = config
+        self.encoder = ResNetEncoder(config.image_channels, config.widths, config.blocks, config.groups,
+                                     cond_dim=config.lang_dim if config.uses_language else None)
+        self.project = nn.Sequential(nn.Linear(self.encoder.out_dim, config.obs_embedding_dim), nn.LayerNorm(config.obs_embedding_dim))
+        self.head = DenoisingHead(config)
+        scheduler_config = dict(num_train_timesteps=config.diffusion_steps, beta_schedule=config.beta_schedule,
+                                prediction_type="epsilon", clip_sample=True, clip_sample_range=config.clip_sample)
+        self.scheduler = DDPMScheduler(**scheduler_config)
+        self.deterministic_scheduler = ZeroNoiseDDPMScheduler(**scheduler_config)
+        self.augmentation = Augmentation()
+
+    # -- model directories ---------------------------------------------------------------------------
+    def save_pretrained(self, path: str | os.PathLike, meta: dict[str, Any], dtype: torch.dtype | None = None,
+                        state_dict: dict[str, torch.Tensor] | None = None) -> Path:
+        """Config and weights (or ``state_dict``, e.g. the EMA weights) as a model directory."""
+        return save_model_dir(path, self.kind, self.config.to_dict(), state_dict or self.state_dict(), meta, dtype)
+
+    @classmethod
+    def from_pretrained(cls, path: str | os.PathLike, device: torch.device | str = "cpu") -> DiffusionPolicy:
+        """The policy (in eval mode) of a model directory; its ``meta`` attribute holds meta.json."""
+        config_dict, state, meta = load_model_dir(path, cls.kind)
+        try:
+            config = DiffusionPolicyConfig.from_dict(config_dict)
+        except (TypeError, ValueError) as e:
+            raise CheckpointError(f"{Path(path) / 'config.json'}: bad policy config ({e})") from None
+        model = cls(config)
+        try:
+            model.load_state_dict(state)
+        except RuntimeError as e:
+            raise CheckpointError(f"{Path(path) / 'model.safetensors'}: does not match its config.json "
+                                  f"({str(e).splitlines()[0]})") from None
+        model.meta = meta
+        return model.to(device).eval()
+
+    # -- inputs ------------------------------------------------------------------------------------
+    def image_input(self, batch: Mapping[str, torch.Tensor]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
+        """The batch's colour images (float, [-1, 1]) and other image channels (MOO's mask)."""
+        size = self.config.image_size
+        rgb = [batch["rgb_static"]] + ([batch["goal_rgb_static"]] if self.config.uses_goal else [])
+        for image in rgb:
+            if image.dtype != torch.uint8 or tuple(image.shape[-3:]) != (3, size, size):
+                raise ValueError(f"expected uint8 images (B, 3, {size}, {size}) for this policy, got "
+                                 f"{image.dtype} {tuple(image.shape)}; read the data with image_size={size}")
+        other = [batch["mask"].float()] if self.config.conditioning == "language_mask" else []
+        return [uint8_to_float(image) for image in rgb], other
+
+    def embed_observation(self, rgb: Sequence[torch.Tensor], other: Sequence[torch.Tensor],
+                          lang_emb: torch.Tensor | None) -> torch.Tensor:
+        cond = lang_emb.float() if self.config.uses_language else None
+        return self.project(self.encoder(torch.cat([*rgb, *other], dim=1), cond))
+
+    # -- training ----------------------------------------------------------------------------------
+    def compute_loss(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
+                     augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
+        rgb, other = self.image_input(batch)
+        if augment:
+            rgb, other = self.augmentation(rgb, other, generator)
+        embedding = self.embed_observation(rgb, other, batch.get("lang_emb"))
+        actions = batch["actions"].float()
+        if tuple(actions.shape[1:]) != (self.config.horizon, self.config.action_dim):
+            raise ValueError(f"expected action chunks (B, {self.config.horizon}, {self.config.action_dim}), "
+                             f"got {tuple(actions.shape)}")
+        t = torch.randint(0, self.config.diffusion_steps, (len(actions),), generator=generator, device=actions.device)
+        noise = torch.randn(actions.shape, generator=generator, device=actions.device)
+        noisy = self.scheduler.add_noise(actions, noise, t)
+        predicted = self.head(noisy, t, embedding)
+        loss = (predicted - noise).square().sum(-1).mean()
+        return loss, {"loss": float(loss.detach())}
+
+    # -- acting ------------------------------------------------------------------------------------
+    @torch.no_grad()
+    def sample(self, batch: Mapping[str, torch.Tensor], generators: Sequence[torch.Generator] | None = None) -> torch.Tensor:
+        """(B, horizon, action_dim) action chunks; ``generators`` (one per sample) or None for
+        deterministic sampling."""
+        rgb, other = self.image_input(batch)
+        embedding = self.embed_observation(rgb, other, batch.get("lang_emb"))
+        shape = (self.config.horizon, self.config.action_dim)
+        device = embedding.device
+        if generators is None:
+            scheduler, x = self.deterministic_scheduler, torch.zeros(len(embedding), *shape, device=device)
+        else:
+            if len(generators) != len(embedding):
+                raise ValueError(f"{len(generators)} generators for a batch of {len(embedding)}")
+            scheduler = self.scheduler
+            x = torch.stack([torch.randn(shape, generator=g, device=device) for g in generators])
+        scheduler.set_timesteps(self.config.diffusion_steps, device=device)
+        for t in scheduler.timesteps:
+            eps = self.head(x, t.expand(len(x)), embedding)
+            if generators is None:
+                x = scheduler.step(eps, t, x).prev_sample
+            else:  # each sample's noise from its own generator
+                x = torch.cat([scheduler.step(eps[k:k + 1], t, x[k:k + 1], generator=g).prev_sample
+                               for k, g in enumerate(generators)])
+        return x
+

@@ -1,0 +1,388 @@
+"""Train a diffusion policy (LCBC, GCBC, Oracle GCBC or MOO) on play data in CALVIN's layout.
+
+    susie-bench train lcbc --data data/abc_d --config cpu --out runs/lcbc
+    accelerate launch -m susie_bench.training.policy lcbc --data ... --config paper   # several GPUs
+
+One loop, top to bottom, in :func:`main`. What makes it trustworthy:
+
+- **Exact resume.** Every batch is a function of (seed, step) alone: the sampler draws step
+  ``s``'s indices and goal offsets from ``SeedSequence([seed, s])``, and augmentation, diffusion
+  noise and dropout come from generators seeded the same way. A killed run continued with
+  ``--resume`` from its last checkpoint ends with the same weights as one never interrupted.
+- **Atomic checkpoints** every ``--checkpoint-minutes`` and at the end:
+  ``OUT/checkpoints/<step>/model/`` (EMA weights, config.json, meta.json with the data's
+  fingerprint, step, git revision and command) and ``.../training_state/`` (raw weights, EMA,
+  optimiser, scheduler); ``OUT/checkpoints/LATEST`` names the newest. A changed setting refuses
+  to resume.
+- **Metrics** in ``OUT/metrics.csv`` (step, loss, learning rate, samples/s) and a loss curve in
+  ``OUT/loss.png``, with the validation loss (the EMA model on fixed validation batches, from
+  the data's ``validation`` split when it has one).
+- **Scale-out** through Accelerate: the same code runs on one CPU, one GPU (bf16 autocast) or,
+  started with ``accelerate launch``, several GPUs or nodes, each process taking its shard of
+  every batch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import shlex
+import shutil
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader, Sampler
+
+from susie_bench.data.calvin_dataset import DatasetError
+from susie_bench.data.torch_dataset import CalvinTrainingDataset
+from susie_bench.models.checkpoint import CheckpointError
+from susie_bench.models.diffusion_policy import DiffusionPolicy, DiffusionPolicyConfig, named_config
+from susie_bench.provenance import git_revision
+from susie_bench.training import CONFIG_NAMES, POLICY_KINDS, add_policy_arguments
+from susie_bench.training.common import plot_loss_curve
+
+
+@dataclass(frozen=True)
+class PolicyKind:
+    """What a kind of policy conditions on, and the samples it learns from (the spec's
+    relabelling: goals [0, 24] steps ahead for the policy SuSIE drives, up to 70 for Oracle
+    GCBC, as in SuSIE's CALVIN code; labelled windows only for the language-conditioned ones)."""
+
+    conditioning: str
+    labelled_only: bool
+    goal_range: tuple[int, int] = (0, 25)
+
+
+KINDS = {
+    "lcbc": PolicyKind("language", labelled_only=True),
+    "gcbc": PolicyKind("goal", labelled_only=False, goal_range=(0, 25)),
+    "oracle-gcbc": PolicyKind("goal", labelled_only=False, goal_range=(0, 71)),
+    "moo": PolicyKind("language_mask", labelled_only=True),
+}
+
+# The trainer's settings per named config (the architecture is in models.diffusion_policy.config).
+# paper: the spec's batch 256, Adam 3e-4, 2000 warmup steps. cpu: batch 64 and 500 warmup
+# steps; at ~250 samples/s on 2 cores, 20k steps is about 1.5 hours.
+TRAIN_PRESETS: dict[str, dict[str, Any]] = {
+    "paper": dict(batch_size=256, steps=100_000, warmup_steps=2000),
+    "cpu": dict(batch_size=64, steps=20_000, warmup_steps=500),
+    "tiny": dict(batch_size=8, steps=200, warmup_steps=10),
+}
+LEARNING_RATE = 3e-4
+EMA_DECAY = 0.998  # the spec's Polyak step 0.002
+METRICS_FILE, RUN_FILE, LATEST_FILE = "metrics.csv", "run.json", "LATEST"
+METRIC_FIELDS = ("step", "loss", "lr", "samples_per_s", "val_loss", "elapsed_s")
+KEEP_CHECKPOINTS = 2
+assert sorted(KINDS) == sorted(POLICY_KINDS) and sorted(TRAIN_PRESETS) == sorted(CONFIG_NAMES)
+
+
+class TrainingError(RuntimeError):
+    """The run cannot start or continue as asked (a clear message, no traceback needed)."""
+
+
+@dataclass
+class TrainArgs:
+    kind: str
+    data: str
+    out: str
+    config: str = "cpu"
+    steps: int | None = None  # default: the config's
+    batch_size: int | None = None  # default: the config's
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda
+    resume: bool = False
+    num_workers: int = 1
+    checkpoint_minutes: float = 5.0
+    log_every: int = 50
+    val_batches: int = 4
+    mixed_precision: str = "auto"  # auto (bf16 on a GPU) | no | bf16 | fp16
+    compile: str = "auto"  # auto (on a GPU) | yes | no
+    progress: bool = True
+    command: list[str] = field(default_factory=lambda: list(sys.argv))
+
+    def resolved(self) -> TrainArgs:
+        if self.kind not in KINDS:
+            raise TrainingError(f"unknown policy kind {self.kind!r}; expected one of {sorted(KINDS)}")
+        if self.config not in TRAIN_PRESETS:
+            raise TrainingError(f"unknown config {self.config!r}; expected one of {sorted(TRAIN_PRESETS)}")
+        preset = TRAIN_PRESETS[self.config]
+        return TrainArgs(**{**asdict(self), "steps": self.steps or preset["steps"],
+                            "batch_size": self.batch_size or preset["batch_size"]})
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (all that change numbers)."""
+        keep = ("kind", "config", "steps", "batch_size", "seed")
+        return {k: v for k, v in asdict(self).items() if k in keep} | {"data": str(Path(self.data).resolve())}
+
+
+class StepBatchSampler(Sampler):
+    """Batches of ``(dataset index, goal seed)`` for steps ``start .. steps - 1``, each drawn
+    from ``SeedSequence([seed, step])``: a batch depends on its step alone."""
+
+    def __init__(self, size: int, batch_size: int, seed: int, start: int, steps: int):
+        self.size, self.batch_size, self.seed, self.start, self.steps = size, batch_size, seed, start, steps
+
+    def __len__(self) -> int:
+        return self.steps - self.start
+
+    def __iter__(self) -> Iterator[list[tuple[int, int]]]:
+        for step in range(self.start, self.steps):
+            rng = np.random.default_rng([self.seed, step])
+            indices = rng.integers(0, self.size, self.batch_size)
+            seeds = rng.integers(0, 2**63 - 1, self.batch_size)
+            yield [(int(i), int(s)) for i, s in zip(indices, seeds)]
+
+
+def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig) -> CalvinTrainingDataset:
+    return CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
+                                 labelled_only=kind.labelled_only, image_keys=("rgb_static",),
+                                 goal_keys=("rgb_static",) if config.uses_goal else (),
+                                 image_size=config.image_size)
+
+
+def _collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
+    batch = torch.utils.data.default_collate([{k: v for k, v in s.items() if k != "instruction"} for s in samples])
+    batch["instruction"] = [s["instruction"] for s in samples]
+    return batch
+
+
+def _step_generator(seed: int, step: int, rank: int, device: torch.device) -> torch.Generator:
+    generator = torch.Generator(device=device)
+    generator.manual_seed(int(np.random.SeedSequence([seed, step, rank, 1]).generate_state(1, np.uint64)[0] >> 1))
+    return generator
+
+
+def _accelerator(args: TrainArgs):
+    from accelerate import Accelerator
+
+    if args.device not in ("auto", "cpu", "cuda"):
+        raise TrainingError(f"--device must be auto, cpu or cuda, got {args.device!r}")
+    if args.device == "cuda" and not torch.cuda.is_available():
+        raise TrainingError("--device cuda: no CUDA device is available")
+    on_gpu = args.device != "cpu" and torch.cuda.is_available()
+    precision = ("bf16" if on_gpu else "no") if args.mixed_precision == "auto" else args.mixed_precision
+    return Accelerator(cpu=not on_gpu, mixed_precision=precision)
+
+
+def main(args: TrainArgs) -> Path:
+    """Train (or, with ``resume``, continue training) and return the final model directory."""
+    args = args.resolved()
+    kind = KINDS[args.kind]
+    config = named_config(args.config, kind.conditioning)
+    out = Path(args.out)
+    checkpoints = out / "checkpoints"
+    accelerator = _accelerator(args)
+    device = accelerator.device
+
+    # -- the run directory: new, or resumed with the same settings --------------------------------
+    run = {"args": args.identity(), "model_config": config.to_dict()}
+    latest = (checkpoints / LATEST_FILE).read_text().strip() if (checkpoints / LATEST_FILE).exists() else None
+    if args.resume:
+        if not (out / RUN_FILE).exists():
+            raise TrainingError(f"--resume: {out / RUN_FILE} not found; start the run without --resume")
+        stored = json.loads((out / RUN_FILE).read_text())
+        if stored != run:
+            changed = sorted(k for k in run["args"] if stored["args"].get(k) != run["args"][k])
+            raise TrainingError(f"--resume: {out} was trained with other settings ({changed or 'model config'}); "
+                                "use the original settings or a new --out")
+    elif out.exists() and any(out.iterdir()):
+        raise TrainingError(f"{out} is not empty; pass --resume to continue its run, or choose a new --out")
+    if accelerator.is_main_process:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / RUN_FILE).write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
+
+    # -- data ----------------------------------------------------------------------------------------
+    dataset = make_dataset(args.data, "training", kind, config)
+    fingerprint = dataset.ds.fingerprint()
+    has_validation = (Path(args.data) / "validation").is_dir()
+    val_dataset = make_dataset(args.data, "validation", kind, config) if has_validation else None
+
+    # -- model, EMA, optimiser -----------------------------------------------------------------------
+    from diffusers.optimization import get_scheduler
+    from diffusers.training_utils import EMAModel
+
+    torch.manual_seed(args.seed)
+    model = DiffusionPolicy(config)
+    optimizer = torch.optim.Adam(model.parameters(), lr=LEARNING_RATE)
+    lr_schedule = get_scheduler("constant_with_warmup", optimizer, num_warmup_steps=TRAIN_PRESETS[args.config]["warmup_steps"])
+    ema = EMAModel(model.parameters(), decay=EMA_DECAY)
+    start_step = 0
+    if args.resume and latest is not None:
+        start_step = _load_training_state(checkpoints / latest / "training_state", model, optimizer, lr_schedule, ema)
+        _truncate_metrics(out / METRICS_FILE, start_step)
+    ema.to(device)
+
+    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
+    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=_collate,
+                        persistent_workers=args.num_workers > 0)
+    model, optimizer, loader, lr_schedule = accelerator.prepare(model, optimizer, loader, lr_schedule)
+    compiled = accelerator.unwrap_model(model)
+    if args.compile == "yes" or (args.compile == "auto" and device.type == "cuda"):
+        compiled.compute_loss = torch.compile(compiled.compute_loss)
+
+    # -- the loop ------------------------------------------------------------------------------------
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.steps, initial=start_step, unit="step", disable=not (args.progress and accelerator.is_main_process),
+               desc=f"train {args.kind} ({args.config})", dynamic_ncols=True)
+    last_checkpoint, window_start, window_samples, losses = time.monotonic(), time.monotonic(), 0, []
+    began = time.monotonic()
+    model.train()
+    step = start_step
+    for step, batch in enumerate(loader, start=start_step):
+        torch.manual_seed(args.seed * 1_000_003 + step)  # dropout: a function of the step too
+        generator = _step_generator(args.seed, step, accelerator.process_index, device)
+        with accelerator.autocast():
+            loss, _ = accelerator.unwrap_model(model).compute_loss(batch, generator)
+        accelerator.backward(loss)
+        optimizer.step()
+        lr_schedule.step()
+        optimizer.zero_grad(set_to_none=True)
+        ema.step(accelerator.unwrap_model(model).parameters())
+        losses.append(float(loss.detach()))
+        window_samples += len(batch["actions"]) * accelerator.num_processes
+
+        done = step + 1 == args.steps
+        if (step + 1) % args.log_every == 0 or done:
+            rate = window_samples / max(time.monotonic() - window_start, 1e-9)
+            row = {"step": step + 1, "loss": float(np.mean(losses)), "lr": lr_schedule.get_last_lr()[0],
+                   "samples_per_s": rate, "val_loss": "", "elapsed_s": time.monotonic() - began}
+            bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.0f}")
+            losses, window_samples, window_start = [], 0, time.monotonic()
+            if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
+                row["val_loss"] = _validation_loss(accelerator.unwrap_model(model), ema, val_dataset, args, device)
+                _append_metrics(out / METRICS_FILE, row, accelerator)
+                if accelerator.is_main_process:
+                    _save_checkpoint(checkpoints, step + 1, accelerator.unwrap_model(model), optimizer, lr_schedule,
+                                     ema, args, fingerprint)
+                    plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
+                last_checkpoint = time.monotonic()
+            else:
+                _append_metrics(out / METRICS_FILE, row, accelerator)
+        bar.update(1)
+    bar.close()
+    accelerator.wait_for_everyone()
+    final = checkpoints / f"{args.steps:07d}" / "model"
+    if not final.is_dir():
+        raise TrainingError(f"training ended at step {step + 1} without its final checkpoint {final}")
+    return final
+
+
+# -- checkpoints -------------------------------------------------------------------------------------
+def _save_checkpoint(checkpoints: Path, step: int, model: DiffusionPolicy, optimizer, lr_schedule, ema, args: TrainArgs,
+                     fingerprint: str) -> None:
+    """``checkpoints/<step>/`` written to a temporary directory and renamed into place, then
+    LATEST pointed at it and the oldest checkpoints beyond KEEP_CHECKPOINTS removed."""
+    from safetensors.torch import save_file
+
+    name = f"{step:07d}"
+    tmp = checkpoints / f".{name}.{os.getpid()}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    (tmp / "training_state").mkdir(parents=True)
+    meta = {"step": step, "data_fingerprint": fingerprint, "data": str(Path(args.data).resolve()), "kind": args.kind,
+            "config_name": args.config, "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
+            "git": git_revision(), "command": shlex.join(args.command), "torch": torch.__version__}
+    ema.store(model.parameters())
+    ema.copy_to(model.parameters())
+    model.save_pretrained(tmp / "model", meta)
+    ema.restore(model.parameters())
+    state = tmp / "training_state"
+    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, state / "model.safetensors")
+    torch.save({"optimizer": optimizer.state_dict(), "lr_schedule": lr_schedule.state_dict(), "ema": ema.state_dict()},
+               state / "optimizer.pt")
+    (state / "state.json").write_text(json.dumps({"step": step}) + "\n")
+    final = checkpoints / name
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+    latest_tmp = checkpoints / f".{LATEST_FILE}.tmp"
+    latest_tmp.write_text(name + "\n")
+    os.replace(latest_tmp, checkpoints / LATEST_FILE)
+    for old in sorted(p for p in checkpoints.iterdir() if p.is_dir() and p.name.isdigit())[:-KEEP_CHECKPOINTS]:
+        shutil.rmtree(old)
+
+
+def _load_training_state(state: Path, model: DiffusionPolicy, optimizer, lr_schedule, ema) -> int:
+    from safetensors.torch import load_file
+
+    try:
+        model.load_state_dict(load_file(state / "model.safetensors"))
+        saved = torch.load(state / "optimizer.pt", weights_only=False)
+        step = json.loads((state / "state.json").read_text())["step"]
+    except (OSError, ValueError, RuntimeError, KeyError) as e:
+        raise CheckpointError(f"{state}: cannot resume from this training state ({e})") from None
+    optimizer.load_state_dict(saved["optimizer"])
+    lr_schedule.load_state_dict(saved["lr_schedule"])
+    ema.load_state_dict(saved["ema"])
+    return int(step)
+
+
+# -- metrics -----------------------------------------------------------------------------------------
+def _append_metrics(path: Path, row: dict[str, Any], accelerator) -> None:
+    if not accelerator.is_main_process:
+        return
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+def _truncate_metrics(path: Path, step: int) -> None:
+    """Drop the rows logged after the checkpoint a run resumes from (they will be logged again)."""
+    if not path.exists():
+        return
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
+
+
+@torch.no_grad()
+def _validation_loss(model: DiffusionPolicy, ema, dataset: CalvinTrainingDataset | None, args: TrainArgs,
+                     device: torch.device) -> float | str:
+    """The EMA model's loss on ``val_batches`` fixed batches (no augmentation, fixed noise)."""
+    if dataset is None or args.val_batches < 1 or not len(dataset):
+        return ""
+    ema.store(model.parameters())
+    ema.copy_to(model.parameters())
+    model.eval()
+    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed + 1, 0, args.val_batches)
+    losses = []
+    for step, indices in enumerate(sampler):
+        batch = _collate([dataset[i] for i in indices])
+        batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+        loss, _ = model.compute_loss(batch, _step_generator(args.seed, step, 0, device), augment=False)
+        losses.append(float(loss))
+    model.train()
+    ema.restore(model.parameters())
+    return float(np.mean(losses))
+
+
+# -- command line ------------------------------------------------------------------------------------
+def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
+    return TrainArgs(kind=ns.kind, data=ns.data, out=ns.out, config=ns.config, steps=ns.steps, batch_size=ns.batch_size,
+                     seed=ns.seed, device=ns.device, resume=ns.resume, num_workers=ns.num_workers,
+                     checkpoint_minutes=ns.checkpoint_minutes, mixed_precision=ns.mixed_precision,
+                     compile=ns.compile, progress=not ns.no_progress)
+
+
+if __name__ == "__main__":  # accelerate launch -m susie_bench.training.policy ...
+    parser = argparse.ArgumentParser(prog="python -m susie_bench.training.policy")
+    add_policy_arguments(parser)
+    try:
+        print(main(args_from_namespace(parser.parse_args())))
+    except (TrainingError, DatasetError, CheckpointError) as e:
+        sys.exit(f"error: {e}")
