@@ -86,8 +86,8 @@ ARCHITECTURES: dict[str, dict[str, Any]] = {
     # (benchmarks/policy_throughput.py), so 2 hours is ~1.8M samples (28k steps of 64).
     "cpu": dict(image_size=96, widths=(32, 64, 128, 256), blocks=(1, 1, 1, 1)),
     # For tests: trains and samples in seconds.
-    "tiny": dict(image_size=32, widths=(8, 16), blocks=(1, 1), obs_embedding_dim=32, head_width=32,
-                 head_blocks=1, time_dim=8),
+    "tiny": dict(image_size=32, widths=(8, 16), blocks=(1, 1), obs_embedding_dim=32, head_width=64,
+                 head_blocks=1, time_dim=16),
 }
 
 

@@ -1,0 +1,267 @@
+"""The diffusion policy family: learning, sampling, temporal ensembling, checkpoints, the trainer
+(exact resume, bad input) and the agents built on it."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from susie_bench.agents.lcbc import LCBCAgent
+from susie_bench.agents.oracle_gcbc import OracleGCBCAgent
+from susie_bench.agents.policy_agent import TemporalEnsemble
+from susie_bench.cli import main as cli
+from susie_bench.data import layout
+from susie_bench.data.calvin_dataset import DatasetError
+from susie_bench.models.checkpoint import CheckpointError
+from susie_bench.models.diffusion_policy import DiffusionPolicy, named_config
+from susie_bench.training import policy as trainer
+
+SIZE = 32  # the tiny config's image side
+
+
+def write_dataset(root: Path, frames: int = 24, language: bool = True, seed: int = 0) -> Path:
+    """A small dataset in CALVIN's layout: two recordings of distinct random 32 px images with
+    random actions, and (with ``language``) one labelled window per recording."""
+    rng = np.random.default_rng(seed)
+    for split, first in (("training", 100), ("validation", 500)):
+        split_dir = root / split
+        half = frames // 2
+        ranges = [(first, first + half - 1), (first + half, first + frames - 1)]
+        for start, end in ranges:
+            for i in range(start, end + 1):
+                actions = rng.uniform(-0.8, 0.8, 7)
+                actions[6] = 1.0 if rng.random() < 0.5 else -1.0
+                layout.save_frame(layout.frame_path(split_dir, i), {
+                    "actions": actions, "rel_actions": actions, "robot_obs": rng.normal(size=15),
+                    "scene_obs": rng.normal(size=24),
+                    "rgb_static": rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8),
+                    "rgb_gripper": rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)})
+        layout.save_npy(split_dir / layout.EP_START_END_FILE, np.array(ranges))
+        layout.save_npy(split_dir / layout.SCENE_INFO_FILE, {"calvin_scene_A": [first, first + frames - 1]})
+        if language:
+            windows = [(s + 1, e) for s, e in ranges]
+            sentences = ["open the drawer", "turn on the led light"]
+            lang = layout.language_annotations(windows, sentences, ["open_drawer", "turn_on_led"],
+                                               rng.normal(size=(2, 384)).astype(np.float32))
+            layout.save_npy(split_dir / layout.LANG_DIR / layout.LANG_FILE, lang)
+    return root
+
+
+@pytest.fixture(scope="module")
+def data(tmp_path_factory) -> Path:
+    return write_dataset(tmp_path_factory.mktemp("policy_data"))
+
+
+def tiny_batch(conditioning: str, n: int = 5, seed: int = 0) -> dict[str, torch.Tensor]:
+    g = torch.Generator().manual_seed(seed)
+    return {"rgb_static": torch.randint(0, 256, (n, 3, SIZE, SIZE), dtype=torch.uint8, generator=g),
+            "goal_rgb_static": torch.randint(0, 256, (n, 3, SIZE, SIZE), dtype=torch.uint8, generator=g),
+            "lang_emb": torch.randn(n, 384, generator=g), "mask": torch.zeros(n, 1, SIZE, SIZE),
+            "actions": torch.rand(n, 4, 7, generator=g) * 2 - 1}
+
+
+def train_args(data: Path, out: Path, kind: str = "lcbc", **overrides) -> trainer.TrainArgs:
+    settings = dict(kind=kind, data=str(data), out=str(out), config="tiny", steps=6, batch_size=4, num_workers=0,
+                    checkpoint_minutes=0.0, log_every=1, val_batches=1, progress=False, command=["test"])
+    return trainer.TrainArgs(**{**settings, **overrides})
+
+
+# -- the model ------------------------------------------------------------------------------------
+def test_overfitting_a_tiny_dataset_reproduces_the_recorded_actions():
+    torch.manual_seed(0)
+    model = DiffusionPolicy(named_config("tiny", "language"))
+    batch = tiny_batch("language", n=6)
+    model.eval()
+    assert float((model.sample(batch) - batch["actions"]).abs().mean()) > 0.3
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    model.train()
+    for step in range(400):
+        loss, _ = model.compute_loss(batch, torch.Generator().manual_seed(step), augment=False)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    model.eval()
+    with torch.no_grad():  # from ~7 at the start; epsilon at the smallest noise levels stays hard
+        losses = [float(model.compute_loss(batch, torch.Generator().manual_seed(k), augment=False)[0]) for k in range(10)]
+    assert np.mean(losses) < 1.6
+    assert float((model.sample(batch) - batch["actions"]).abs().mean()) < 0.15
+
+
+@pytest.mark.parametrize("conditioning", ["goal", "language", "language_mask"])
+def test_conditioning_changes_the_prediction_and_sampling_is_deterministic(conditioning):
+    torch.manual_seed(0)
+    model = DiffusionPolicy(named_config("tiny", conditioning))
+    for p in model.parameters():  # FiLM starts at zero: give every input a say
+        torch.nn.init.normal_(p, std=0.2)
+    model.eval()
+    batch = tiny_batch(conditioning)
+    first, second = model.sample(batch), model.sample(batch)
+    assert torch.equal(first, second)
+    assert first.shape == (5, 4, 7) and float(first.abs().max()) <= 2.0
+    other = dict(batch)
+    key = {"goal": "goal_rgb_static", "language": "lang_emb", "language_mask": "mask"}[conditioning]
+    other[key] = torch.ones_like(batch[key]) if key == "mask" else batch[key].flip(0)
+    assert not torch.allclose(model.sample(other), first)
+
+
+def test_each_sample_draws_its_noise_from_its_own_generator():
+    model = DiffusionPolicy(named_config("tiny", "language")).eval()
+    batch = tiny_batch("language", n=3)
+    together = model.sample(batch, [torch.Generator().manual_seed(s) for s in (7, 8, 9)])
+    alone = model.sample({k: v[1:2] for k, v in batch.items()}, [torch.Generator().manual_seed(8)])
+    torch.testing.assert_close(together[1:2], alone)
+
+
+def test_wrong_image_size_is_a_clear_error():
+    model = DiffusionPolicy(named_config("tiny", "language"))
+    batch = tiny_batch("language")
+    batch["rgb_static"] = torch.zeros(5, 3, 48, 48, dtype=torch.uint8)
+    with pytest.raises(ValueError, match="image_size=32"):
+        model.compute_loss(batch)
+
+
+def test_temporal_ensembling_averages_exactly_the_overlapping_predictions():
+    ensemble = TemporalEnsemble(horizon=4)
+    chunks = [np.arange(4 * 7, dtype=float).reshape(4, 7) + 100 * k for k in range(6)]
+    executed = [ensemble.add(c) for c in chunks]
+    # step t averages element (t - k) of the chunk made at step k, for the last 4 chunks
+    for t in range(6):
+        expected = np.mean([chunks[k][t - k] for k in range(max(0, t - 3), t + 1)], axis=0)
+        np.testing.assert_array_equal(executed[t], expected)
+    ensemble.clear()
+    np.testing.assert_array_equal(ensemble.add(chunks[0]), chunks[0][0])
+
+
+# -- checkpoints ----------------------------------------------------------------------------------
+def test_checkpoint_round_trip_gives_identical_actions(tmp_path):
+    model = DiffusionPolicy(named_config("tiny", "goal")).eval()
+    path = model.save_pretrained(tmp_path / "m", {"step": 1})
+    loaded = DiffusionPolicy.from_pretrained(path)
+    batch = tiny_batch("goal")
+    torch.testing.assert_close(loaded.sample(batch), model.sample(batch), rtol=0, atol=0)
+    assert loaded.meta == {"step": 1}
+    half = DiffusionPolicy.from_pretrained(model.save_pretrained(tmp_path / "fp16", {}, dtype=torch.float16))
+    torch.testing.assert_close(half.sample(batch), model.sample(batch), rtol=0, atol=0.05)
+
+
+def test_missing_corrupt_and_mismatched_checkpoints_are_named(tmp_path):
+    with pytest.raises(CheckpointError, match="no such model directory"):
+        DiffusionPolicy.from_pretrained(tmp_path / "nowhere")
+    path = DiffusionPolicy(named_config("tiny", "goal")).save_pretrained(tmp_path / "m", {})
+    (path / "model.safetensors").write_bytes(b"not a safetensors file")
+    with pytest.raises(CheckpointError, match="model.safetensors"):
+        DiffusionPolicy.from_pretrained(path)
+    path = DiffusionPolicy(named_config("tiny", "goal")).save_pretrained(tmp_path / "goal", {})
+    with pytest.raises(CheckpointError, match="needs 'language'"):
+        LCBCAgent(checkpoint=path)
+    config = json.loads((path / "config.json").read_text())
+    config["config"]["widths"] = [8, 32]
+    (path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(CheckpointError, match="does not match its config.json"):
+        DiffusionPolicy.from_pretrained(path)
+
+
+# -- the trainer ----------------------------------------------------------------------------------
+def test_training_writes_checkpoints_metrics_and_a_loss_curve(data, tmp_path):
+    final = trainer.main(train_args(data, tmp_path / "run"))
+    assert final == tmp_path / "run" / "checkpoints" / "0000006" / "model"
+    meta = json.loads((final / "meta.json").read_text())
+    assert meta["step"] == 6 and meta["command"] == "test" and len(meta["data_fingerprint"]) == 64
+    assert "git_revision" in meta["git"]
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    assert rows[0].startswith("step,loss") and len(rows) == 7 and rows[-1].split(",")[4]  # val loss logged
+    assert (tmp_path / "run" / "loss.png").stat().st_size > 1000
+    kept = sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir() if p.is_dir())
+    assert kept == ["0000005", "0000006"]
+    LCBCAgent(checkpoint=final)  # the agent loads what the trainer wrote
+
+
+def test_a_killed_run_resumes_to_the_same_weights(data, tmp_path, monkeypatch):
+    uninterrupted = trainer.main(train_args(data, tmp_path / "a", kind="gcbc"))
+    save = trainer._save_checkpoint
+
+    def save_then_die(checkpoints, step, *args, **kwargs):
+        save(checkpoints, step, *args, **kwargs)
+        if step == 3:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(trainer, "_save_checkpoint", save_then_die)
+    with pytest.raises(KeyboardInterrupt):
+        trainer.main(train_args(data, tmp_path / "b", kind="gcbc"))
+    monkeypatch.setattr(trainer, "_save_checkpoint", save)
+    resumed = trainer.main(train_args(data, tmp_path / "b", kind="gcbc", resume=True))
+    from safetensors.torch import load_file
+
+    a, b = load_file(uninterrupted / "model.safetensors"), load_file(resumed / "model.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    assert (tmp_path / "a" / "metrics.csv").read_text().count("\n") == (tmp_path / "b" / "metrics.csv").read_text().count("\n")
+
+
+def test_resume_refuses_changed_settings_and_a_used_directory(data, tmp_path):
+    trainer.main(train_args(data, tmp_path / "run", steps=2))
+    with pytest.raises(trainer.TrainingError, match="not empty"):
+        trainer.main(train_args(data, tmp_path / "run", steps=2))
+    with pytest.raises(trainer.TrainingError, match="other settings.*steps"):
+        trainer.main(train_args(data, tmp_path / "run", steps=3, resume=True))
+
+
+def test_lcbc_on_data_without_language_names_the_file(tmp_path):
+    root = write_dataset(tmp_path / "nolang", language=False)
+    with pytest.raises(DatasetError, match="auto_lang_ann.npy: no language annotations"):
+        trainer.main(train_args(root, tmp_path / "run"))
+
+
+def test_train_command(data, tmp_path, capsys):
+    assert cli(["train", "oracle-gcbc", "--data", str(data), "--config", "tiny", "--steps", "2", "--batch-size", "2",
+                "--num-workers", "0", "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+    assert "model:" in capsys.readouterr().out
+    assert cli(["train", "lcbc", "--data", str(tmp_path / "missing"), "--config", "tiny", "--out",
+                str(tmp_path / "r2"), "--no-progress"]) == 2
+    assert "missing" in capsys.readouterr().err
+
+
+# -- agents ---------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def lcbc_checkpoint(tmp_path_factory) -> Path:
+    model = DiffusionPolicy(named_config("tiny", "language"))
+    for p in model.parameters():
+        torch.nn.init.normal_(p, std=0.2)
+    return model.save_pretrained(tmp_path_factory.mktemp("ckpt") / "lcbc", {})
+
+
+def fake_obs(seed: int) -> dict[str, np.ndarray]:
+    rng = np.random.default_rng(seed)
+    return {"rgb_static": rng.integers(0, 256, (200, 200, 3), dtype=np.uint8)}
+
+
+def test_act_batch_equals_act_per_slot(lcbc_checkpoint):
+    instructions = ["open the drawer", "push the sliding door to the left", "turn on the led light"]
+    batched = LCBCAgent(checkpoint=lcbc_checkpoint, deterministic=False)
+    for slot, text in enumerate(instructions):
+        batched.seed(10 + slot, slot=slot)
+        batched.reset(text, slot=slot)
+    together = [batched.act_batch([fake_obs(t * 10 + s) for s in range(3)], [0, 1, 2]) for t in range(5)]
+    for slot, text in enumerate(instructions):
+        alone = LCBCAgent(checkpoint=lcbc_checkpoint, deterministic=False)
+        alone.seed(10 + slot)
+        alone.reset(text)
+        for t in range(5):  # the same noise; a batched convolution may round differently (~1e-7)
+            np.testing.assert_allclose(alone.act(fake_obs(t * 10 + slot)), together[t][slot], atol=1e-5)
+    assert set(np.unique(np.stack(together)[:, :, 6])) <= {-1.0, 1.0}  # binarised gripper
+
+
+def test_policy_agents_run_a_chain_through_the_harness(lcbc_checkpoint, tmp_path):
+    from susie_bench.evaluation import evaluate
+
+    result = evaluate("lcbc", "calvin-D", 1, ep_len=5, agent_kwargs={"checkpoint": str(lcbc_checkpoint)},
+                      out_dir=tmp_path / "lcbc", progress=False)
+    assert result.summary["chains"] == 1
+    goal = DiffusionPolicy(named_config("tiny", "goal")).save_pretrained(tmp_path / "goal", {})
+    result = evaluate("oracle-gcbc", "calvin-D", 1, ep_len=5, agent_kwargs={"checkpoint": str(goal)},
+                      out_dir=tmp_path / "oracle", progress=False)
+    assert result.summary["chains"] == 1
+    assert OracleGCBCAgent.obs_mode == "rgb"
