@@ -6,7 +6,7 @@ One private Ray instance (2 CPUs, loopback only, started by :func:`susie_bench.r
 this directory on its workers' PYTHONPATH for the fake expert) serves the whole module and is
 shut down at its end; starting it takes most of the module's time (about 10 s on two cores).
 Skipped without Ray (``pip install 'susie_bench[ray]'``). The default suite runs the
-byte-for-byte and resume tests (~25 s with the start-up); the lost worker and collection are
+byte-for-byte (chained and single-task) and resume tests (~25 s with the start-up); the lost worker and collection are
 ``-m slow`` (~15 s more).
 """
 
@@ -21,13 +21,14 @@ import pytest
 
 from susie_bench.agents.random_agent import RandomAgent
 from susie_bench.cli import main
-from susie_bench.evaluation import RunConfigError, WorkerError, evaluate
+from susie_bench.evaluation import RunConfigError, WorkerError, evaluate, evaluate_single_task
 from susie_bench.evaluation.backends import RayBackend
 from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE, RunDirectory
 
 ENV, NUM_CHAINS, EP_LEN = "calvin-D", 5, 40
 # What legitimately differs between two runs of the same chains: timing and how they were run.
-RUN_ONLY_KEYS = ("started_at", "updated_at", "elapsed_s", "workers", "backend", "batch_size")
+RUN_ONLY_KEYS = ("started_at", "updated_at", "elapsed_s", "workers", "backend", "batch_size", "command",
+                 "resume_commands")
 
 
 def comparable(out: Path) -> dict:
@@ -93,6 +94,15 @@ def test_resume_after_an_interrupted_ray_run(ray_instance, local_reference, tmp_
     assert main(run_args(out, "--backend", "ray", "--resume")) == 0
     assert (out / CHAINS_FILE).read_bytes() == (local_reference / CHAINS_FILE).read_bytes()
     assert comparable(out) == comparable(local_reference)
+
+
+def test_single_task_on_ray_equals_local(ray_instance, tmp_path):
+    local, ray = tmp_path / "local", tmp_path / "ray"
+    evaluate_single_task("scripted", ENV, 2, ep_len=EP_LEN, out_dir=local, progress=False)
+    result = evaluate_single_task("scripted", ENV, 2, ep_len=EP_LEN, backend="ray", out_dir=ray, progress=False)
+    assert (ray / CHAINS_FILE).read_bytes() == (local / CHAINS_FILE).read_bytes()
+    assert comparable(ray) == comparable(local)
+    assert result.results["protocol"] == "single-task" and result.results["backend"] == "ray"
 
 
 class DiesOnceAgent(RandomAgent):

@@ -24,8 +24,9 @@ when the agent is given by name, so declare them as class attributes):
 
 ``seed(seed: int) -> None``
     Called at the start of every chain, before its first ``reset``, with a seed derived from
-    ``(run seed, chain index)`` only. Draw all of the agent's randomness from it and a run gives the same numbers with any
-    number of workers, after a resume, and in lockstep.
+    ``(run seed, chain index)`` only (single-task runs: ``(run seed, task, episode)``). Draw all
+    of the agent's randomness from it and a run gives the same numbers with any number of
+    workers, after a resume, and in lockstep.
 
 ``attach(env) -> None`` (privileged agents only)
     Called with the *unwrapped* env every time a chain (re)starts in it, after the env's reset

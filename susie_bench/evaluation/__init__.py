@@ -8,11 +8,16 @@
 An output directory holds ``results.json`` (CALVIN's ``avg_seq_len``, ``chain_sr``,
 ``task_info``, the run's settings and versions, ``complete``) and ``chains.jsonl`` (one record
 per finished chain); ``evaluate(..., resume=True)`` continues a killed run from them.
+
+``evaluate_single_task(agent, env, episodes, tasks=TABLE_3_TASKS)`` runs the per-task protocol
+of SuSIE's Table 3 on the same machinery: each episode a chain of one instruction, its results
+per task (``success_rates``, ``task_info``, ``average_success_rate``).
 """
 
 from susie_bench.evaluation.chains import CHAIN_SEED_RULE, ChainSeeds
 from susie_bench.evaluation.errors import AgentError, EvaluationError, RunConfigError, WorkerError
-from susie_bench.evaluation.harness import EvaluationResult, evaluate, resolve_env_id
+from susie_bench.evaluation.harness import EvaluationResult, evaluate, evaluate_single_task, resolve_env_id
+from susie_bench.evaluation.protocols import TABLE_3_TASKS
 from susie_bench.evaluation.metrics import summarize
 from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE
 
@@ -25,8 +30,10 @@ __all__ = [
     "EvaluationError",
     "EvaluationResult",
     "RunConfigError",
+    "TABLE_3_TASKS",
     "WorkerError",
     "evaluate",
+    "evaluate_single_task",
     "resolve_env_id",
     "summarize",
 ]

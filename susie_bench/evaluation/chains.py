@@ -5,8 +5,10 @@ One chain, following CALVIN's protocol: reset the env once to the chain's start;
 testing the subtask's success against the snapshot after every step. A success starts the next
 instruction at once, from where the robot is; the first failure ends the chain.
 
-Everything random in a chain derives from ``(seed, chain index)`` alone (:class:`ChainSeeds`),
-so a chain gives the same record in any process, after a resume, and in any lockstep slot.
+Everything random in a chain derives from the run seed and the chain's seed key alone
+(:class:`ChainSeeds`; the key is the chain index, or for the single-task protocol the task and
+episode, :mod:`susie_bench.evaluation.single_task`), so a chain gives the same record in any
+process, after a resume, and in any lockstep slot.
 """
 
 from __future__ import annotations
@@ -54,9 +56,17 @@ def load_task_suite(target: str) -> Any:
 # -- what a chain needs -------------------------------------------------------------------------
 @dataclass(frozen=True)
 class ChainJob:
-    index: int
+    index: int  # the job's place in the run (its record's "chain")
     start_state: Mapping[str, Any]  # symbolic start state
     tasks: tuple[str, ...]
+    # What the chain's randomness derives from besides the run seed; None: the index alone.
+    seed_key: tuple[int, ...] | None = None
+    episode: int | None = None  # for single-task runs: the episode's number within its task
+    video_name: str | None = None  # the file (in the run's video directory) to film it into
+
+    @property
+    def seeds_from(self) -> tuple[int, ...]:
+        return self.seed_key if self.seed_key is not None else (self.index,)
 
 
 @dataclass(frozen=True)
@@ -67,8 +77,9 @@ class ChainSeeds:
     instruction: np.random.SeedSequence  # which paraphrase, when a task has several
 
     @classmethod
-    def derive(cls, seed: int, chain: int) -> ChainSeeds:
-        layout, env, agent, instruction = np.random.SeedSequence([seed, chain]).spawn(4)
+    def derive(cls, seed: int, *key: int) -> ChainSeeds:
+        """The seeds of chain ``key`` (its index; or the single-task protocol's longer key)."""
+        layout, env, agent, instruction = np.random.SeedSequence([seed, *key]).spawn(4)
         return cls(layout, int(env.generate_state(1)[0]), int(agent.generate_state(1)[0]), instruction)
 
 
@@ -85,7 +96,7 @@ class ChainSettings:
     instructions: Mapping[str, Sequence[str]]  # task -> phrasings
     batch_size: int = 1  # lockstep slots, for batching agents
     video_dir: str | None = None
-    video_chains: int = 0  # chains with index < this are filmed
+    video_chains: int = 0  # how many jobs are filmed (those with a video_name); >0 makes envs render
 
 
 class _AgentFailure(Exception):
@@ -118,6 +129,8 @@ class _Chain:
 
     @property
     def caption(self) -> str:
+        if self.job.episode is not None:  # a single-task episode
+            return f"{self.task} #{self.job.episode}: {self.instruction}"
         return f"{self.subtask + 1}/{len(self.job.tasks)}: {self.instruction}"
 
 
@@ -191,13 +204,13 @@ class ChainStepper:
     def _start(self, job: ChainJob, slot: int) -> _Chain | dict:
         """Reset the env to the chain's start and the agent to its first instruction; returns
         the chain, or its error record if the agent failed already."""
-        seeds = ChainSeeds.derive(self.settings.seed, job.index)
+        seeds = ChainSeeds.derive(self.settings.seed, *job.seeds_from)
         env = self._env(slot)
         start = self.suite.initial_obs(job.start_state, self.settings.scene, np.random.default_rng(seeds.layout))
         obs, info = env.reset(seed=seeds.env, options=start)
         video = None
-        if job.index < self.settings.video_chains:
-            video = video_lib.ChainVideo(Path(self.settings.video_dir) / f"chain_{job.index:04d}.mp4")
+        if job.video_name is not None:
+            video = video_lib.ChainVideo(Path(self.settings.video_dir) / job.video_name)
         chain = _Chain(job, slot, seeds, env, np.random.default_rng(seeds.instruction), obs, info, video)
         try:
             if callable(getattr(self.agent, "attach", None)):  # privileged agents read the env
@@ -267,6 +280,7 @@ class ChainStepper:
             chain.video.close()
         record = {
             "chain": chain.job.index,
+            **({"episode": chain.job.episode} if chain.job.episode is not None else {}),
             "status": status,
             "tasks": list(chain.job.tasks),
             "start_state": _jsonable(chain.job.start_state),

@@ -27,7 +27,10 @@ class AgentError(EvaluationError):
     def __init__(self, agent: str, record: Mapping[str, Any]) -> None:
         self.record = dict(record)
         error = record["error"]
-        where = f"chain {record['chain']}, instruction {error['subtask'] + 1}/{len(record['tasks'])}"
+        if "episode" in record:  # a single-task episode: one instruction
+            where = f"episode {record['episode']} of {record['tasks'][0]}"
+        else:
+            where = f"chain {record['chain']}, instruction {error['subtask'] + 1}/{len(record['tasks'])}"
         task = f"{error['task']}: {error['instruction']!r}" if error["instruction"] else error["task"]
         super().__init__(
             f"agent {agent} failed in {where} ({task}), step {error['step']}, in {error['where']}(): "

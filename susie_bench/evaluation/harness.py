@@ -1,4 +1,5 @@
-"""``evaluate()``: CALVIN's long-horizon evaluation of one agent, resumable and parallel."""
+"""``evaluate()``: CALVIN's long-horizon evaluation of one agent, resumable and parallel;
+``evaluate_single_task()``: the per-task protocol of SuSIE's Table 3 on the same machinery."""
 
 from __future__ import annotations
 
@@ -12,7 +13,7 @@ import os
 import pickle
 import platform
 import time
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -25,15 +26,16 @@ from susie_bench.agents.base import DEFAULT_BATCH_SIZE, agent_obs_mode, check_ag
 from susie_bench.agents.registry import agent_target, load_agent_class
 from susie_bench.envs import calvin_env_id
 from susie_bench.evaluation.backends import ChainBackend, LocalBackend, make_backend
-from susie_bench.evaluation.chains import (
-    CHAIN_SEED_RULE,
-    DEFAULT_TASK_SUITE,
-    ChainJob,
-    ChainSettings,
-    load_task_suite,
-)
+from susie_bench.evaluation.chains import DEFAULT_TASK_SUITE, ChainJob, ChainSettings, load_task_suite
 from susie_bench.evaluation.errors import AgentError, RunConfigError
-from susie_bench.evaluation.metrics import SCORED_STATUSES, format_rates, summarize
+from susie_bench.evaluation.metrics import SCORED_STATUSES
+from susie_bench.evaluation.protocols import (
+    CHAINED_EP_LEN,
+    SINGLE_TASK_EP_LEN,
+    TABLE_3_TASKS,
+    ChainedProtocol,
+    SingleTaskProtocol,
+)
 from susie_bench.evaluation.rundir import RunDirectory
 from susie_bench.evaluation.workers import AgentRecipe
 from susie_bench.provenance import git_revision
@@ -55,6 +57,16 @@ class EvaluationResult:
     @property
     def chain_sr(self) -> dict[str, float]:
         return self.results["chain_sr"]
+
+    @property
+    def success_rates(self) -> dict[str, float]:
+        """Single-task runs: task -> share of its episodes that succeeded."""
+        return self.results["success_rates"]
+
+    @property
+    def average_success_rate(self) -> float:
+        """Single-task runs: the mean of the per-task success rates."""
+        return self.results["average_success_rate"]
 
 
 # -- resolving the run's settings ----------------------------------------------------------------
@@ -95,19 +107,6 @@ def _load_instructions(suite: Any, which: str) -> tuple[dict[str, list[str]], di
     return phrasings, {"set": label, "sha256": digest}
 
 
-def _chain_jobs(suite: Any, num_chains: int, phrasings: Mapping[str, list[str]]) -> list[ChainJob]:
-    sequences = suite.eval_sequences(num_chains)
-    if len(sequences) != num_chains:
-        raise ValueError(f"the task suite gave {len(sequences)} chains, {num_chains} asked for")
-    jobs = [ChainJob(i, state, tuple(tasks)) for i, (state, tasks) in enumerate(sequences)]
-    for task in {t for job in jobs for t in job.tasks}:
-        if task not in suite.TASKS_BY_NAME:
-            raise ValueError(f"chain task {task!r} is not a task of the suite")
-        if task not in phrasings:
-            raise ValueError(f"the instruction set has no phrasing for task {task!r}")
-    return jobs
-
-
 def _versions() -> dict[str, str]:
     import mujoco
 
@@ -137,26 +136,28 @@ def _now() -> str:
     return datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
 
 
+RunProtocol = ChainedProtocol | SingleTaskProtocol
+
+
 @dataclass
 class _Plan:
+    protocol: RunProtocol
     recipe: AgentRecipe
     agent_label: str
     settings: ChainSettings
     jobs: list[ChainJob]
-    run_settings: dict[str, Any]  # what results.json records and --resume checks
+    run_settings: dict[str, Any]  # what results.json records (--resume checks protocol.resume_keys)
 
 
 def _plan(
-    agent: Any, env_id: str, num_chains: int, ep_len: int, seed: int, backend: ChainBackend,
+    protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, backend: ChainBackend,
     agent_kwargs: Mapping[str, Any] | None, instructions: str, video: int, video_dir: Path | None,
     batch_size: int | None, task_suite: str,
 ) -> _Plan:
-    for name, value, minimum in (("num_chains", num_chains, 1), ("ep_len", ep_len, 1), ("seed", seed, 0),
-                                 ("video", video, 0)):
+    for name, value, minimum in (("ep_len", ep_len, 1), ("seed", seed, 0), ("video", video, 0)):
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    if video > num_chains:
-        raise ValueError(f"video={video} asks to film more chains than the run has ({num_chains})")
+    protocol.check(video)
     if video and video_dir is None:
         raise ValueError("videos need an output directory (out_dir)")
 
@@ -203,18 +204,19 @@ def _plan(
     env_id = resolve_env_id(env_id)
     scene = env_scene(env_id)
     phrasings, instruction_meta = _load_instructions(suite, instructions)
-    jobs = _chain_jobs(suite, num_chains, phrasings)
+    jobs = protocol.jobs(suite, phrasings, seed, video)
     settings = ChainSettings(
         env_id=env_id, scene=scene, obs_mode=obs_mode, ep_len=ep_len, seed=seed, task_suite=task_suite,
         instructions=phrasings, batch_size=batch_size,
-        video_dir=str(video_dir) if video_dir is not None else None, video_chains=video,
+        video_dir=str(video_dir) if video_dir is not None else None,
+        video_chains=sum(job.video_name is not None for job in jobs),
     )
     run_settings = {
         "agent": agent_meta, "env": env_id, "scene": scene, "seed": seed, "ep_len": ep_len,
-        "num_chains": num_chains, "instructions": instruction_meta, "task_suite": task_suite,
+        **protocol.settings(), "instructions": instruction_meta, "task_suite": task_suite,
         "obs_mode": obs_mode,
     }
-    return _Plan(recipe, agent_meta["name"], settings, jobs, run_settings)
+    return _Plan(protocol, recipe, agent_meta["name"], settings, jobs, run_settings)
 
 
 # -- the run -------------------------------------------------------------------------------------
@@ -222,7 +224,7 @@ def evaluate(
     agent: Any,
     env_id: str,
     num_chains: int,
-    ep_len: int = 360,
+    ep_len: int = CHAINED_EP_LEN,
     seed: int = 0,
     workers: int | None = None,
     *,
@@ -236,6 +238,7 @@ def evaluate(
     batch_size: int | None = None,
     task_suite: str = DEFAULT_TASK_SUITE,
     progress: bool = True,
+    command: str | None = None,
 ) -> EvaluationResult:
     """Run CALVIN's long-horizon evaluation: ``num_chains`` chains of 5 instructions each.
 
@@ -263,18 +266,84 @@ def evaluate(
             ``batch_size`` attribute, else 8).
         task_suite: the module that defines tasks and chains (default: CALVIN's).
         progress: show a progress bar with the running 1/5..5/5 success rates.
+        command: the command line that started the run, recorded in ``results.json``
+            (``susie-bench run`` passes its own).
 
     Returns the metrics (CALVIN's ``avg_seq_len``, ``chain_sr``, ``task_info``) with the run's
     metadata, and the chain records. Raises :class:`AgentError` when the agent fails (the run
     is then left incomplete and resumable), :class:`RunConfigError` for bad settings.
     """
+    return _evaluate(
+        ChainedProtocol(num_chains), agent, env_id, ep_len, seed, workers, backend=backend, address=address,
+        agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions, video=video,
+        batch_size=batch_size, task_suite=task_suite, progress=progress, command=command,
+    )
+
+
+def evaluate_single_task(
+    agent: Any,
+    env_id: str,
+    episodes: int,
+    tasks: Sequence[str] = TABLE_3_TASKS,
+    ep_len: int = SINGLE_TASK_EP_LEN,
+    seed: int = 0,
+    workers: int | None = None,
+    *,
+    backend: str | ChainBackend = "local",
+    address: str | None = None,
+    agent_kwargs: Mapping[str, Any] | None = None,
+    out_dir: str | os.PathLike | None = None,
+    resume: bool = False,
+    instructions: str = "eval",
+    video: int = 0,
+    batch_size: int | None = None,
+    task_suite: str = DEFAULT_TASK_SUITE,
+    progress: bool = True,
+    command: str | None = None,
+) -> EvaluationResult:
+    """Run the single-task protocol of SuSIE's Table 3: ``episodes`` episodes of each task.
+
+    Each episode is a chain of one instruction, run by the same machinery as :func:`evaluate`
+    (so workers, backends, lockstep batching, resume and videos behave the same): a start state
+    from which the task is feasible, chosen by (seed, task, episode) alone (see
+    :mod:`susie_bench.evaluation.protocols`), one instruction (a phrasing of the task drawn by
+    seed, as in the chains), ``ep_len`` steps, success by the task's success test.
+
+    Args:
+        episodes: episodes per task.
+        tasks: task names (default Table 3's: ``move_slider_left``, ``turn_on_lightbulb``,
+            ``open_drawer``, ``turn_on_led``); a task must be feasible from some start state.
+        ep_len: steps allowed per episode (the paper's Table 3: 144).
+        video: film the first ``video`` episodes of every task into
+            ``out_dir/videos/TASK_XXXX.mp4``.
+
+    The other arguments are :func:`evaluate`'s. ``results.json`` holds ``success_rates`` and
+    ``task_info`` per task, ``average_success_rate`` and the run's metadata; ``chains.jsonl``
+    one record per episode.
+    """
+    if isinstance(tasks, str):  # tuple("open_drawer") would be its letters
+        raise RunConfigError(f"tasks must be a sequence of task names, not the string {tasks!r}")
+    return _evaluate(
+        SingleTaskProtocol(tuple(tasks), episodes), agent, env_id, ep_len, seed, workers, backend=backend,
+        address=address, agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions,
+        video=video, batch_size=batch_size, task_suite=task_suite, progress=progress, command=command,
+    )
+
+
+def _evaluate(
+    protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, workers: int | None, *,
+    backend: str | ChainBackend, address: str | None, agent_kwargs: Mapping[str, Any] | None,
+    out_dir: str | os.PathLike | None, resume: bool, instructions: str, video: int, batch_size: int | None,
+    task_suite: str, progress: bool, command: str | None,
+) -> EvaluationResult:
+    """Either protocol's run: plan its jobs, step them on the backend, write the run directory."""
     run_dir = RunDirectory(out_dir) if out_dir is not None else None
     try:
         if workers is not None and (not isinstance(workers, (int, np.integer)) or isinstance(workers, bool)
                                     or workers < 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
         chain_backend = make_backend(backend, workers, address)
-        plan = _plan(agent, env_id, num_chains, ep_len, seed, chain_backend, agent_kwargs, instructions, video,
+        plan = _plan(protocol, agent, env_id, ep_len, seed, chain_backend, agent_kwargs, instructions, video,
                      run_dir.videos_path if run_dir else None, batch_size, task_suite)
     except (ValueError, TypeError, ImportError, OSError, gym.error.Error) as e:
         if isinstance(e, RunConfigError):
@@ -283,20 +352,22 @@ def evaluate(
 
     records: dict[int, dict[str, Any]] = {}
     started_at, elapsed_before = _now(), 0.0
+    commands = {"command": command}
     if run_dir is not None:
         if resume and run_dir.check_resumable():
-            stored, old_records = run_dir.load_for_resume(plan.run_settings)
+            stored, old_records = run_dir.load_for_resume(plan.run_settings, protocol.resume_keys)
             for record in old_records:
                 _check_stored_record(record, plan.jobs, run_dir)
                 if record["status"] in SCORED_STATUSES:
                     records[record["chain"]] = record
             started_at, elapsed_before = stored["started_at"], stored["elapsed_s"]
-            _note_videos_of_finished_chains(video, records, run_dir)
+            commands = _commands_after_resume(stored, command)
+            _note_videos_of_finished_jobs(plan, video, records, run_dir)
             if stored.get("source_sha256") != source_fingerprint():
                 logger.warning(
                     "susie_bench's sources changed since this run started (git revision %s, now %s); "
-                    "its finished chains ran on the old code", stored.get("git_revision"),
-                    git_revision()["git_revision"],
+                    "its finished %ss ran on the old code", stored.get("git_revision"),
+                    git_revision()["git_revision"], protocol.unit,
                 )
         else:
             run_dir.create()
@@ -305,7 +376,7 @@ def evaluate(
 
     session_start = time.monotonic()
     provenance = {
-        "seeds": {"run": seed, "per_chain": CHAIN_SEED_RULE},  # each chain record has its seeds too
+        "seeds": {"run": seed, **protocol.seed_rules},  # each chain record has its seeds too
         "versions": _versions(),
         **git_revision(),
         "source_sha256": source_fingerprint(),
@@ -313,10 +384,11 @@ def evaluate(
 
     def results_json(agent_error: Mapping[str, Any] | None = None) -> dict[str, Any]:
         ordered = [records[i] for i in sorted(records)]
-        results = summarize(ordered)
-        results["complete"] = len(records) == num_chains and agent_error is None
+        results = protocol.summarize(ordered)
+        results["complete"] = len(records) == protocol.num_jobs and agent_error is None
         results.update(plan.run_settings)
         results.update(provenance)
+        results.update(commands)
         results.update(
             backend=chain_backend.name, workers=getattr(chain_backend, "workers", workers),
             batch_size=plan.settings.batch_size, started_at=started_at,
@@ -332,7 +404,7 @@ def evaluate(
 
     todo = [job for job in plan.jobs if job.index not in records]
     save()
-    bar = tqdm(total=num_chains, initial=len(records), unit="chain", disable=not progress,
+    bar = tqdm(total=protocol.num_jobs, initial=len(records), unit=protocol.unit, disable=not progress,
                desc=f"{plan.agent_label} on {plan.settings.env_id}", dynamic_ncols=True)
     # The agent is built only now that the run is known to go ahead (it may load a model).
     source = chain_backend.chains(plan.recipe, plan.settings, todo)
@@ -345,7 +417,7 @@ def evaluate(
                 raise AgentError(plan.agent_label, record)
             records[record["chain"]] = record
             save()
-            bar.set_postfix_str(format_rates(summarize(records.values())["chain_sr"]), refresh=False)
+            bar.set_postfix_str(protocol.progress(records.values()), refresh=False)
             bar.update(1)
     finally:
         bar.close()
@@ -361,36 +433,41 @@ def evaluate(
     return EvaluationResult(results, chains, run_dir.path if run_dir else None)
 
 
-def _note_videos_of_finished_chains(video: int, records: Mapping[int, Any], run_dir: RunDirectory) -> None:
+def _commands_after_resume(stored: Mapping[str, Any], command: str | None) -> dict[str, Any]:
+    """``command`` stays the one that started the run; each resume's own is added to
+    ``resume_commands``, so results.json says how every chain of it was run."""
+    resumed = list(stored.get("resume_commands", []))
+    if command is not None:
+        resumed.append(command)
+    commands: dict[str, Any] = {"command": stored.get("command")}
+    if resumed:
+        commands["resume_commands"] = resumed
+    return commands
+
+
+def _note_videos_of_finished_jobs(plan: _Plan, video: int, records: Mapping[int, Any], run_dir: RunDirectory) -> None:
     """On resume, say which of the chains to film finished earlier: they are not run (or filmed) again."""
-    done = [i for i in range(video) if i in records]
+    to_film = [job for job in plan.jobs if job.video_name is not None]
+    done = [job for job in to_film if job.index in records]
     if not done:
         return
-    filmed = [i for i in done if (run_dir.videos_path / f"chain_{i:04d}.mp4").is_file()]
-    chains = f"chain {done[0]}" if len(done) == 1 else f"chains {_ranges(done)}"
-    note = f"note: video={video}: {chains} of the first {video} finished before this resume and are not run again"
+    filmed = [job for job in done if (run_dir.videos_path / job.video_name).is_file()]
+    first = f"the first {video}" + (" of each task" if isinstance(plan.protocol, SingleTaskProtocol) else "")
+    note = (f"note: video={video}: {plan.protocol.describe(done)} of {first} finished before this resume "
+            "and are not run again")
     if len(filmed) == len(done):
         note += f"; their videos are in {run_dir.videos_path}"
     else:
         note += f", so {len(done) - len(filmed)} of them will have no video (filmed earlier: {len(filmed)})"
-    if len(done) < video:
-        note += f"; the other {video - len(done)} are filmed now"
+    if len(done) < len(to_film):
+        note += f"; the other {len(to_film) - len(done)} are filmed now"
     logger.warning(note)
-
-
-def _ranges(indices: list[int]) -> str:
-    """[0, 1, 2, 5] -> '0-2, 5'."""
-    parts, start = [], indices[0]
-    for previous, current in zip(indices, [*indices[1:], None]):
-        if current is None or current != previous + 1:
-            parts.append(f"{start}-{previous}" if previous > start else f"{start}")
-            start = current
-    return ", ".join(parts)
 
 
 def _check_stored_record(record: Mapping[str, Any], jobs: list[ChainJob], run_dir: RunDirectory) -> None:
     index = record.get("chain")
-    if not isinstance(index, int) or not 0 <= index < len(jobs) or record.get("tasks") != list(jobs[index].tasks):
+    if (not isinstance(index, int) or not 0 <= index < len(jobs) or record.get("tasks") != list(jobs[index].tasks)
+            or record.get("episode") != jobs[index].episode):
         raise RunConfigError(
             f"{run_dir.chains_path} has a record for chain {index!r} with tasks {record.get('tasks')} "
             "that is not a chain of this run; the run directory is not this run's"

@@ -1,13 +1,14 @@
-"""CALVIN's long-horizon metrics from chain records.
+"""CALVIN's long-horizon metrics, and the single-task protocol's, from chain records.
 
 A chain record (one line of ``chains.jsonl``) lists the subtasks it attempted, in order, each
 ``{"task", "instruction", "success", "steps"}``; the chain stopped at its first failure, so
-``num_successes`` is the length of its run of successes.
+``num_successes`` is the length of its run of successes. A single-task episode is a chain of
+one task, so its ``num_successes`` is 1 (success) or 0.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
 CHAIN_LENGTH = 5
@@ -52,3 +53,33 @@ def format_rates(chain_sr: Mapping[str, float | None]) -> str:
         f"{i}/{n} " + ("-" if rate is None else f"{rate:.2f}") for i, rate in
         ((int(k), v) for k, v in chain_sr.items())
     )
+
+
+def summarize_single_task(records: Iterable[Mapping[str, Any]], tasks: Sequence[str]) -> dict[str, Any]:
+    """Per-task success of single-task episodes (chain records with one task each), in the order of
+    ``tasks``: ``success_rates`` (task -> share of its episodes that succeeded), ``task_info``
+    (task -> {"success", "total"}) and ``average_success_rate``, the mean of the per-task rates
+    (Table 3's "average"; ``None`` until every task has an episode, so that a partial run's
+    average does not silently leave a task out).
+    """
+    scored = [r for r in records if r["status"] in SCORED_STATUSES]
+    task_info = {task: {"success": 0, "total": 0} for task in tasks}
+    for record in scored:
+        counts = task_info[record["tasks"][0]]
+        counts["total"] += 1
+        counts["success"] += int(record["num_successes"] > 0)
+    rates = {task: (c["success"] / c["total"] if c["total"] else None) for task, c in task_info.items()}
+    have_all = all(rate is not None for rate in rates.values())
+    return {
+        "success_rates": rates,
+        "average_success_rate": sum(rates.values()) / len(rates) if have_all and rates else None,
+        "task_info": task_info,
+        "num_episodes_scored": len(scored),
+        "num_physics_errors": sum(r["status"] == "physics_error" for r in scored),
+        "num_refused": sum("refused" in s for r in scored for s in r["subtasks"]),
+    }
+
+
+def format_task_rates(success_rates: Mapping[str, float | None]) -> str:
+    """``"open_drawer 0.80 | turn_on_led -"``: the single-task progress-bar postfix."""
+    return " | ".join(f"{task} " + ("-" if rate is None else f"{rate:.2f}") for task, rate in success_rates.items())

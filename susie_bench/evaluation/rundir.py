@@ -19,9 +19,12 @@ from susie_bench.evaluation.errors import RunConfigError
 RESULTS_FILE = "results.json"
 CHAINS_FILE = "chains.jsonl"
 VIDEOS_DIR = "videos"
-# The run settings that must match for --resume to continue a run: everything that changes
-# what a chain does. Workers, batch size and videos do not, by construction.
-RESUME_KEYS = ("agent", "env", "seed", "ep_len", "num_chains", "instructions", "task_suite", "obs_mode")
+# The run settings that must match for --resume to continue a chained run: everything that
+# changes what a chain does. Workers, batch size and videos do not, by construction. (Each
+# protocol names its own: susie_bench.evaluation.protocols.)
+RESUME_KEYS = ("protocol", "agent", "env", "seed", "ep_len", "num_chains", "instructions", "task_suite", "obs_mode")
+# Keys that a results.json written before they existed lacks, read as these values on resume.
+RESUME_DEFAULTS = {"protocol": "chains"}
 
 
 class RunDirError(RunConfigError):
@@ -104,8 +107,11 @@ class RunDirectory:
     def has_run(self) -> bool:
         return self.results_path.is_file()
 
-    def load_for_resume(self, run_settings: Mapping[str, Any]) -> tuple[dict[str, Any], list[dict[str, Any]]]:
-        """The stored results and chain records, after checking the run settings match.
+    def load_for_resume(
+        self, run_settings: Mapping[str, Any], keys: Iterable[str] = RESUME_KEYS
+    ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+        """The stored results and chain records, after checking that the run settings named by
+        ``keys`` match.
 
         A last line cut short by a kill is dropped (and cut from the file, so appending
         continues cleanly); a broken line anywhere else means the file is corrupt.
@@ -122,7 +128,17 @@ class RunDirectory:
                 f"cannot resume the run in {self.path}: {self.results_path} {what}, so the run's "
                 "settings are unknown. Start the run afresh in a new or empty directory"
             ) from None
-        missing = [key for key in (*RESUME_KEYS, "started_at", "elapsed_s")
+        keys = tuple(keys)
+        if isinstance(stored, dict):
+            stored = {**{k: v for k, v in RESUME_DEFAULTS.items() if k in keys}, **stored}
+        # Another protocol's run lacks this one's keys: say that, not which keys it lacks.
+        if isinstance(stored, dict) and "started_at" in stored and "protocol" in keys \
+                and stored["protocol"] != run_settings["protocol"]:
+            raise RunDirError(
+                f"cannot resume the run in {self.path}: it is a {stored['protocol']} run, not a "
+                f"{run_settings['protocol']} one. Use its --protocol, or a new output directory."
+            )
+        missing = [key for key in (*keys, "started_at", "elapsed_s")
                    if not isinstance(stored, dict) or key not in stored]
         if missing:
             raise RunDirError(
@@ -130,7 +146,7 @@ class RunDirectory:
                 f"susie-bench run (it lacks {', '.join(missing)})"
             )
         mismatched = [
-            key for key in RESUME_KEYS
+            key for key in keys
             if _normalised(stored.get(key)) != _normalised(run_settings[key])
         ]
         if mismatched:
