@@ -3,6 +3,7 @@
     susie-bench run --agent random --env calvin-D --num-chains 1000 --workers 2 --out results/random
     susie-bench run ... --out results/random --resume       # continue a killed run
     susie-bench run ... --backend ray --address auto         # chains as tasks on a Ray cluster
+    susie-bench run --protocol single-task --episodes 25 --agent random --env calvin-D --out results/t3
     susie-bench table results/random results/susie           # Markdown + LaTeX, paper rows beside
     susie-bench tasks [--instructions train]
     susie-bench collect --env calvin-D --frames 100000 --workers 2 --out data/D   # CALVIN's layout
@@ -23,11 +24,13 @@ import argparse
 import contextlib
 import json
 import os
+import shlex
 import sys
 from collections.abc import Sequence
 from typing import Any
 
 from susie_bench.evaluation.chains import DEFAULT_TASK_SUITE
+from susie_bench.evaluation.protocols import CHAINED_EP_LEN, PROTOCOLS, SINGLE_TASK_EP_LEN, TABLE_3_TASKS
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -56,6 +59,14 @@ def _non_negative_int(text: str) -> int:
     return _integer(text, 0)
 
 
+def _task_list(text: str) -> tuple[str, ...]:
+    """``open_drawer,turn_on_led`` -> the task names (checked against the suite by the run)."""
+    tasks = tuple(name.strip() for name in text.split(","))
+    if not all(tasks):
+        raise argparse.ArgumentTypeError(f"expected comma-separated task names, got {text!r}")
+    return tasks
+
+
 def _agent_kwarg(text: str) -> tuple[str, Any]:
     """``NAME=VALUE``: VALUE as JSON when it parses (``20``, ``null``, ``[1, 2]``, ``"x"``),
     else the text itself."""
@@ -78,12 +89,24 @@ def build_parser() -> argparse.ArgumentParser:
                                      formatter_class=argparse.RawDescriptionHelpFormatter)
     commands = parser.add_subparsers(dest="command", required=True)
 
-    run = commands.add_parser("run", help="evaluate an agent on CALVIN's long-horizon chains")
+    run = commands.add_parser(
+        "run", help="evaluate an agent on CALVIN's long-horizon chains (or per task, as SuSIE's Table 3)",
+        description="Evaluate an agent. --protocol chains (default): CALVIN's long-horizon evaluation, "
+                    "--num-chains chains of 5 instructions. --protocol single-task: SuSIE's Table 3, "
+                    "--episodes episodes of each of --tasks, each one instruction from a start state where "
+                    "the task is feasible, fixed by (seed, task, episode) alone, so every agent gets the same.")
     run.add_argument("--agent", required=True, help="registered agent name or module:Class")
     run.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
                      help="agent constructor argument (repeatable; JSON values, else strings)")
     run.add_argument("--env", required=True, help="calvin-A..calvin-D, or a registered gymnasium id")
-    run.add_argument("--num-chains", type=_positive_int, required=True)
+    run.add_argument("--protocol", choices=PROTOCOLS, default="chains",
+                     help="chains (default): CALVIN's chained evaluation; single-task: per-task episodes (Table 3)")
+    run.add_argument("--num-chains", type=_positive_int, default=None, help="with --protocol chains (required)")
+    run.add_argument("--tasks", type=_task_list, default=None, metavar="TASK,TASK,...",
+                     help="with --protocol single-task: the tasks (default Table 3's: "
+                          f"{','.join(TABLE_3_TASKS)})")
+    run.add_argument("--episodes", type=_positive_int, default=None,
+                     help="with --protocol single-task (required): episodes per task")
     run.add_argument("--workers", type=_positive_int, default=None,
                      help="processes running chains (default 1); with --backend ray, Ray tasks in flight "
                           "(default: as many as the cluster runs)")
@@ -92,12 +115,15 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--address", default=None,
                      help="with --backend ray: the cluster to join (auto, HOST:PORT, ray://HOST:PORT); "
                           "default: a private local instance")
-    run.add_argument("--ep-len", type=_positive_int, default=360, help="steps per instruction (default 360)")
+    run.add_argument("--ep-len", type=_positive_int, default=None,
+                     help=f"steps per instruction (default {CHAINED_EP_LEN}; with --protocol single-task "
+                          f"{SINGLE_TASK_EP_LEN}, the paper's Table 3 budget)")
     run.add_argument("--seed", type=_non_negative_int, default=0)
     run.add_argument("--instructions", default="eval", metavar="eval|train|FILE",
                      help="held-out phrasings (default), training paraphrases, or an instruction file")
     run.add_argument("--video", type=_non_negative_int, default=0, metavar="K",
-                     help="write mp4s of the first K chains to OUT/videos")
+                     help="write mp4s of the first K chains (single-task: of each task's first K episodes) "
+                          "to OUT/videos")
     run.add_argument("--batch-size", type=_positive_int, default=None,
                      help="chains stepped in lockstep for agents with act_batch (default: the agent's)")
     run.add_argument("--out", required=True, help="output directory (must be new or empty unless --resume)")
@@ -106,10 +132,13 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--task-suite", default=DEFAULT_TASK_SUITE, help=argparse.SUPPRESS)
     run.set_defaults(func=_run)
 
-    table = commands.add_parser("table", help="print the CALVIN table of results.json files")
+    table = commands.add_parser(
+        "table", help="print the CALVIN tables of results.json files",
+        description="Chained runs render as the paper's Table 1, single-task runs as its Table 3 (CALVIN "
+                    "part: slider, lightbulb, drawer, LED and average); given both kinds, both tables.")
     table.add_argument("results", nargs="+", help="results.json files or run directories")
     table.add_argument("--format", choices=("markdown", "latex", "both"), default="both")
-    table.add_argument("--no-paper", action="store_true", help="leave out the paper's Table 1 rows")
+    table.add_argument("--no-paper", action="store_true", help="leave out the paper's rows (Tables 1 and 3)")
     table.set_defaults(func=_table)
 
     train = commands.add_parser("train", help="train a policy on play data in CALVIN's layout")
@@ -228,46 +257,77 @@ def _cwd_on_path() -> None:
         sys.path.insert(0, cwd)
 
 
-def _run(args: argparse.Namespace) -> int:
-    from susie_bench.evaluation import AgentError, WorkerError, evaluate
-    from susie_bench.tables import markdown_table, results_row
+def _check_protocol_arguments(args: argparse.Namespace) -> None:
+    """Each protocol's own arguments, and only those."""
+    if args.protocol == "chains":
+        if args.num_chains is None:
+            raise UsageError("run: --num-chains is required (or choose --protocol single-task)")
+        given = [flag for flag, value in (("--tasks", args.tasks), ("--episodes", args.episodes)) if value is not None]
+        if given:
+            verb = "go" if len(given) > 1 else "goes"
+            raise UsageError(f"run: {' and '.join(given)} {verb} with --protocol single-task")
+    else:
+        if args.episodes is None:
+            raise UsageError("run: --protocol single-task needs --episodes (episodes per task)")
+        if args.num_chains is not None:
+            raise UsageError("run: --num-chains goes with --protocol chains; single-task runs take --episodes")
 
+
+def _run(args: argparse.Namespace) -> int:
+    from susie_bench.evaluation import AgentError, WorkerError, evaluate, evaluate_single_task
+    from susie_bench.tables import markdown_table, markdown_table_3, results_row, single_task_row
+
+    _check_protocol_arguments(args)
     if ":" in args.agent or ":" in args.env:
         _cwd_on_path()
+    common = dict(
+        seed=args.seed, workers=args.workers, backend=args.backend, address=args.address,
+        agent_kwargs=dict(args.agent_kwarg), out_dir=args.out, resume=args.resume, instructions=args.instructions,
+        video=args.video, batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
+        command=args.command_line,
+    )
     try:
-        result = evaluate(
-            args.agent, args.env, args.num_chains, ep_len=args.ep_len, seed=args.seed,
-            workers=args.workers, backend=args.backend, address=args.address, agent_kwargs=dict(args.agent_kwarg), out_dir=args.out,
-            resume=args.resume, instructions=args.instructions, video=args.video,
-            batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
-        )
+        if args.protocol == "chains":
+            result = evaluate(args.agent, args.env, args.num_chains, ep_len=args.ep_len or CHAINED_EP_LEN, **common)
+        else:
+            result = evaluate_single_task(args.agent, args.env, args.episodes, tasks=args.tasks or TABLE_3_TASKS,
+                                          ep_len=args.ep_len or SINGLE_TASK_EP_LEN, **common)
     except (AgentError, WorkerError) as e:
         return _incomplete("run", args.out, e)
     except KeyboardInterrupt:
         return _interrupted()
-    print(markdown_table([results_row(result.out_dir)]))
+    if args.protocol == "chains":
+        print(markdown_table([results_row(result.out_dir)]))
+    else:
+        print(markdown_table_3([single_task_row(result.out_dir)]))
     print(f"\nresults: {result.out_dir}")
     return 0
 
 
 def _table(args: argparse.Namespace) -> int:
-    from susie_bench.tables import calvin_table, latex_table, markdown_table, simulator_note
+    from susie_bench import tables
 
+    include_paper = not args.no_paper
     try:
-        rows = calvin_table(args.results, include_paper=not args.no_paper)
+        chained, single_task = tables.split_by_protocol(args.results)
+        table_1 = tables.calvin_table(chained, include_paper) if chained else []
+        table_3 = tables.table_3(single_task, include_paper) if single_task else []
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         # read_results names the path for a missing, unreadable or foreign file; the rest is a
         # results.json with the right keys but values of the wrong kind
         message = str(e) if isinstance(e, ValueError) else f"a results file is malformed ({e!r})"
         raise UsageError(f"table: {message}") from e
-    note = simulator_note(rows, paths=True)
+    note = tables.simulator_note([*table_1, *table_3], paths=True)
     if note:
         print(f"susie-bench: {note[0].lower()}{note[1:]}", file=sys.stderr)
-    blocks = []
+    renderers = []
     if args.format in ("markdown", "both"):
-        blocks.append(markdown_table(rows))
+        renderers.append((tables.markdown_table, tables.markdown_table_3))
     if args.format in ("latex", "both"):
-        blocks.append(latex_table(rows))
+        renderers.append((tables.latex_table, tables.latex_table_3))
+    # Table 1 in every format, then Table 3 in every format.
+    blocks = [render_1(table_1) for render_1, _ in renderers if table_1]
+    blocks += [render_3(table_3) for _, render_3 in renderers if table_3]
     print("\n\n".join(blocks))
     return 0
 
@@ -309,7 +369,10 @@ def _tasks(args: argparse.Namespace) -> int:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = build_parser().parse_args(argv)
+    # results.json records the command, so that anyone can re-run it
+    args.command_line = shlex.join(["susie-bench", *argv])
     from susie_bench.evaluation import RunConfigError
 
     try:

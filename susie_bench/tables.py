@@ -1,17 +1,20 @@
-"""The CALVIN table (``susie-bench table``): our runs beside the SuSIE paper's Table 1.
+"""The CALVIN tables (``susie-bench table``): our runs beside the SuSIE paper's Tables 1 and 3.
 
-Rows are methods, columns the success rate with 1..5 instructions in a row and the average
-length (expected number of instructions completed in a row, 0..5).
+Table 1 (chained runs): rows are methods, columns the success rate with 1..5 instructions in a
+row and the average length (expected number of instructions completed in a row, 0..5).
+Table 3 (single-task runs, CALVIN part): rows are methods, columns the success rate per task
+(slider, lightbulb, drawer, LED) and their average.
 """
 
 from __future__ import annotations
 
 import json
 import os
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from susie_bench.evaluation.protocols import SINGLE_TASK_EP_LEN, TABLE_3_TASKS
 from susie_bench.evaluation.rundir import RESULTS_FILE
 
 # SuSIE (Black et al., ICLR 2024), Table 1: CALVIN ABC -> D, 100 chains (UniPi rows: 25).
@@ -34,7 +37,31 @@ FOOTNOTE = (
 )
 
 
-RESULT_KEYS = ("agent", "complete", "num_chains", "num_chains_scored", "chain_sr", "avg_seq_len", "instructions")
+# SuSIE, Table 3 (CALVIN part): Oracle GCBC (given the true final goal image) vs SuSIE, success
+# per task with 144 steps per episode, and the average the paper reports.
+PAPER_TABLE_3: tuple[tuple[str, Mapping[str, float], float], ...] = (
+    ("Oracle GCBC", {"move_slider_left": 0.52, "turn_on_lightbulb": 0.74, "open_drawer": 1.00, "turn_on_led": 0.36},
+     0.66),
+    ("SuSIE", {"move_slider_left": 0.86, "turn_on_lightbulb": 0.96, "open_drawer": 0.98, "turn_on_led": 1.00}, 0.95),
+)
+PAPER_TABLE_3_EVAL = "CALVIN"
+# The paper's column names for CALVIN's tasks.
+TABLE_3_COLUMNS = {"move_slider_left": "Slider", "turn_on_lightbulb": "Lightbulb", "open_drawer": "Drawer",
+                   "turn_on_led": "LED"}
+OWN_TASKS_MARK = "‡"
+TABLE_3_FOOTNOTE = (
+    "Paper rows: SuSIE paper, Table 3, CALVIN part (paper-reported success rates, "
+    f"{SINGLE_TASK_EP_LEN} steps per episode)."
+)
+TABLE_3_COLUMNS_NOTE = ", ".join(f"{label} = {task}" for task, label in TABLE_3_COLUMNS.items()) + " (CALVIN's tasks)."
+OWN_TASKS_NOTE = f"{OWN_TASKS_MARK} Average over the row's own tasks, not Table 3's four."
+
+PROTOCOL_CHAINS, PROTOCOL_SINGLE_TASK = "chains", "single-task"
+COMMON_RESULT_KEYS = ("agent", "complete", "instructions")
+RESULT_KEYS = (*COMMON_RESULT_KEYS, "num_chains", "num_chains_scored", "chain_sr", "avg_seq_len")
+SINGLE_TASK_RESULT_KEYS = (*COMMON_RESULT_KEYS, "tasks", "episodes_per_task", "num_episodes", "num_episodes_scored",
+                           "ep_len", "success_rates", "average_success_rate")
+KEYS_BY_PROTOCOL = {PROTOCOL_CHAINS: RESULT_KEYS, PROTOCOL_SINGLE_TASK: SINGLE_TASK_RESULT_KEYS}
 
 
 @dataclass(frozen=True)
@@ -75,32 +102,51 @@ def read_results(path: str | os.PathLike) -> tuple[Path, dict]:
         results = json.loads(text)
     except json.JSONDecodeError as e:
         raise ValueError(f"{path} is {'empty' if not text.strip() else f'not valid JSON ({e})'}") from None
-    missing = [key for key in RESULT_KEYS if not isinstance(results, dict) or key not in results]
+    protocol = results.get("protocol", PROTOCOL_CHAINS) if isinstance(results, dict) else None
+    if isinstance(results, dict) and protocol not in KEYS_BY_PROTOCOL:
+        raise ValueError(f"{path} is a run of the unknown protocol {protocol!r}")
+    expected = KEYS_BY_PROTOCOL.get(protocol, RESULT_KEYS)
+    missing = [key for key in expected if not isinstance(results, dict) or key not in results]
     if missing:
         raise ValueError(f"{path} is not a results file of susie-bench run (it lacks {', '.join(missing)})")
     return path, results
 
 
+def results_protocol(results: Mapping) -> str:
+    """"chains" or "single-task"; results files from before protocols existed are chained runs."""
+    return results.get("protocol", PROTOCOL_CHAINS)
+
+
+def _mujoco_version(results: Mapping) -> str | None:
+    versions = results.get("versions")
+    return versions.get("mujoco") if isinstance(versions, dict) else None
+
+
 def results_row(path: str | os.PathLike) -> TableRow:
-    """A row from a ``results.json`` (or a run directory holding one)."""
+    """A Table 1 row from a chained run's ``results.json`` (or a run directory holding one)."""
     path, results = read_results(path)
+    if results_protocol(results) != PROTOCOL_CHAINS:
+        raise ValueError(f"{path} is a {results_protocol(results)} run: its row belongs in Table 3")
     if results.get("avg_seq_len") is None:
         raise ValueError(f"{path} has no finished chains yet")
     method = results["agent"]["name"]
     if not results["complete"]:
         method += f" (partial: {results['num_chains_scored']}/{results['num_chains']} chains)"
+    evaluation = _evaluation(results)
+    rates = tuple(results["chain_sr"][str(i)] for i in range(1, len(results["chain_sr"]) + 1))
+    return TableRow(method, "ours", evaluation, results["num_chains_scored"], rates, results["avg_seq_len"],
+                    mujoco=_mujoco_version(results), path=str(path))
+
+
+def _evaluation(results: Mapping) -> str:
     scene = results.get("scene")
     evaluation = f"calvin-{scene}" if scene else results["env"]
     if results["instructions"]["set"] != "eval":
         evaluation += f", {results['instructions']['set']} instructions"
-    rates = tuple(results["chain_sr"][str(i)] for i in range(1, len(results["chain_sr"]) + 1))
-    versions = results.get("versions")
-    mujoco = versions.get("mujoco") if isinstance(versions, dict) else None
-    return TableRow(method, "ours", evaluation, results["num_chains_scored"], rates, results["avg_seq_len"],
-                    mujoco=mujoco, path=str(path))
+    return evaluation
 
 
-def simulator_note(rows: Sequence[TableRow], *, paths: bool = False) -> str | None:
+def simulator_note(rows: Sequence[TableRow | SingleTaskRow], *, paths: bool = False) -> str | None:
     """A warning when our rows were made with different MuJoCo versions (None when they agree).
 
     Physics changes between MuJoCo releases, so such rows compare the simulators as well as the
@@ -141,7 +187,8 @@ def _latex_escape(text: str) -> str:
     for char, escaped in (("\\", r"\textbackslash{}"), ("&", r"\&"), ("%", r"\%"), ("_", r"\_"),
                           ("#", r"\#"), ("$", r"\$"), ("{", r"\{"), ("}", r"\}")):
         text = text.replace(char, escaped)
-    return text.replace("→", r"$\rightarrow$").replace(DERIVED_MARK, r"$^\dagger$")
+    return (text.replace("→", r"$\rightarrow$").replace(DERIVED_MARK, r"$^\dagger$")
+            .replace(OWN_TASKS_MARK, r"$^\ddagger$").replace("–", "--"))
 
 
 def latex_table(rows: Sequence[TableRow]) -> str:
@@ -167,3 +214,125 @@ def latex_table(rows: Sequence[TableRow]) -> str:
 def calvin_table(results_paths: Sequence[str | os.PathLike], include_paper: bool = True) -> list[TableRow]:
     rows = [results_row(path) for path in results_paths]
     return rows + (paper_rows() if include_paper else [])
+
+
+# -- Table 3: single-task runs ---------------------------------------------------------------------
+@dataclass(frozen=True)
+class SingleTaskRow:
+    method: str
+    source: str  # "paper" or "ours"
+    evaluation: str
+    episodes: int | None  # per task (None: not given)
+    ep_len: int  # steps per episode
+    rates: Mapping[str, float | None]  # task -> success rate, in the run's task order
+    average: float | None  # the mean of the per-task rates (None: a task has no episode yet)
+    mujoco: str | None = None
+    path: str | None = None
+
+    @property
+    def own_tasks(self) -> bool:
+        """Whether the row's tasks are not Table 3's four (its average is then not the paper's)."""
+        return set(self.rates) != set(TABLE_3_TASKS)
+
+
+def paper_table_3_rows() -> list[SingleTaskRow]:
+    return [
+        SingleTaskRow(method, PAPER_SOURCE, PAPER_TABLE_3_EVAL, None, SINGLE_TASK_EP_LEN, dict(rates), average)
+        for method, rates, average in PAPER_TABLE_3
+    ]
+
+
+def single_task_row(path: str | os.PathLike) -> SingleTaskRow:
+    """A Table 3 row from a single-task run's ``results.json`` (or a run directory holding one)."""
+    path, results = read_results(path)
+    if results_protocol(results) != PROTOCOL_SINGLE_TASK:
+        raise ValueError(f"{path} is a {results_protocol(results)} run: its row belongs in Table 1")
+    if not results["num_episodes_scored"]:
+        raise ValueError(f"{path} has no finished episodes yet")
+    method = results["agent"]["name"]
+    if not results["complete"]:
+        method += f" (partial: {results['num_episodes_scored']}/{results['num_episodes']} episodes)"
+    rates = {task: results["success_rates"].get(task) for task in results["tasks"]}
+    return SingleTaskRow(method, "ours", _evaluation(results), results["episodes_per_task"], results["ep_len"],
+                         rates, results["average_success_rate"], mujoco=_mujoco_version(results), path=str(path))
+
+
+def table_3_columns(rows: Sequence[SingleTaskRow]) -> list[str]:
+    """The tasks to show: Table 3's in the paper's order, then any other task of our rows."""
+    present = [task for row in rows for task in row.rates]
+    return [task for task in TABLE_3_TASKS if task in present] + [
+        task for task in dict.fromkeys(present) if task not in TABLE_3_TASKS
+    ]
+
+
+def _rate(rate: float | None) -> str:
+    return "–" if rate is None else f"{rate:.2f}"
+
+
+def _table_3_cells(row: SingleTaskRow, columns: Sequence[str]) -> list[str]:
+    episodes = "–" if row.episodes is None else str(row.episodes)
+    average = _rate(row.average) + (OWN_TASKS_MARK if row.own_tasks and row.average is not None else "")
+    return [row.method, row.source, row.evaluation, episodes, str(row.ep_len),
+            *(_rate(row.rates.get(task)) for task in columns), average]
+
+
+def _table_3_header(columns: Sequence[str]) -> list[str]:
+    return ["Method", "Source", "Eval", "Episodes", "Steps", *(TABLE_3_COLUMNS.get(t, t) for t in columns), "Avg."]
+
+
+def _table_3_notes(rows: Sequence[SingleTaskRow], columns: Sequence[str]) -> list[str]:
+    notes = [TABLE_3_FOOTNOTE] if any(row.source == PAPER_SOURCE for row in rows) else []
+    if any(task in TABLE_3_COLUMNS for task in columns):
+        notes.append(TABLE_3_COLUMNS_NOTE)
+    if any(row.own_tasks for row in rows):
+        notes.append(OWN_TASKS_NOTE)
+    note = simulator_note(rows)
+    return notes + ([note] if note else [])
+
+
+def markdown_table_3(rows: Sequence[SingleTaskRow]) -> str:
+    columns = table_3_columns(rows)
+    header = _table_3_header(columns)
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join(["---"] * 3 + ["---:"] * (len(header) - 3)) + "|"]
+    lines += ["| " + " | ".join(_table_3_cells(row, columns)) + " |" for row in rows]
+    notes = _table_3_notes(rows, columns)
+    if notes:
+        lines += ["", *notes]
+    return "\n".join(lines)
+
+
+def latex_table_3(rows: Sequence[SingleTaskRow]) -> str:
+    """A booktabs ``tabular`` like Table 1's: ours first, a rule, then the paper's rows."""
+    columns = table_3_columns(rows)
+    task_labels = " & ".join(_latex_escape(TABLE_3_COLUMNS.get(task, task)) for task in columns)
+    lines = [
+        r"\begin{tabular}{lllrr" + "r" * len(columns) + "r}",
+        r"\toprule",
+        rf"Method & Source & Eval & Episodes & Steps & \multicolumn{{{len(columns)}}}{{c}}{{Success rate per task}}"
+        r" & Avg. \\",
+        rf" & & & & & {task_labels} & \\",
+        r"\midrule",
+    ]
+    previous_source = None
+    for row in rows:
+        if previous_source is not None and row.source != previous_source:
+            lines.append(r"\midrule")
+        lines.append(" & ".join(_latex_escape(cell) for cell in _table_3_cells(row, columns)) + r" \\")
+        previous_source = row.source
+    lines += [r"\bottomrule", r"\end{tabular}"]
+    lines += ["% " + note for note in _table_3_notes(rows, columns)]
+    return "\n".join(lines)
+
+
+def table_3(results_paths: Sequence[str | os.PathLike], include_paper: bool = True) -> list[SingleTaskRow]:
+    rows = [single_task_row(path) for path in results_paths]
+    return rows + (paper_table_3_rows() if include_paper else [])
+
+
+def split_by_protocol(results_paths: Sequence[str | os.PathLike]) -> tuple[list, list]:
+    """(chained runs, single-task runs) among ``results_paths``, each in the order given."""
+    chained, single_task = [], []
+    for path in results_paths:
+        _, results = read_results(path)
+        (single_task if results_protocol(results) == PROTOCOL_SINGLE_TASK else chained).append(path)
+    return chained, single_task
