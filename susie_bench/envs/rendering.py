@@ -6,7 +6,8 @@ renderer is created: ``MUJOCO_GL`` if the user set it, else EGL, else OSMesa. Bo
 without a display (EGL falls back to Mesa's software rasteriser when there is no GPU).
 
 The scene is updated once per frame and each camera only re-targets it, so two cameras cost
-one scene update plus two rasterisations.
+one scene update plus two rasterisations. :class:`SegmentationRenderer` renders one camera as
+the id of the geom seen at each pixel.
 """
 
 from __future__ import annotations
@@ -112,6 +113,75 @@ class MultiCameraRenderer:
         # Free GL objects with this renderer's own context current: freeing them under another
         # renderer's context would delete *that* context's buffers (GL object ids coincide).
         if self._gl is not None:
+            self._gl.make_current()
+            self._context.free()
+            self._gl.free()
+            self._gl = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - at interpreter exit the EGL display is already gone
+            pass
+
+
+class SegmentationRenderer:
+    """Renders one camera of ``model`` as a map of the geom seen at each pixel.
+
+    MuJoCo's segmentation mode paints every object in a flat colour that encodes its index in
+    the scene's geom list; this decodes those to model geom ids. Sites are hidden (the TCP
+    marker is invisible in RGB images but would be painted here); the geom groups shown are
+    the RGB renderer's defaults, so a pixel's geom is the one the RGB image shows there.
+    """
+
+    def __init__(self, model: mujoco.MjModel, camera: str, height: int, width: int):
+        if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
+            raise ValueError(
+                f"image size {height}x{width} exceeds the model's offscreen buffer "
+                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
+            )
+        self._model = model
+        self._gl = None
+        self._gl = create_gl_context(width, height)
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
+        self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
+        self._option = mujoco.MjvOption()
+        self._option.sitegroup[:] = 0
+        self._perturb = mujoco.MjvPerturb()
+        self._camera = mujoco.MjvCamera()
+        self._camera.type = mujoco.mjtCamera.mjCAMERA_FIXED
+        self._camera.fixedcamid = model.camera(camera).id
+        self._viewport = mujoco.MjrRect(0, 0, width, height)
+        self._rgb = np.empty((height, width, 3), dtype=np.uint8)
+
+    def render(self, data: mujoco.MjData) -> np.ndarray:
+        """(height, width) int32: the model geom id seen at each pixel, -1 where none is (the
+        background, or a decoration that is not a geom)."""
+        self._gl.make_current()
+        mujoco.mjv_updateScene(self._model, data, self._option, self._perturb, self._camera,
+                               mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+        mujoco.mjr_render(self._viewport, self._scene, self._context)
+        mujoco.mjr_readPixels(self._rgb, None, self._viewport, self._context)
+        rgb = self._rgb[::-1].astype(np.int32)
+        segment = rgb[..., 0] + (rgb[..., 1] << 8) + (rgb[..., 2] << 16)  # scene geom index + 1, 0 = none
+        ids = self._scene_geom_ids()
+        return ids[np.minimum(segment, len(ids) - 1)]
+
+    def _scene_geom_ids(self) -> np.ndarray:
+        """Model geom id of each scene geom, shifted by one: entry 0 (no geom) and the last
+        entry (a colour no scene geom has) are -1."""
+        geoms = self._scene.geoms
+        ids = np.full(self._scene.ngeom + 2, -1, dtype=np.int32)
+        for k in range(self._scene.ngeom):
+            if geoms[k].objtype == mujoco.mjtObj.mjOBJ_GEOM:
+                ids[k + 1] = geoms[k].objid
+        return ids
+
+    def close(self) -> None:
+        if self._gl is not None:  # free GL objects under this renderer's own context (see above)
             self._gl.make_current()
             self._context.free()
             self._gl.free()
