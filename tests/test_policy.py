@@ -259,9 +259,9 @@ def test_policy_agents_run_a_chain_through_the_harness(lcbc_checkpoint, tmp_path
 
     result = evaluate("lcbc", "calvin-D", 1, ep_len=5, agent_kwargs={"checkpoint": str(lcbc_checkpoint)},
                       out_dir=tmp_path / "lcbc", progress=False)
-    assert result.summary["chains"] == 1
+    assert len(result.chains) == 1 and result.chains[0]["status"] != "agent_error"
     goal = DiffusionPolicy(named_config("tiny", "goal")).save_pretrained(tmp_path / "goal", {})
     result = evaluate("oracle-gcbc", "calvin-D", 1, ep_len=5, agent_kwargs={"checkpoint": str(goal)},
                       out_dir=tmp_path / "oracle", progress=False)
-    assert result.summary["chains"] == 1
+    assert len(result.chains) == 1 and result.chains[0]["status"] != "agent_error"
     assert OracleGCBCAgent.obs_mode == "rgb"
