@@ -23,7 +23,7 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from susie_bench.envs.calvin.segmentation import BLOCK, BLOCK_ENTITIES, STATIC_IMAGE_SIZE, Box, EntityLocator
+from susie_bench.envs.calvin.segmentation import BLOCK, BLOCK_ENTITIES, STATIC_IMAGE_SIZE, Box, EntityLocator, jittered_box
 from susie_bench.envs.calvin.segmentation import mask_image  # noqa: F401 - part of this module's API
 from susie_bench.tasks.calvin.entities import Entities
 
@@ -138,7 +138,7 @@ class PerturbedDetector:
                 continue
             if u_wrong < self.wrong_object_rate:
                 box = self._confused_box(obs, env, name, box, u_pick)
-            out[role] = self._jittered(box, noise, w, h)
+            out[role] = jittered_box(box, noise, self.jitter, self.size_jitter, w, h)
         return out
 
     def _confused_box(self, obs, env, name: str, true_box: Box, u_pick: float) -> Box:
@@ -154,15 +154,3 @@ class PerturbedDetector:
         if not found:
             return true_box
         return found[min(int(u_pick * len(found)), len(found) - 1)]
-
-    def _jittered(self, box: Box, noise: np.ndarray, w: int, h: int) -> Box | None:
-        x0, y0, x1, y1 = box
-        bw, bh = x1 - x0, y1 - y0
-        cx = (x0 + x1) / 2 + noise[0] * self.jitter * bw
-        cy = (y0 + y1) / 2 + noise[1] * self.jitter * bh
-        bw, bh = bw * np.exp(noise[2] * self.size_jitter), bh * np.exp(noise[3] * self.size_jitter)
-        x0, x1 = np.clip([cx - bw / 2, cx + bw / 2], 0, w)
-        y0, y1 = np.clip([cy - bh / 2, cy + bh / 2], 0, h)
-        if x1 <= x0 or y1 <= y0:
-            return None
-        return (float(x0), float(y0), float(x1), float(y1))

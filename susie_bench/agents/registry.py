@@ -16,6 +16,7 @@ BUILTIN_AGENTS: dict[str, str] = {
     "scripted": "susie_bench.agents.scripted:ScriptedAgent",
     "lcbc": "susie_bench.agents.lcbc:LCBCAgent",
     "oracle-gcbc": "susie_bench.agents.oracle_gcbc:OracleGCBCAgent",
+    "moo": "susie_bench.agents.moo:MOOAgent",
 }
 
 

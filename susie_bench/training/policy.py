@@ -42,6 +42,7 @@ import torch
 from torch.utils.data import DataLoader, Sampler
 
 from susie_bench.data.calvin_dataset import DatasetError
+from susie_bench.data.moo import MooTrainingDataset
 from susie_bench.data.torch_dataset import CalvinTrainingDataset
 from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.diffusion_policy import DiffusionPolicy, DiffusionPolicyConfig, named_config
@@ -141,11 +142,18 @@ class StepBatchSampler(Sampler):
             yield [(int(i), int(s)) for i, s in zip(indices, seeds)]
 
 
-def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig) -> CalvinTrainingDataset:
-    return CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
-                                 labelled_only=kind.labelled_only, image_keys=("rgb_static",),
-                                 goal_keys=("rgb_static",) if config.uses_goal else (),
-                                 image_size=config.image_size)
+def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig,
+                 progress: bool = False) -> CalvinTrainingDataset | MooTrainingDataset:
+    dataset = CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
+                                    labelled_only=kind.labelled_only, image_keys=("rgb_static",),
+                                    goal_keys=("rgb_static",) if config.uses_goal else (),
+                                    image_size=config.image_size)
+    if config.conditioning != "language_mask":
+        return dataset
+    from susie_bench.data.boxes import build_boxes
+    from susie_bench.tasks.calvin.language import embed
+
+    return MooTrainingDataset(dataset, build_boxes(dataset.ds, progress=progress), config.image_size, embed)
 
 
 def _collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
@@ -200,7 +208,7 @@ def main(args: TrainArgs) -> Path:
         (out / RUN_FILE).write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
 
     # -- data ----------------------------------------------------------------------------------------
-    dataset = make_dataset(args.data, "training", kind, config)
+    dataset = make_dataset(args.data, "training", kind, config, progress=args.progress)
     fingerprint = dataset.ds.fingerprint()
     has_validation = (Path(args.data) / "validation").is_dir()
     val_dataset = make_dataset(args.data, "validation", kind, config) if has_validation else None

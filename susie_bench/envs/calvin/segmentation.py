@@ -223,6 +223,22 @@ def box_centre(box: Box) -> tuple[float, float]:
     return (x0 + x1) / 2, (y0 + y1) / 2
 
 
+def jittered_box(box: Box, noise: np.ndarray, jitter: float, size_jitter: float, width: int, height: int) -> Box | None:
+    """``box`` with its centre moved by ``noise[:2] * jitter`` times its width and height and
+    its sides scaled by ``exp(noise[2:] * size_jitter)``, clipped to the image; None if
+    nothing of it is left (how a detector's box errs; ``noise`` is 4 standard normals)."""
+    x0, y0, x1, y1 = box
+    bw, bh = x1 - x0, y1 - y0
+    cx = (x0 + x1) / 2 + noise[0] * jitter * bw
+    cy = (y0 + y1) / 2 + noise[1] * jitter * bh
+    bw, bh = bw * np.exp(noise[2] * size_jitter), bh * np.exp(noise[3] * size_jitter)
+    x0, x1 = np.clip([cx - bw / 2, cx + bw / 2], 0, width)
+    y0, y1 = np.clip([cy - bh / 2, cy + bh / 2], 0, height)
+    if x1 <= x0 or y1 <= y0:
+        return None
+    return (float(x0), float(y0), float(x1), float(y1))
+
+
 def mask_image(boxes: Mapping[str, Box | None] | Sequence[Box | None], size: int,
                source_size: int = STATIC_IMAGE_SIZE) -> np.ndarray:
     """MOO's mask channel, float32 (size, size): a square of side ``max(1, size // 24)`` of
