@@ -265,3 +265,54 @@ def test_policy_agents_run_a_chain_through_the_harness(lcbc_checkpoint, tmp_path
                       out_dir=tmp_path / "oracle", progress=False)
     assert len(result.chains) == 1 and result.chains[0]["status"] != "agent_error"
     assert OracleGCBCAgent.obs_mode == "rgb"
+
+
+# -- MOO ------------------------------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def button_split(tmp_path_factory) -> Path:
+    """100 frames of scene D at 32 px in which the fake expert presses the button, every window
+    labelled."""
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from susie_bench.data.collect import CollectConfig, collect_split
+
+    root = tmp_path_factory.mktemp("moo_policy")
+    config = CollectConfig(split="training", parts=(("D", 100),), seed=5, episode_len=100, coverage=1.0,
+                           expert="fake_expert", static_size=SIZE, gripper_size=16)
+    collect_split(root, config, progress=False, embed_fn=lambda s: np.zeros((len(s), 384), np.float32))
+    return root
+
+
+def test_moo_samples_mark_the_button_and_mask_the_instruction(button_split):
+    from susie_bench.data.boxes import build_boxes
+    from susie_bench.data.moo import BoxNoise, MooTrainingDataset
+    from susie_bench.data.torch_dataset import CalvinTrainingDataset
+
+    base = CalvinTrainingDataset(button_split, labelled_only=True, image_keys=("rgb_static",), goal_keys=())
+    boxes = build_boxes(base.ds, progress=False)
+    fake_embed = lambda texts: np.stack([np.full(384, len(t), np.float32) for t in texts])  # noqa: E731
+    exact = MooTrainingDataset(base, boxes, SIZE, fake_embed, BoxNoise(0.0, 0.0, 0.0, 0.0))
+    sample = exact[(0, 1)]
+    assert "object of interest" in sample["instruction"] and "button" not in sample["instruction"]
+    assert float(sample["lang_emb"][0]) == len(sample["instruction"])
+    mask = sample["mask"][0].numpy()
+    assert mask.shape == (SIZE, SIZE) and mask.max() == 1.0
+    rows, cols = np.nonzero(mask == 1.0)
+    object_box, _ = boxes.boxes(base.ds.annotations[0].start, 0)
+    cx, cy = (object_box[0] + object_box[2]) / 2, (object_box[1] + object_box[3]) / 2
+    assert abs(cols.mean() + 0.5 - cx * SIZE / boxes.size) <= 1 and abs(rows.mean() + 0.5 - cy * SIZE / boxes.size) <= 1
+    noisy = MooTrainingDataset(base, boxes, SIZE, fake_embed, BoxNoise(miss_rate=0.5))
+    draws = [noisy[(0, seed)]["mask"] for seed in range(40)]
+    assert torch.equal(noisy[(0, 3)]["mask"], draws[3])  # a function of the seed
+    misses = sum(float(d.max()) == 0.0 for d in draws)
+    assert 8 <= misses <= 32
+
+
+def test_moo_trains_and_acts(button_split, tmp_path):
+    from susie_bench.evaluation import evaluate
+
+    final = trainer.main(train_args(button_split, tmp_path / "moo", kind="moo", steps=2))
+    result = evaluate("moo", "calvin-D", 1, ep_len=3, agent_kwargs={"checkpoint": str(final)},
+                      out_dir=tmp_path / "eval", progress=False)
+    assert len(result.chains) == 1 and result.chains[0]["status"] != "agent_error"

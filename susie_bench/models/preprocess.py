@@ -70,7 +70,7 @@ class Augmentation:
 
         factors = (uniform(1 - self.brightness, 1 + self.brightness), uniform(*self.contrast),
                    uniform(*self.saturation), uniform(-self.hue, self.hue))
-        return [jitter(crop(x), *factors) for x in rgb], [crop(x) for x in other]
+        return [jitter(crop(x), *factors).contiguous() for x in rgb], [crop(x) for x in other]
 
 
 # RGB <-> YIQ: hue is the angle in the IQ plane, so a hue shift is a rotation there.

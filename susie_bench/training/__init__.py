@@ -18,7 +18,7 @@ def add_policy_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--data", required=True, help="dataset root in CALVIN's layout (DATA/training, DATA/validation)")
     parser.add_argument("--out", required=True, help="run directory (new, or the run to --resume)")
     parser.add_argument("--config", default="cpu", choices=CONFIG_NAMES,
-                        help="named config: cpu (2 cores, default), paper (the spec's, for a GPU), tiny (tests)")
+                        help="named config: cpu (2 cores, ~70 min, default), paper (the spec's, for a GPU), tiny (tests)")
     parser.add_argument("--steps", type=int, default=None, help="optimiser steps (default: the config's)")
     parser.add_argument("--batch-size", type=int, default=None, help="samples per step (default: the config's)")
     parser.add_argument("--seed", type=int, default=0)

@@ -71,10 +71,12 @@ KINDS = {
 
 # The trainer's settings per named config (the architecture is in models.diffusion_policy.config).
 # paper: the spec's batch 256, Adam 3e-4, 2000 warmup steps. cpu: batch 64 and 500 warmup
-# steps; at ~250 samples/s on 2 cores, 20k steps is about 1.5 hours.
+# steps; measured on 2 cores (benchmarks/policy_throughput.py, torch 2.13): 170 samples/s for
+# LCBC, 200 for the goal-conditioned policies, so 12k steps (770k samples, ~7 passes over the
+# ABC set's labelled frames) take 65-75 minutes.
 TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     "paper": dict(batch_size=256, steps=100_000, warmup_steps=2000),
-    "cpu": dict(batch_size=64, steps=20_000, warmup_steps=500),
+    "cpu": dict(batch_size=64, steps=12_000, warmup_steps=500),
     "tiny": dict(batch_size=8, steps=200, warmup_steps=10),
 }
 LEARNING_RATE = 3e-4

@@ -81,9 +81,9 @@ ARCHITECTURES: dict[str, dict[str, Any]] = {
     #   96 px, stem stride 2, 2 blocks: 70; 1 block: 160; widths 16-128, 2 blocks: 227
     #   96 px, ResNet stem (stride 4), widths 32-256, 1 block/stage: 447
     #   128 px, ResNet stem, 1 block/stage: 289
-    # 96 px with ResNet's stride-4 stem keeps three times the pixels of the 64 px probe at a
-    # higher rate; whole training steps (data, augmentation, head) run at about 250 samples/s
-    # (benchmarks/policy_throughput.py), so 2 hours is ~1.8M samples (28k steps of 64).
+    # 96 px with ResNet's stride-4 stem keeps twice the pixels of the 64 px probe at a higher
+    # rate. Whole training steps (augmentation, head, Adam) run at 170 samples/s (LCBC, FiLM)
+    # and 200 (goal-conditioned) in benchmarks/policy_throughput.py: 12k steps of 64 in ~70 min.
     "cpu": dict(image_size=96, widths=(32, 64, 128, 256), blocks=(1, 1, 1, 1)),
     # For tests: trains and samples in seconds.
     "tiny": dict(image_size=32, widths=(8, 16), blocks=(1, 1), obs_embedding_dim=32, head_width=64,
