@@ -147,6 +147,12 @@ def build_parser() -> argparse.ArgumentParser:
     add_policy_arguments(train)
     train.set_defaults(func=_train)
 
+    export = commands.add_parser("export", help="copy a trained model directory with fp16 weights (for shipping)")
+    export.add_argument("source", help="a model directory, e.g. RUN/checkpoints/0012000/model")
+    export.add_argument("dest", help="where to write the copy")
+    export.add_argument("--dtype", choices=("float16", "bfloat16", "float32"), default="float16")
+    export.set_defaults(func=_export)
+
     tasks = commands.add_parser("tasks", help="list the tasks and their instructions")
     tasks.add_argument("--instructions", default="eval", metavar="eval|train|FILE")
     tasks.add_argument("--task-suite", default=DEFAULT_TASK_SUITE, help=argparse.SUPPRESS)
@@ -346,6 +352,22 @@ def _train(args: argparse.Namespace) -> int:
     except KeyboardInterrupt:
         return _interrupted()
     print(f"model: {final}")
+    return 0
+
+
+def _export(args: argparse.Namespace) -> int:
+    try:
+        import torch
+
+        from susie_bench.models.checkpoint import CheckpointError, export_model_dir
+    except ImportError as e:
+        raise UsageError(f"export needs the agents extra (pip install 'susie_bench[agents]'): {e}") from e
+    try:
+        path = export_model_dir(args.source, args.dest, getattr(torch, args.dtype))
+    except CheckpointError as e:
+        raise UsageError(f"export: {e}") from e
+    size = sum(p.stat().st_size for p in path.iterdir()) / 1e6
+    print(f"{path}: {size:.1f} MB")
     return 0
 
 

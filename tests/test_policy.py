@@ -316,3 +316,14 @@ def test_moo_trains_and_acts(button_split, tmp_path):
     result = evaluate("moo", "calvin-D", 1, ep_len=3, agent_kwargs={"checkpoint": str(final)},
                       out_dir=tmp_path / "eval", progress=False)
     assert len(result.chains) == 1 and result.chains[0]["status"] != "agent_error"
+
+
+def test_export_writes_a_half_precision_copy_that_loads(tmp_path, capsys):
+    model = DiffusionPolicy(named_config("tiny", "goal")).eval()
+    src = model.save_pretrained(tmp_path / "m", {"step": 3})
+    assert cli(["export", str(src), str(tmp_path / "ship")]) == 0
+    shipped = DiffusionPolicy.from_pretrained(tmp_path / "ship")
+    assert shipped.meta["step"] == 3 and shipped.meta["exported_dtype"] == "float16"
+    assert (tmp_path / "ship" / "model.safetensors").stat().st_size < 0.6 * (src / "model.safetensors").stat().st_size
+    assert cli(["export", str(tmp_path / "missing"), str(tmp_path / "x")]) == 2
+    assert "missing" in capsys.readouterr().err

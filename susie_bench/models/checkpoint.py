@@ -83,3 +83,14 @@ def _read_json(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise CheckpointError(f"{path}: expected a JSON object")
     return data
+
+
+def export_model_dir(src: str | os.PathLike, dst: str | os.PathLike, dtype: torch.dtype = torch.float16) -> Path:
+    """A copy of the model directory ``src`` at ``dst`` with its floating weights cast to
+    ``dtype`` (what ships with susie_bench: fp16 halves the size, and the models load it back
+    as float32); meta.json gains where it came from."""
+    src = Path(src)
+    header = _read_json(src / CONFIG_FILE)
+    config, state, meta = load_model_dir(src, header.get("kind"))
+    meta = {**meta, "exported_from": str(src.resolve()), "exported_dtype": str(dtype).removeprefix("torch.")}
+    return save_model_dir(dst, header["kind"], config, state, meta, dtype)
