@@ -327,3 +327,22 @@ def test_export_writes_a_half_precision_copy_that_loads(tmp_path, capsys):
     assert (tmp_path / "ship" / "model.safetensors").stat().st_size < 0.6 * (src / "model.safetensors").stat().st_size
     assert cli(["export", str(tmp_path / "missing"), str(tmp_path / "x")]) == 2
     assert "missing" in capsys.readouterr().err
+
+
+def test_two_processes_train_through_one_code_path(data, tmp_path):
+    """The Accelerate path on CPU: torchrun starts two processes (gloo), each step's batch is
+    split between them and DDP averages their gradients; only the main process writes."""
+    import os
+    import subprocess
+    import sys
+
+    out = tmp_path / "ddp"
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    done = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m",
+                           "susie_bench.training.policy", "gcbc", "--data", str(data), "--config", "tiny", "--steps", "3",
+                           "--batch-size", "4", "--num-workers", "0", "--out", str(out), "--no-progress"],
+                          capture_output=True, text=True, env=env, timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert done.stdout.count("checkpoints/0000003/model") == 2  # both processes finish the same run
+    assert DiffusionPolicy.from_pretrained(out / "checkpoints" / "0000003" / "model").meta["step"] == 3
+    assert (out / "metrics.csv").read_text().count("\n") == 2  # header + step 3, written once

@@ -1,7 +1,8 @@
 """Train a diffusion policy (LCBC, GCBC, Oracle GCBC or MOO) on play data in CALVIN's layout.
 
     susie-bench train lcbc --data data/abc_d --config cpu --out runs/lcbc
-    accelerate launch -m susie_bench.training.policy lcbc --data ... --config paper   # several GPUs
+    accelerate launch --multi_gpu --num_processes 8 -m susie_bench.training.policy lcbc --data ... --config paper
+    torchrun --nproc_per_node 2 -m susie_bench.training.policy lcbc ...   # several CPU processes (gloo)
 
 One loop, top to bottom, in :func:`main`. What makes it trustworthy:
 
@@ -18,8 +19,8 @@ One loop, top to bottom, in :func:`main`. What makes it trustworthy:
   ``OUT/loss.png``, with the validation loss (the EMA model on fixed validation batches, from
   the data's ``validation`` split when it has one).
 - **Scale-out** through Accelerate: the same code runs on one CPU, one GPU (bf16 autocast) or,
-  started with ``accelerate launch``, several GPUs or nodes, each process taking its shard of
-  every batch.
+  started with ``accelerate launch`` (``torchrun`` on CPUs), several GPUs or nodes, each
+  process taking its share of every step's batch (DDP averages the gradients).
 """
 
 from __future__ import annotations
@@ -171,7 +172,7 @@ def _step_generator(seed: int, step: int, rank: int, device: torch.device) -> to
 
 
 def _accelerator(args: TrainArgs):
-    from accelerate import Accelerator
+    from accelerate import Accelerator, DataLoaderConfiguration
 
     if args.device not in ("auto", "cpu", "cuda"):
         raise TrainingError(f"--device must be auto, cpu or cuda, got {args.device!r}")
@@ -179,7 +180,10 @@ def _accelerator(args: TrainArgs):
         raise TrainingError("--device cuda: no CUDA device is available")
     on_gpu = args.device != "cpu" and torch.cuda.is_available()
     precision = ("bf16" if on_gpu else "no") if args.mixed_precision == "auto" else args.mixed_precision
-    return Accelerator(cpu=not on_gpu, mixed_precision=precision)
+    # split_batches: each step's batch (drawn by StepBatchSampler) is shared out among the
+    # processes, so the step count and the global batch do not depend on how many there are.
+    return Accelerator(cpu=not on_gpu, mixed_precision=precision,
+                       dataloader_config=DataLoaderConfiguration(split_batches=True))
 
 
 def main(args: TrainArgs) -> Path:
@@ -205,6 +209,7 @@ def main(args: TrainArgs) -> Path:
                                 "use the original settings or a new --out")
     elif out.exists() and any(out.iterdir()):
         raise TrainingError(f"{out} is not empty; pass --resume to continue its run, or choose a new --out")
+    accelerator.wait_for_everyone()  # every process has checked the directory before any writes to it
     if accelerator.is_main_process:
         out.mkdir(parents=True, exist_ok=True)
         (out / RUN_FILE).write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
@@ -220,23 +225,23 @@ def main(args: TrainArgs) -> Path:
     from diffusers.training_utils import EMAModel
 
     torch.manual_seed(args.seed)
-    model = DiffusionPolicy(config)
-    optimizer = torch.optim.Adam(model.parameters(), lr=LEARNING_RATE)
+    policy = DiffusionPolicy(config)  # the module itself: EMA, checkpoints and validation use it
+    optimizer = torch.optim.Adam(policy.parameters(), lr=LEARNING_RATE)
     lr_schedule = get_scheduler("constant_with_warmup", optimizer, num_warmup_steps=TRAIN_PRESETS[args.config]["warmup_steps"])
-    ema = EMAModel(model.parameters(), decay=EMA_DECAY)
+    ema = EMAModel(policy.parameters(), decay=EMA_DECAY)
     start_step = 0
     if args.resume and latest is not None:
-        start_step = _load_training_state(checkpoints / latest / "training_state", model, optimizer, lr_schedule, ema)
+        start_step = _load_training_state(checkpoints / latest / "training_state", policy, optimizer, lr_schedule, ema)
         _truncate_metrics(out / METRICS_FILE, start_step)
     ema.to(device)
 
     sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
     loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=_collate,
                         persistent_workers=args.num_workers > 0)
-    model, optimizer, loader, lr_schedule = accelerator.prepare(model, optimizer, loader, lr_schedule)
-    compiled = accelerator.unwrap_model(model)
-    if args.compile == "yes" or (args.compile == "auto" and device.type == "cuda"):
-        compiled.compute_loss = torch.compile(compiled.compute_loss)
+    use_compile = args.compile == "yes" or (args.compile == "auto" and device.type == "cuda")
+    # The training call goes through `model`: compiled and, with several processes, DDP-wrapped.
+    model, optimizer, loader, lr_schedule = accelerator.prepare(torch.compile(policy) if use_compile else policy,
+                                                                optimizer, loader, lr_schedule)
 
     # -- the loop ------------------------------------------------------------------------------------
     from tqdm import tqdm
@@ -248,15 +253,16 @@ def main(args: TrainArgs) -> Path:
     model.train()
     step = start_step
     for step, batch in enumerate(loader, start=start_step):
-        torch.manual_seed(args.seed * 1_000_003 + step)  # dropout: a function of the step too
-        generator = _step_generator(args.seed, step, accelerator.process_index, device)
+        rank = accelerator.process_index
+        torch.manual_seed((args.seed * 1_000_003 + step) * 64 + rank)  # dropout: a function of the step too
+        generator = _step_generator(args.seed, step, rank, device)
         with accelerator.autocast():
-            loss, _ = accelerator.unwrap_model(model).compute_loss(batch, generator)
+            loss, _ = model(batch, generator)  # through the wrapper: DDP averages the gradients
         accelerator.backward(loss)
         optimizer.step()
         lr_schedule.step()
         optimizer.zero_grad(set_to_none=True)
-        ema.step(accelerator.unwrap_model(model).parameters())
+        ema.step(policy.parameters())
         losses.append(float(loss.detach()))
         window_samples += len(batch["actions"]) * accelerator.num_processes
 
@@ -268,11 +274,10 @@ def main(args: TrainArgs) -> Path:
             bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.0f}")
             losses, window_samples, window_start = [], 0, time.monotonic()
             if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
-                row["val_loss"] = _validation_loss(accelerator.unwrap_model(model), ema, val_dataset, args, device)
+                row["val_loss"] = _validation_loss(policy, ema, val_dataset, args, device)
                 _append_metrics(out / METRICS_FILE, row, accelerator)
                 if accelerator.is_main_process:
-                    _save_checkpoint(checkpoints, step + 1, accelerator.unwrap_model(model), optimizer, lr_schedule,
-                                     ema, args, fingerprint)
+                    _save_checkpoint(checkpoints, step + 1, policy, optimizer, lr_schedule, ema, args, fingerprint)
                     plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
                 last_checkpoint = time.monotonic()
             else:

@@ -150,6 +150,12 @@ class DiffusionPolicy(nn.Module):
         loss = (predicted - noise).square().sum(-1).mean()
         return loss, {"loss": float(loss.detach())}
 
+    def forward(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
+                augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
+        """:meth:`compute_loss`: a training step calls the module (so that a distributed
+        wrapper sees the call)."""
+        return self.compute_loss(batch, generator, augment)
+
     # -- acting ------------------------------------------------------------------------------------
     @torch.no_grad()
     def sample(self, batch: Mapping[str, torch.Tensor], generators: Sequence[torch.Generator] | None = None) -> torch.Tensor:
