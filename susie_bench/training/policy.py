@@ -254,7 +254,7 @@ def main(args: TrainArgs) -> Path:
     step = start_step
     for step, batch in enumerate(loader, start=start_step):
         rank = accelerator.process_index
-        torch.manual_seed((args.seed * 1_000_003 + step) * 64 + rank)  # dropout: a function of the step too
+        torch.manual_seed(args.seed * 1_000_003 + step + 1_000_000_007 * rank)  # dropout: a function of the step too
         generator = _step_generator(args.seed, step, rank, device)
         with accelerator.autocast():
             loss, _ = model(batch, generator)  # through the wrapper: DDP averages the gradients
