@@ -346,3 +346,22 @@ def test_two_processes_train_through_one_code_path(data, tmp_path):
     assert done.stdout.count("checkpoints/0000003/model") == 2  # both processes finish the same run
     assert DiffusionPolicy.from_pretrained(out / "checkpoints" / "0000003" / "model").meta["step"] == 3
     assert (out / "metrics.csv").read_text().count("\n") == 2  # header + step 3, written once
+
+
+def test_calvins_own_200px_files_are_read_at_the_models_size(tmp_path):
+    import sys
+
+    sys.path.insert(0, str(Path(__file__).parent))
+    from test_data import write_calvin_fixture
+
+    from susie_bench.data.images import resize_rgb
+    from susie_bench.data.torch_dataset import CalvinTrainingDataset
+
+    truth = write_calvin_fixture(tmp_path)
+    samples = CalvinTrainingDataset(tmp_path, image_keys=("rgb_static",), goal_keys=("rgb_static",), image_size=SIZE,
+                                    cache=False)
+    sample = samples[(0, 5)]
+    assert sample["rgb_static"].shape == sample["goal_rgb_static"].shape == (3, SIZE, SIZE)
+    expected = resize_rgb(truth[("training", int(sample["frame_id"]))]["rgb_static"], SIZE)
+    np.testing.assert_array_equal(sample["rgb_static"].permute(1, 2, 0).numpy(), expected)
+    assert samples[(0, 5)]["goal_offset"] == sample["goal_offset"]  # the goal draw is the seed's
