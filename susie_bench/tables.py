@@ -191,6 +191,17 @@ def _latex_escape(text: str) -> str:
             .replace(OWN_TASKS_MARK, r"$^\ddagger$").replace("–", "--"))
 
 
+def _latex_body(rows: Sequence, cells) -> list[str]:
+    """One LaTeX line per row (``cells(row)``), a rule wherever the source changes, the closing rules."""
+    lines, previous_source = [], None
+    for row in rows:
+        if previous_source is not None and row.source != previous_source:
+            lines.append(r"\midrule")
+        lines.append(" & ".join(_latex_escape(cell) for cell in cells(row)) + r" \\")
+        previous_source = row.source
+    return lines + [r"\bottomrule", r"\end{tabular}"]
+
+
 def latex_table(rows: Sequence[TableRow]) -> str:
     """A booktabs ``tabular``; ours first, a rule, then the paper's rows."""
     lines = [
@@ -200,13 +211,7 @@ def latex_table(rows: Sequence[TableRow]) -> str:
         r" & & & & 1 & 2 & 3 & 4 & 5 & \\",
         r"\midrule",
     ]
-    previous_source = None
-    for row in rows:
-        if previous_source is not None and row.source != previous_source:
-            lines.append(r"\midrule")
-        lines.append(" & ".join(_latex_escape(cell) for cell in _cells(row)) + r" \\")
-        previous_source = row.source
-    lines += [r"\bottomrule", r"\end{tabular}"]
+    lines += _latex_body(rows, _cells)
     lines += ["% " + note for note in _notes(rows)]
     return "\n".join(lines)
 
@@ -313,13 +318,7 @@ def latex_table_3(rows: Sequence[SingleTaskRow]) -> str:
         rf" & & & & & {task_labels} & \\",
         r"\midrule",
     ]
-    previous_source = None
-    for row in rows:
-        if previous_source is not None and row.source != previous_source:
-            lines.append(r"\midrule")
-        lines.append(" & ".join(_latex_escape(cell) for cell in _table_3_cells(row, columns)) + r" \\")
-        previous_source = row.source
-    lines += [r"\bottomrule", r"\end{tabular}"]
+    lines += _latex_body(rows, lambda row: _table_3_cells(row, columns))
     lines += ["% " + note for note in _table_3_notes(rows, columns)]
     return "\n".join(lines)
 

@@ -23,7 +23,8 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from susie_bench.envs.calvin.segmentation import BLOCK, BLOCK_ENTITIES, STATIC_IMAGE_SIZE, Box, EntityLocator, jittered_box
+from susie_bench.envs.calvin.segmentation import (BLOCK, BLOCK_ENTITIES, STATIC_IMAGE_SIZE, Box, BoxNoise, EntityLocator,
+                                                  jittered_box)
 from susie_bench.envs.calvin.segmentation import mask_image  # noqa: F401 - part of this module's API
 from susie_bench.tasks.calvin.entities import Entities
 
@@ -111,8 +112,9 @@ class PerturbedDetector:
     draws per role and call, whatever happens to the box).
     """
 
-    def __init__(self, base: Detector, rng: np.random.Generator | int | None = None, *, jitter: float = 0.1,
-                 size_jitter: float = 0.2, miss_rate: float = 0.1, wrong_object_rate: float = 0.05,
+    def __init__(self, base: Detector, rng: np.random.Generator | int | None = None, *, jitter: float = BoxNoise.jitter,
+                 size_jitter: float = BoxNoise.size_jitter, miss_rate: float = BoxNoise.miss_rate,
+                 wrong_object_rate: float = BoxNoise.wrong_object_rate,
                  size: int | tuple[int, int] | None = None):
         for name, rate in (("miss_rate", miss_rate), ("wrong_object_rate", wrong_object_rate)):
             if not 0.0 <= rate <= 1.0:

@@ -321,9 +321,10 @@ def _next_task(agent, feasible: Sequence[str], paraphrases: dict[str, list[str]]
     paraphrase."""
     if not feasible:
         return None, None
-    weights = np.array([task_weight(get_task(name).name) for name in feasible])  # ValueError naming an unknown task
-    for k in rng.choice(len(feasible), size=len(feasible), replace=False, p=weights / weights.sum()):
-        task = get_task(feasible[k]).name
+    names = [get_task(name).name for name in feasible]  # ValueError naming an unknown task
+    weights = np.array([task_weight(name) for name in names])
+    for k in rng.choice(len(names), size=len(names), replace=False, p=weights / weights.sum()):
+        task = names[k]
         sentences = paraphrases[task]
         instruction = sentences[rng.integers(len(sentences))]
         try:

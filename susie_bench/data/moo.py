@@ -18,26 +18,13 @@ of an index ``(index, seed)`` depends on that seed only, like the goal offset.
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
-
 import numpy as np
 import torch
 from torch.utils.data import Dataset
 
 from susie_bench.data.boxes import EntityBoxes
 from susie_bench.data.torch_dataset import CalvinTrainingDataset
-from susie_bench.envs.calvin.segmentation import jittered_box, mask_image
-
-
-@dataclass(frozen=True)
-class BoxNoise:
-    """Detector errors at training time, per role (see agents.detection.PerturbedDetector for
-    the same model at test time and why these rates)."""
-
-    miss_rate: float = 0.1
-    wrong_object_rate: float = 0.05
-    jitter: float = 0.1
-    size_jitter: float = 0.2
+from susie_bench.envs.calvin.segmentation import BoxNoise, jittered_box, mask_image
 
 
 class MooTrainingDataset(Dataset):

@@ -54,25 +54,46 @@ def create_gl_context(width: int, height: int):
     )
 
 
-class MultiCameraRenderer:
+class _OffscreenRenderer:
+    """A GL context and MuJoCo render context of ``model``'s offscreen buffer, sized for the
+    largest image asked of it, and their teardown."""
+
+    def __init__(self, model: mujoco.MjModel, height: int, width: int):
+        if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
+            raise ValueError(
+                f"image size {height}x{width} exceeds the model's offscreen buffer "
+                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
+            )
+        self._model = model
+        self._gl = None
+        self._gl = create_gl_context(width, height)
+        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
+        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
+        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+
+    def close(self) -> None:
+        # Free GL objects with this renderer's own context current: freeing them under another
+        # renderer's context would delete *that* context's buffers (GL object ids coincide).
+        if self._gl is not None:
+            self._gl.make_current()
+            self._context.free()
+            self._gl.free()
+            self._gl = None
+
+    def __del__(self) -> None:
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - at interpreter exit the EGL display is already gone
+            pass
+
+
+class MultiCameraRenderer(_OffscreenRenderer):
     """Renders named cameras of ``model`` to RGB (and optionally metric depth) arrays."""
 
     def __init__(self, model: mujoco.MjModel, views: dict[str, tuple[str, int, int]], depth: bool = False):
         """``views`` maps a view name -> (camera name, height, width); one camera may serve
         several views at different sizes."""
-        self._model = model
-        max_w = max(w for _, _, w in views.values())
-        max_h = max(h for _, h, _ in views.values())
-        if max_w > model.vis.global_.offwidth or max_h > model.vis.global_.offheight:
-            raise ValueError(
-                f"image size {max_h}x{max_w} exceeds the model's offscreen buffer "
-                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
-            )
-        self._gl = None
-        self._gl = create_gl_context(max_w, max_h)
-        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
-        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+        super().__init__(model, max(h for _, h, _ in views.values()), max(w for _, _, w in views.values()))
         self._option = mujoco.MjvOption()
         self._perturb = mujoco.MjvPerturb()
         self._views = {}
@@ -109,23 +130,7 @@ class MultiCameraRenderer:
             out[name] = (rgb[::-1].copy(), depth)
         return out
 
-    def close(self) -> None:
-        # Free GL objects with this renderer's own context current: freeing them under another
-        # renderer's context would delete *that* context's buffers (GL object ids coincide).
-        if self._gl is not None:
-            self._gl.make_current()
-            self._context.free()
-            self._gl.free()
-            self._gl = None
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - at interpreter exit the EGL display is already gone
-            pass
-
-
-class SegmentationRenderer:
+class SegmentationRenderer(_OffscreenRenderer):
     """Renders one camera of ``model`` as a map of the geom seen at each pixel.
 
     MuJoCo's segmentation mode paints every object in a flat colour that encodes its index in
@@ -135,17 +140,7 @@ class SegmentationRenderer:
     """
 
     def __init__(self, model: mujoco.MjModel, camera: str, height: int, width: int):
-        if width > model.vis.global_.offwidth or height > model.vis.global_.offheight:
-            raise ValueError(
-                f"image size {height}x{width} exceeds the model's offscreen buffer "
-                f"{model.vis.global_.offheight}x{model.vis.global_.offwidth}"
-            )
-        self._model = model
-        self._gl = None
-        self._gl = create_gl_context(width, height)
-        self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
-        mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
-        self._scene = mujoco.MjvScene(model, maxgeom=1000)
+        super().__init__(model, height, width)
         self._scene.flags[mujoco.mjtRndFlag.mjRND_SEGMENT] = 1
         self._scene.flags[mujoco.mjtRndFlag.mjRND_IDCOLOR] = 1
         self._option = mujoco.MjvOption()
@@ -179,16 +174,3 @@ class SegmentationRenderer:
             if geoms[k].objtype == mujoco.mjtObj.mjOBJ_GEOM:
                 ids[k + 1] = geoms[k].objid
         return ids
-
-    def close(self) -> None:
-        if self._gl is not None:  # free GL objects under this renderer's own context (see above)
-            self._gl.make_current()
-            self._context.free()
-            self._gl.free()
-            self._gl = None
-
-    def __del__(self) -> None:
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - at interpreter exit the EGL display is already gone
-            pass

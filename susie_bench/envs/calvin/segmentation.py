@@ -29,6 +29,7 @@ Entities (:data:`ENTITY_NAMES`) and the geoms they are:
 from __future__ import annotations
 
 from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass
 from typing import Any
 
 import mujoco
@@ -221,6 +222,18 @@ def project_to_static_image(env: Any, point: np.ndarray,
 def box_centre(box: Box) -> tuple[float, float]:
     x0, y0, x1, y1 = box
     return (x0 + x1) / 2, (y0 + y1) / 2
+
+
+@dataclass(frozen=True)
+class BoxNoise:
+    """How often and how far an open-vocabulary detector errs, per role (the defaults of both
+    agents.detection.PerturbedDetector at test time and data.moo at training time; why these
+    rates: PerturbedDetector's docstring)."""
+
+    miss_rate: float = 0.1
+    wrong_object_rate: float = 0.05
+    jitter: float = 0.1
+    size_jitter: float = 0.2
 
 
 def jittered_box(box: Box, noise: np.ndarray, jitter: float, size_jitter: float, width: int, height: int) -> Box | None:
