@@ -28,7 +28,7 @@ import numpy as np
 
 from susie_bench.agents.base import InstructionRefused, is_batch_agent
 from susie_bench.agents.registry import load_object
-from susie_bench.envs.calvin.env import PhysicsError
+from susie_bench.envs.physics import PhysicsError
 from susie_bench.evaluation import video as video_lib
 
 DEFAULT_TASK_SUITE = "susie_bench.tasks.calvin"

@@ -70,6 +70,7 @@ from susie_bench.envs.calvin.transforms import (
     euler_to_mat, euler_to_quat, mat_to_euler, rotation_error, rotvec_to_mat,
 )
 from susie_bench.envs.calvin.scene import STATIC_CAMERA, SUBSTEPS, CalvinModel, ROBOT_LABEL
+from susie_bench.envs.physics import PhysicsError, instability_count
 from susie_bench.envs.rendering import MultiCameraRenderer
 
 POS_STEP = 0.02  # metres per unit of relative action (calvin_env max_rel_pos)
@@ -92,13 +93,6 @@ BLOCK_Z = (0.0, 1.0)
 MAX_PENETRATION = 0.01
 MAX_ROBOT_PENETRATION = 0.015
 TCP_TOLERANCE = (0.01, 0.05)  # metres, radians (geodesic angle between the rotations)
-_INSTABILITY_WARNINGS = (
-    mujoco.mjtWarning.mjWARN_BADQPOS, mujoco.mjtWarning.mjWARN_BADQVEL, mujoco.mjtWarning.mjWARN_BADQACC,
-)
-
-
-class PhysicsError(RuntimeError):
-    """The simulation became unstable (non-finite state or MuJoCo's bad-acceleration warning)."""
 
 
 class CalvinEnv(gym.Env):
@@ -409,11 +403,9 @@ class CalvinEnv(gym.Env):
         return pos, euler
 
     def _check_physics(self) -> None:
-        # MuJoCo itself checks for non-finite positions, velocities and accelerations, and on
-        # finding one *resets the data and carries on* with only a warning counter to show
-        # for it; a rising counter is therefore the blow-up signal.
-        warnings = self.data.warning
-        bad = sum(warnings[w].number for w in _INSTABILITY_WARNINGS)
+        # A rising count of MuJoCo's instability warnings is the blow-up signal (MuJoCo resets
+        # the data and carries on otherwise; see susie_bench.envs.physics).
+        bad = instability_count(self.data)
         if bad > self._bad_physics_count:
             self._bad_physics_count = bad
             raise PhysicsError(
