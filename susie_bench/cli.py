@@ -1,9 +1,10 @@
-"""susie-bench: run the CALVIN evaluation, print its table, list its tasks, collect play data.
+"""susie-bench: run the CALVIN and WidowX evaluations, print their tables, list tasks, collect play data.
 
     susie-bench run --agent random --env calvin-D --num-chains 1000 --workers 2 --out results/random
     susie-bench run ... --out results/random --resume       # continue a killed run
     susie-bench run ... --backend ray --address auto         # chains as tasks on a Ray cluster
     susie-bench run --protocol single-task --episodes 25 --agent random --env calvin-D --out results/t3
+    susie-bench run --agent random --env widowx-A --out results/random-A   # the real-world scene A, 10 trials
     susie-bench table results/random results/susie           # Markdown + LaTeX, paper rows beside
     susie-bench tasks [--instructions train]
     susie-bench collect --env calvin-D --frames 100000 --workers 2 --out data/D   # CALVIN's layout
@@ -31,6 +32,7 @@ from typing import Any
 
 from susie_bench.evaluation.chains import DEFAULT_TASK_SUITE
 from susie_bench.evaluation.protocols import CHAINED_EP_LEN, PROTOCOLS, SINGLE_TASK_EP_LEN, TABLE_3_TASKS
+from susie_bench.tasks.widowx.trials import TRIAL_STEPS as WIDOWX_TRIAL_STEPS, TRIALS_PER_TASK as WIDOWX_TRIALS
 
 EXIT_FAILED = 1
 EXIT_USAGE = 2
@@ -90,23 +92,29 @@ def build_parser() -> argparse.ArgumentParser:
     commands = parser.add_subparsers(dest="command", required=True)
 
     run = commands.add_parser(
-        "run", help="evaluate an agent on CALVIN's long-horizon chains (or per task, as SuSIE's Table 3)",
-        description="Evaluate an agent. --protocol chains (default): CALVIN's long-horizon evaluation, "
-                    "--num-chains chains of 5 instructions. --protocol single-task: SuSIE's Table 3, "
+        "run", help="evaluate an agent on CALVIN's long-horizon chains, per task (SuSIE's Table 3), or in a "
+                    "WidowX scene (Tables 2-4)",
+        description="Evaluate an agent. --protocol chains (the default for CALVIN): CALVIN's long-horizon "
+                    "evaluation, --num-chains chains of 5 instructions. --protocol single-task: SuSIE's Table 3, "
                     "--episodes episodes of each of --tasks, each one instruction from a start state where "
-                    "the task is feasible, fixed by (seed, task, episode) alone, so every agent gets the same.")
+                    "the task is feasible, fixed by (seed, task, episode) alone, so every agent gets the same. "
+                    "The WidowX scenes (--env widowx-A, widowx-B, widowx-C) run only single-task: their "
+                    f"tasks, {WIDOWX_TRIALS} fixed trials each (--episodes), {WIDOWX_TRIAL_STEPS} steps per "
+                    "trial (--ep-len), the paper's real-world protocol.")
     run.add_argument("--agent", required=True, help="registered agent name or module:Class")
     run.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
                      help="agent constructor argument (repeatable; JSON values, else strings)")
-    run.add_argument("--env", required=True, help="calvin-A..calvin-D, or a registered gymnasium id")
-    run.add_argument("--protocol", choices=PROTOCOLS, default="chains",
-                     help="chains (default): CALVIN's chained evaluation; single-task: per-task episodes (Table 3)")
+    run.add_argument("--env", required=True, help="calvin-A..calvin-D, widowx-A..widowx-C, or a registered gymnasium id")
+    run.add_argument("--protocol", choices=PROTOCOLS, default=None,
+                     help="chains (CALVIN's default): CALVIN's chained evaluation; single-task: per-task episodes "
+                          "(Table 3; the only one, and the default, for the WidowX scenes)")
     run.add_argument("--num-chains", type=_positive_int, default=None, help="with --protocol chains (required)")
     run.add_argument("--tasks", type=_task_list, default=None, metavar="TASK,TASK,...",
                      help="with --protocol single-task: the tasks (default Table 3's: "
-                          f"{','.join(TABLE_3_TASKS)})")
+                          f"{','.join(TABLE_3_TASKS)}; in a WidowX scene, the scene's)")
     run.add_argument("--episodes", type=_positive_int, default=None,
-                     help="with --protocol single-task (required): episodes per task")
+                     help="with --protocol single-task: episodes per task (required in CALVIN; WidowX default "
+                          f"{WIDOWX_TRIALS}, the paper's trials)")
     run.add_argument("--workers", type=_positive_int, default=None,
                      help="processes running chains (default 1); with --backend ray, Ray tasks in flight "
                           "(default: as many as the cluster runs)")
@@ -117,7 +125,7 @@ def build_parser() -> argparse.ArgumentParser:
                           "default: a private local instance")
     run.add_argument("--ep-len", type=_positive_int, default=None,
                      help=f"steps per instruction (default {CHAINED_EP_LEN}; with --protocol single-task "
-                          f"{SINGLE_TASK_EP_LEN}, the paper's Table 3 budget)")
+                          f"{SINGLE_TASK_EP_LEN}, the paper's Table 3 budget; WidowX {WIDOWX_TRIAL_STEPS} per trial)")
     run.add_argument("--seed", type=_non_negative_int, default=0)
     run.add_argument("--instructions", default="eval", metavar="eval|train|FILE",
                      help="held-out phrasings (default), training paraphrases, or an instruction file")
@@ -129,16 +137,17 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--out", required=True, help="output directory (must be new or empty unless --resume)")
     run.add_argument("--resume", action="store_true", help="continue the run in --out")
     run.add_argument("--no-progress", action="store_true", help="no progress bar")
-    run.add_argument("--task-suite", default=DEFAULT_TASK_SUITE, help=argparse.SUPPRESS)
+    run.add_argument("--task-suite", default=None, help=argparse.SUPPRESS)
     run.set_defaults(func=_run)
 
     table = commands.add_parser(
-        "table", help="print the CALVIN tables of results.json files",
-        description="Chained runs render as the paper's Table 1, single-task runs as its Table 3 (CALVIN "
-                    "part: slider, lightbulb, drawer, LED and average); given both kinds, both tables.")
+        "table", help="print the paper's tables of results.json files",
+        description="Chained runs render as the paper's Table 1, CALVIN single-task runs as its Table 3 (CALVIN "
+                    "part: slider, lightbulb, drawer, LED and average), WidowX runs as its Tables 2, 3 (real-world "
+                    "part) and 4, tasks as rows and one column per agent; given several kinds, each table.")
     table.add_argument("results", nargs="+", help="results.json files or run directories")
     table.add_argument("--format", choices=("markdown", "latex", "both"), default="both")
-    table.add_argument("--no-paper", action="store_true", help="leave out the paper's rows (Tables 1 and 3)")
+    table.add_argument("--no-paper", action="store_true", help="leave out the paper's rows and columns")
     table.set_defaults(func=_table)
 
     train = commands.add_parser("train", help="train a policy on play data in CALVIN's layout")
@@ -155,7 +164,9 @@ def build_parser() -> argparse.ArgumentParser:
 
     tasks = commands.add_parser("tasks", help="list the tasks and their instructions")
     tasks.add_argument("--instructions", default="eval", metavar="eval|train|FILE")
-    tasks.add_argument("--task-suite", default=DEFAULT_TASK_SUITE, help=argparse.SUPPRESS)
+    tasks.add_argument("--env", default=None, help="list this env's tasks (default CALVIN's; widowx-A: the WidowX "
+                                                   "scenes' nine, the scene in the first column)")
+    tasks.add_argument("--task-suite", default=None, help=argparse.SUPPRESS)
     tasks.set_defaults(func=_tasks)
 
     collect = commands.add_parser("collect", help="record scripted play data in CALVIN's dataset layout")
@@ -263,8 +274,14 @@ def _cwd_on_path() -> None:
         sys.path.insert(0, cwd)
 
 
-def _check_protocol_arguments(args: argparse.Namespace) -> None:
-    """Each protocol's own arguments, and only those."""
+def _check_protocol_arguments(args: argparse.Namespace, fixed_trials: bool) -> None:
+    """Each protocol's own arguments, and only those; ``args.protocol`` defaults to the env's
+    (chains for CALVIN, single-task for the WidowX scenes, which have fixed trials)."""
+    if args.protocol is None:
+        args.protocol = "single-task" if fixed_trials else "chains"
+    if fixed_trials and args.protocol == "chains":
+        raise UsageError(f"run: {args.env} has no chained evaluation; it runs the single-task protocol "
+                         "(drop --protocol chains)")
     if args.protocol == "chains":
         if args.num_chains is None:
             raise UsageError("run: --num-chains is required (or choose --protocol single-task)")
@@ -273,19 +290,33 @@ def _check_protocol_arguments(args: argparse.Namespace) -> None:
             verb = "go" if len(given) > 1 else "goes"
             raise UsageError(f"run: {' and '.join(given)} {verb} with --protocol single-task")
     else:
-        if args.episodes is None:
+        if args.episodes is None and not fixed_trials:
             raise UsageError("run: --protocol single-task needs --episodes (episodes per task)")
         if args.num_chains is not None:
             raise UsageError("run: --num-chains goes with --protocol chains; single-task runs take --episodes")
+
+
+def _env_has_fixed_trials(env: str, task_suite: str | None) -> bool:
+    """Whether the env's task suite fixes its trials (the WidowX scenes): then single-task is its
+    protocol and the suite supplies the defaults."""
+    from susie_bench.evaluation import resolve_env_id
+    from susie_bench.evaluation.chains import default_task_suite, load_task_suite
+
+    try:
+        env_id = resolve_env_id(env)
+        return hasattr(load_task_suite(task_suite or default_task_suite(env_id)), "trial_start")
+    except (ValueError, ImportError) as e:
+        raise UsageError(f"run: {e}") from e
 
 
 def _run(args: argparse.Namespace) -> int:
     from susie_bench.evaluation import AgentError, WorkerError, evaluate, evaluate_single_task
     from susie_bench.tables import markdown_table, markdown_table_3, results_row, single_task_row
 
-    _check_protocol_arguments(args)
     if ":" in args.agent or ":" in args.env:
         _cwd_on_path()
+    fixed_trials = _env_has_fixed_trials(args.env, args.task_suite)
+    _check_protocol_arguments(args, fixed_trials)
     common = dict(
         seed=args.seed, workers=args.workers, backend=args.backend, address=args.address,
         agent_kwargs=dict(args.agent_kwarg), out_dir=args.out, resume=args.resume, instructions=args.instructions,
@@ -296,14 +327,20 @@ def _run(args: argparse.Namespace) -> int:
         if args.protocol == "chains":
             result = evaluate(args.agent, args.env, args.num_chains, ep_len=args.ep_len or CHAINED_EP_LEN, **common)
         else:
-            result = evaluate_single_task(args.agent, args.env, args.episodes, tasks=args.tasks or TABLE_3_TASKS,
-                                          ep_len=args.ep_len or SINGLE_TASK_EP_LEN, **common)
+            # None: the suite's defaults (Table 3's tasks and 144 steps in CALVIN; a WidowX scene's
+            # tasks, 10 trials and 120 steps)
+            result = evaluate_single_task(args.agent, args.env, args.episodes, tasks=args.tasks, ep_len=args.ep_len,
+                                          **common)
     except (AgentError, WorkerError) as e:
         return _incomplete("run", args.out, e)
     except KeyboardInterrupt:
         return _interrupted()
     if args.protocol == "chains":
         print(markdown_table([results_row(result.out_dir)]))
+    elif fixed_trials:
+        from susie_bench.real_world_tables import TABLES, markdown, our_columns
+
+        print(markdown(TABLES[0], our_columns([result.out_dir])))
     else:
         print(markdown_table_3([single_task_row(result.out_dir)]))
     print(f"\nresults: {result.out_dir}")
@@ -313,11 +350,16 @@ def _run(args: argparse.Namespace) -> int:
 def _table(args: argparse.Namespace) -> int:
     from susie_bench import tables
 
+    from susie_bench import real_world_tables
+
     include_paper = not args.no_paper
+    formats = ("markdown", "latex") if args.format == "both" else (args.format,)
     try:
         chained, single_task = tables.split_by_protocol(args.results)
+        real_world, single_task = real_world_tables.split_real_world(single_task)
         table_1 = tables.calvin_table(chained, include_paper) if chained else []
         table_3 = tables.table_3(single_task, include_paper) if single_task else []
+        real_blocks = real_world_tables.real_world_tables(real_world, include_paper, formats) if real_world else []
     except (OSError, ValueError, KeyError, TypeError, AttributeError) as e:
         # read_results names the path for a missing, unreadable or foreign file; the rest is a
         # results.json with the right keys but values of the wrong kind
@@ -334,7 +376,7 @@ def _table(args: argparse.Namespace) -> int:
     # Table 1 in every format, then Table 3 in every format.
     blocks = [render_1(table_1) for render_1, _ in renderers if table_1]
     blocks += [render_3(table_3) for _, render_3 in renderers if table_3]
-    print("\n\n".join(blocks))
+    print("\n\n".join(blocks + real_blocks))
     return 0
 
 
@@ -375,7 +417,16 @@ def _tasks(args: argparse.Namespace) -> int:
     from susie_bench.evaluation.chains import load_task_suite
 
     try:
-        suite = load_task_suite(args.task_suite)
+        if args.task_suite is not None:
+            suite_name = args.task_suite
+        elif args.env is not None:
+            from susie_bench.evaluation import resolve_env_id
+            from susie_bench.evaluation.chains import default_task_suite
+
+            suite_name = default_task_suite(resolve_env_id(args.env))
+        else:
+            suite_name = DEFAULT_TASK_SUITE
+        suite = load_task_suite(suite_name)
         phrasings = suite.instructions(args.instructions)
     except (OSError, ValueError, ImportError) as e:
         raise UsageError(str(e)) from e

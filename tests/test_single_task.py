@@ -125,7 +125,7 @@ def test_every_start_lets_its_task_run():
             start = choose_start(starts, 0, task, episode)
             assert calvin.is_valid_chain(start, (task,)) and calvin.applicable(task, start)
     assert len(single_task_names(calvin)) == 27  # the 7 that need another task first are out
-    jobs = SingleTaskProtocol(("open_drawer", "turn_on_led"), 3).jobs(calvin, calvin.instructions("eval"), 0, 0)
+    jobs = SingleTaskProtocol(("open_drawer", "turn_on_led"), 3).jobs(calvin, calvin.instructions("eval"), 0, 0, "D")
     assert [(job.tasks[0], job.episode) for job in jobs[:3]] == [
         ("open_drawer", 0), ("turn_on_led", 0), ("open_drawer", 1)]  # episode-major: partial runs stay even
 

@@ -28,10 +28,12 @@ import numpy as np
 
 from susie_bench.agents.base import InstructionRefused, is_batch_agent
 from susie_bench.agents.registry import load_object
+from susie_bench.envs import is_widowx_env
 from susie_bench.envs.physics import PhysicsError
 from susie_bench.evaluation import video as video_lib
 
 DEFAULT_TASK_SUITE = "susie_bench.tasks.calvin"
+WIDOWX_TASK_SUITE = "susie_bench.tasks.widowx"  # the WidowX scenes' tasks and trials
 CHAIN_SEED_RULE = (
     "np.random.SeedSequence([seed, chain]).spawn(4) -> start layout rng, env seed, agent seed, "
     "instruction-choice rng"
@@ -39,13 +41,22 @@ CHAIN_SEED_RULE = (
 
 
 # -- task suites --------------------------------------------------------------------------------
+def default_task_suite(env_id: str) -> str:
+    """The task suite of an env: the WidowX scenes' own for their ids, else CALVIN's."""
+    return WIDOWX_TASK_SUITE if is_widowx_env(env_id) else DEFAULT_TASK_SUITE
+
+
 def load_task_suite(target: str) -> Any:
     """A module (``"susie_bench.tasks.calvin"``) or ``"module:object"`` providing ``TASKS``,
-    ``TASKS_BY_NAME``, ``instructions(which)``, ``eval_sequences(n)`` and ``initial_obs(state,
-    scene, rng)``; the CALVIN suite is the default, the hook exists for other chain sets."""
+    ``TASKS_BY_NAME``, ``instructions(which)`` and ``initial_obs(state, scene, rng)``, plus what
+    its protocols need: ``eval_sequences(n)`` for chains; for single tasks either
+    ``initial_states()`` and ``is_valid_chain`` (CALVIN's feasible starts) or fixed trials
+    (``trial_start(task, k)``, ``check_trial_tasks``, ``scene_tasks``, ``TRIALS_PER_TASK``,
+    ``TRIAL_STEPS``; the WidowX suite). CALVIN's suite is the default, the hook exists for
+    other task sets."""
     suite: ModuleType | Any = load_object(target) if ":" in target else importlib.import_module(target)
     missing = [
-        name for name in ("TASKS", "TASKS_BY_NAME", "instructions", "eval_sequences", "initial_obs")
+        name for name in ("TASKS", "TASKS_BY_NAME", "instructions", "initial_obs")
         if not hasattr(suite, name)
     ]
     if missing:

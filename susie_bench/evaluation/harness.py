@@ -24,9 +24,9 @@ from tqdm.auto import tqdm
 
 from susie_bench.agents.base import DEFAULT_BATCH_SIZE, agent_obs_mode, check_agent, is_batch_agent
 from susie_bench.agents.registry import agent_target, load_agent_class
-from susie_bench.envs import calvin_env_id
+from susie_bench.envs import calvin_env_id, widowx_env_id
 from susie_bench.evaluation.backends import ChainBackend, LocalBackend, make_backend
-from susie_bench.evaluation.chains import DEFAULT_TASK_SUITE, ChainJob, ChainSettings, load_task_suite
+from susie_bench.evaluation.chains import ChainJob, ChainSettings, default_task_suite, load_task_suite
 from susie_bench.evaluation.errors import AgentError, RunConfigError
 from susie_bench.evaluation.metrics import SCORED_STATUSES
 from susie_bench.evaluation.protocols import (
@@ -71,20 +71,22 @@ class EvaluationResult:
 
 # -- resolving the run's settings ----------------------------------------------------------------
 def resolve_env_id(env: str) -> str:
-    """A gymnasium id (``"module:Id"`` imports the module first) or a CALVIN scene alias
-    (``"calvin-D"``, ``"D"``) -> the id to ``gym.make``."""
+    """A gymnasium id (``"module:Id"`` imports the module first), a CALVIN scene alias
+    (``"calvin-D"``, ``"D"``) or a WidowX scene alias (``"widowx-A"``) -> the id to ``gym.make``."""
     module, _, name = env.rpartition(":")
     if module:
         importlib.import_module(module)
     if name in gym.registry:
         return env
-    try:
-        return calvin_env_id(env)
-    except ValueError:
-        raise ValueError(
-            f"unknown env {env!r}: neither a registered gymnasium id nor a CALVIN scene "
-            "(calvin-A, calvin-B, calvin-C, calvin-D)"
-        ) from None
+    for alias in (widowx_env_id, calvin_env_id) if env.lower().startswith("widowx") else (calvin_env_id,):
+        try:
+            return alias(env)
+        except ValueError:
+            pass
+    raise ValueError(
+        f"unknown env {env!r}: neither a registered gymnasium id, a CALVIN scene (calvin-A, calvin-B, "
+        "calvin-C, calvin-D) nor a WidowX scene (widowx-A, widowx-B, widowx-C)"
+    )
 
 
 def env_scene(env_id: str) -> str:
@@ -152,7 +154,7 @@ class _Plan:
 def _plan(
     protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, backend: ChainBackend,
     agent_kwargs: Mapping[str, Any] | None, instructions: str, video: int, video_dir: Path | None,
-    batch_size: int | None, task_suite: str,
+    batch_size: int | None, task_suite: str | None,
 ) -> _Plan:
     for name, value, minimum in (("ep_len", ep_len, 1), ("seed", seed, 0), ("video", video, 0)):
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
@@ -200,11 +202,10 @@ def _plan(
     else:
         batch_size = 1
 
-    suite = load_task_suite(task_suite)
-    env_id = resolve_env_id(env_id)
+    env_id, task_suite, suite = _resolve_suite(env_id, task_suite)
     scene = env_scene(env_id)
     phrasings, instruction_meta = _load_instructions(suite, instructions)
-    jobs = protocol.jobs(suite, phrasings, seed, video)
+    jobs = protocol.jobs(suite, phrasings, seed, video, scene)
     settings = ChainSettings(
         env_id=env_id, scene=scene, obs_mode=obs_mode, ep_len=ep_len, seed=seed, task_suite=task_suite,
         instructions=phrasings, batch_size=batch_size,
@@ -217,6 +218,14 @@ def _plan(
         "obs_mode": obs_mode,
     }
     return _Plan(protocol, recipe, agent_meta["name"], settings, jobs, run_settings)
+
+
+def _resolve_suite(env_id: str, task_suite: str | None) -> tuple[str, str, Any]:
+    """(env id, task suite name, the suite): the suite named, or the env's own by default
+    (:func:`~susie_bench.evaluation.chains.default_task_suite`)."""
+    env_id = resolve_env_id(env_id)
+    task_suite = task_suite if task_suite is not None else default_task_suite(env_id)
+    return env_id, task_suite, load_task_suite(task_suite)
 
 
 # -- the run -------------------------------------------------------------------------------------
@@ -236,7 +245,7 @@ def evaluate(
     instructions: str = "eval",
     video: int = 0,
     batch_size: int | None = None,
-    task_suite: str = DEFAULT_TASK_SUITE,
+    task_suite: str | None = None,
     progress: bool = True,
     command: str | None = None,
 ) -> EvaluationResult:
@@ -264,7 +273,8 @@ def evaluate(
         video: film the first ``video`` chains into ``out_dir/videos/chain_XXXX.mp4``.
         batch_size: lockstep slots for an agent with ``act_batch`` (default: its
             ``batch_size`` attribute, else 8).
-        task_suite: the module that defines tasks and chains (default: CALVIN's).
+        task_suite: the module that defines tasks and chains (default: the env's; CALVIN's for
+            the CALVIN scenes, which alone have chains).
         progress: show a progress bar with the running 1/5..5/5 success rates.
         command: the command line that started the run, recorded in ``results.json``
             (``susie-bench run`` passes its own).
@@ -283,9 +293,9 @@ def evaluate(
 def evaluate_single_task(
     agent: Any,
     env_id: str,
-    episodes: int,
-    tasks: Sequence[str] = TABLE_3_TASKS,
-    ep_len: int = SINGLE_TASK_EP_LEN,
+    episodes: int | None = None,
+    tasks: Sequence[str] | None = None,
+    ep_len: int | None = None,
     seed: int = 0,
     workers: int | None = None,
     *,
@@ -297,23 +307,27 @@ def evaluate_single_task(
     instructions: str = "eval",
     video: int = 0,
     batch_size: int | None = None,
-    task_suite: str = DEFAULT_TASK_SUITE,
+    task_suite: str | None = None,
     progress: bool = True,
     command: str | None = None,
 ) -> EvaluationResult:
-    """Run the single-task protocol of SuSIE's Table 3: ``episodes`` episodes of each task.
+    """Run the single-task protocol: ``episodes`` episodes of each task (SuSIE's Table 3 in
+    CALVIN; the real-world Tables 2-4 in the WidowX scenes).
 
     Each episode is a chain of one instruction, run by the same machinery as :func:`evaluate`
     (so workers, backends, lockstep batching, resume and videos behave the same): a start state
     from which the task is feasible, chosen by (seed, task, episode) alone (see
     :mod:`susie_bench.evaluation.protocols`), one instruction (a phrasing of the task drawn by
-    seed, as in the chains), ``ep_len`` steps, success by the task's success test.
+    seed, as in the chains), ``ep_len`` steps, success by the task's success test. In a WidowX
+    scene episode ``k`` is the suite's fixed trial ``k`` (the same placements in every run).
 
     Args:
-        episodes: episodes per task.
-        tasks: task names (default Table 3's: ``move_slider_left``, ``turn_on_lightbulb``,
-            ``open_drawer``, ``turn_on_led``); a task must be feasible from some start state.
-        ep_len: steps allowed per episode (the paper's Table 3: 144).
+        episodes: episodes per task (required in CALVIN; WidowX default: the paper's 10 trials).
+        tasks: task names (CALVIN default: Table 3's ``move_slider_left``, ``turn_on_lightbulb``,
+            ``open_drawer``, ``turn_on_led``, each feasible from some start state; WidowX
+            default: the scene's tasks).
+        ep_len: steps allowed per episode (CALVIN default: the paper's Table 3 budget, 144;
+            WidowX: the trial budget, 120).
         video: film the first ``video`` episodes of every task into
             ``out_dir/videos/TASK_XXXX.mp4``.
 
@@ -323,8 +337,22 @@ def evaluate_single_task(
     """
     if isinstance(tasks, str):  # tuple("open_drawer") would be its letters
         raise RunConfigError(f"tasks must be a sequence of task names, not the string {tasks!r}")
+    try:
+        env_id, task_suite, suite = _resolve_suite(env_id, task_suite)
+        if hasattr(suite, "trial_start"):  # fixed trials (the WidowX scenes)
+            tasks = tuple(tasks) if tasks is not None else tuple(suite.scene_tasks(env_scene(env_id)))
+            episodes = episodes if episodes is not None else suite.TRIALS_PER_TASK
+            ep_len = ep_len if ep_len is not None else suite.TRIAL_STEPS
+            protocol = SingleTaskProtocol(tasks, episodes, fixed_trials=True)
+        else:
+            if episodes is None:
+                raise ValueError("episodes (per task) is required for this task suite")
+            protocol = SingleTaskProtocol(tuple(tasks) if tasks is not None else TABLE_3_TASKS, episodes)
+            ep_len = ep_len if ep_len is not None else SINGLE_TASK_EP_LEN
+    except (ValueError, TypeError, ImportError, gym.error.Error) as e:
+        raise RunConfigError(str(e)) from e
     return _evaluate(
-        SingleTaskProtocol(tuple(tasks), episodes), agent, env_id, ep_len, seed, workers, backend=backend,
+        protocol, agent, env_id, ep_len, seed, workers, backend=backend,
         address=address, agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions,
         video=video, batch_size=batch_size, task_suite=task_suite, progress=progress, command=command,
     )
@@ -334,7 +362,7 @@ def _evaluate(
     protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, workers: int | None, *,
     backend: str | ChainBackend, address: str | None, agent_kwargs: Mapping[str, Any] | None,
     out_dir: str | os.PathLike | None, resume: bool, instructions: str, video: int, batch_size: int | None,
-    task_suite: str, progress: bool, command: str | None,
+    task_suite: str | None, progress: bool, command: str | None,
 ) -> EvaluationResult:
     """Either protocol's run: plan its jobs, step them on the backend, write the run directory."""
     run_dir = RunDirectory(out_dir) if out_dir is not None else None

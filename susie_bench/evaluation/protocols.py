@@ -10,7 +10,9 @@ the backends, the run directory); a protocol only decides the jobs and the summa
   is feasible, one instruction, ``ep_len`` steps, success by the task's test. Episode ``k`` of a
   task starts from a state fixed by (run seed, task, k) alone, never by the agent or the other
   tasks of the run, so every agent meets the same starts and a task's episodes are the same in
-  any run that includes it.
+  any run that includes it. With ``fixed_trials`` (the WidowX scenes' real-world protocol,
+  SuSIE's Tables 2-4) episode ``k`` is the suite's trial ``k``, a placement fixed by (task, k)
+  alone, whatever the run seed.
 """
 
 from __future__ import annotations
@@ -36,11 +38,18 @@ CHAINED_EP_LEN = 360  # CALVIN's (and SuSIE's) budget per instruction of a chain
 # stream can repeat a chain's seeds.
 _EPISODE_STREAM = 1  # the episode's layout, env, agent and instruction seeds
 _START_STREAM = 2  # which feasible start state it gets
+_EPISODE_SEEDS_RULE = (
+    "np.random.SeedSequence([seed, 1, task_key, episode]).spawn(4) -> start layout rng, env seed, agent seed, "
+    "instruction-choice rng"
+)
 SINGLE_TASK_SEED_RULE = (
     "task_key = int.from_bytes(sha256(task name)[:4], 'little'); the start state is "
     "np.random.default_rng(np.random.SeedSequence([seed, 2, task_key, episode])).integers(n) of the task's "
-    "n feasible start states (in CALVIN's order); np.random.SeedSequence([seed, 1, task_key, episode]).spawn(4) "
-    "-> start layout rng, env seed, agent seed, instruction-choice rng"
+    f"n feasible start states (in CALVIN's order); {_EPISODE_SEEDS_RULE}"
+)
+FIXED_TRIALS_SEED_RULE = (
+    "task_key = int.from_bytes(sha256(task name)[:4], 'little'); the start is the task suite's trial_start(task, "
+    f"episode), fixed by (task, episode) alone whatever the seed; {_EPISODE_SEEDS_RULE}"
 )
 
 
@@ -77,7 +86,12 @@ class ChainedProtocol:
     def settings(self) -> dict[str, Any]:
         return {"protocol": self.name, "num_chains": self.num_chains}
 
-    def jobs(self, suite: Any, phrasings: Mapping[str, list[str]], seed: int, video: int) -> list[ChainJob]:
+    def jobs(self, suite: Any, phrasings: Mapping[str, list[str]], seed: int, video: int, scene: str) -> list[ChainJob]:
+        if not hasattr(suite, "eval_sequences"):
+            raise ValueError(
+                f"the task suite {getattr(suite, '__name__', suite)!r} has no chained evaluation (no eval_sequences); "
+                "run it with the single-task protocol (--protocol single-task)"
+            )
         sequences = suite.eval_sequences(self.num_chains)
         if len(sequences) != self.num_chains:
             raise ValueError(f"the task suite gave {len(sequences)} chains, {self.num_chains} asked for")
@@ -106,18 +120,23 @@ class ChainedProtocol:
 
 @dataclass(frozen=True)
 class SingleTaskProtocol:
-    """SuSIE's Table 3: ``episodes`` single-instruction episodes of each task in ``tasks``."""
+    """SuSIE's Table 3: ``episodes`` single-instruction episodes of each task in ``tasks``;
+    with ``fixed_trials``, episode ``k`` of a task starts from the suite's trial ``k``."""
 
     tasks: tuple[str, ...]
     episodes: int
+    fixed_trials: bool = False
     name: ClassVar[str] = "single-task"
     unit: ClassVar[str] = "episode"
     default_ep_len: ClassVar[int] = SINGLE_TASK_EP_LEN
-    seed_rules: ClassVar[Mapping[str, str]] = {"per_episode": SINGLE_TASK_SEED_RULE}
     resume_keys: ClassVar[tuple[str, ...]] = (
         "protocol", "agent", "env", "seed", "ep_len", "tasks", "episodes_per_task", "instructions", "task_suite",
         "obs_mode",
     )
+
+    @property
+    def seed_rules(self) -> Mapping[str, str]:
+        return {"per_episode": FIXED_TRIALS_SEED_RULE if self.fixed_trials else SINGLE_TASK_SEED_RULE}
 
     @property
     def num_jobs(self) -> int:
@@ -134,20 +153,35 @@ class SingleTaskProtocol:
             raise ValueError(f"video={video} asks to film more episodes per task than the run has ({self.episodes})")
 
     def settings(self) -> dict[str, Any]:
-        return {"protocol": self.name, "tasks": list(self.tasks), "episodes_per_task": self.episodes,
-                "num_episodes": self.num_jobs}
+        settings = {"protocol": self.name, "tasks": list(self.tasks), "episodes_per_task": self.episodes,
+                    "num_episodes": self.num_jobs}
+        if self.fixed_trials:
+            settings["fixed_trials"] = True
+        return settings
 
-    def jobs(self, suite: Any, phrasings: Mapping[str, list[str]], seed: int, video: int) -> list[ChainJob]:
-        check_single_tasks(suite, self.tasks)
+    def jobs(self, suite: Any, phrasings: Mapping[str, list[str]], seed: int, video: int, scene: str) -> list[ChainJob]:
+        if self.fixed_trials:
+            missing = [name for name in ("trial_start", "check_trial_tasks") if not hasattr(suite, name)]
+            if missing:
+                raise ValueError(f"fixed trials need a task suite with {missing}")
+            suite.check_trial_tasks(self.tasks, scene)
+
+            def start(task: str, episode: int) -> dict[str, Any]:
+                return suite.trial_start(task, episode)
+        else:
+            check_single_tasks(suite, self.tasks)
+            starts = {task: feasible_starts(suite, task) for task in self.tasks}
+
+            def start(task: str, episode: int) -> dict[str, Any]:
+                return choose_start(starts[task], seed, task, episode)
         for task in self.tasks:
             if task not in phrasings:
                 raise ValueError(f"the instruction set has no phrasing for task {task!r}")
-        starts = {task: feasible_starts(suite, task) for task in self.tasks}
         # Episode-major order: a partial run has (nearly) as many episodes of every task.
         return [
             ChainJob(
                 index=episode * len(self.tasks) + t,
-                start_state=choose_start(starts[task], seed, task, episode),
+                start_state=start(task, episode),
                 tasks=(task,),
                 seed_key=episode_seed_key(task, episode),
                 episode=episode,

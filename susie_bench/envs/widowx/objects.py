@@ -114,7 +114,7 @@ CERAMIC_BOWL = ObjectModel("ceramic_bowl", (0.075, 0.075, 0.03), mass=0.3, frict
                            receptacle=Receptacle((0.07, 0.07), floor=-0.023, deep=True), com=(0.0, 0.0, -0.012))
 SPONGE = ObjectModel("sponge", (0.045, 0.03, 0.015), mass=0.02, friction=0.9, footprint=0.055)
 CUP = ObjectModel("cup", (0.04, 0.04, 0.045), mass=0.1, friction=0.5, footprint=0.055)
-BANANA = ObjectModel("banana", (0.08, 0.03, 0.018), mass=0.1, friction=0.6, footprint=0.085)
+BANANA = ObjectModel("banana", (0.092, 0.028, 0.017), mass=0.1, friction=0.6, footprint=0.095)
 # -- scene C -----------------------------------------------------------------------------------
 TOOTHPASTE = ObjectModel("toothpaste", (0.085, 0.024, 0.016), mass=0.1, friction=0.6, footprint=0.088)
 CRAYON = ObjectModel("crayon", (0.0725, 0.0175, 0.016), mass=0.03, friction=0.6, footprint=0.075)
@@ -241,12 +241,14 @@ def _cup(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
 
 
 def _banana(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
-    _collide(body, m, _CAPSULE, fromto=[-0.062, 0.012, 0, 0.062, 0.012, 0], size=[0.018, 0, 0])
-    # three capsules along a gentle curve, its ends toward -y
-    points = [(-0.078, -0.012), (-0.035, 0.01), (0.035, 0.01), (0.078, -0.012)]
+    # Two straight halves meeting at an angle: a curved fruit, which does not roll.
+    _collide(body, m, _CAPSULE, fromto=[-0.075, -0.011, 0, 0.0, 0.011, 0], size=[0.017, 0, 0])
+    _collide(body, m, _CAPSULE, fromto=[0.0, 0.011, 0, 0.075, -0.011, 0], size=[0.017, 0, 0])
+    # drawn as three capsules along a gentle curve, its ends toward -y
+    points = [(-0.075, -0.011), (-0.03, 0.008), (0.03, 0.008), (0.075, -0.011)]
     for (xa, ya), (xb, yb) in zip(points[:-1], points[1:]):
         _draw(body, _CAPSULE, (0.95, 0.85, 0.25, 1), fromto=[xa, ya, 0, xb, yb, 0], size=[0.017, 0, 0])
-    _draw(body, _CAPSULE, (0.35, 0.27, 0.1, 1), fromto=[0.078, -0.012, 0, 0.09, -0.02, 0.002], size=[0.005, 0, 0])
+    _draw(body, _CAPSULE, (0.35, 0.27, 0.1, 1), fromto=[0.075, -0.011, 0, 0.087, -0.018, 0.002], size=[0.005, 0, 0])
 
 
 def _toothpaste(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
