@@ -13,6 +13,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from susie_bench.envs.widowx import shapes
+
 # Collision bits (see robot.py): scenery is 1 and touches the robot (2) and objects (4).
 SCENERY = dict(contype=1, conaffinity=2 | 4)
 DRAWN = dict(contype=0, conaffinity=0, group=1)
@@ -56,9 +58,17 @@ def add_wall(spec: mujoco.MjSpec, name: str, lo, hi, material: str = "", rgba=(0
     box(spec.worldbody, lo, hi, name=f"{WALL}/{name}", material=material, rgba=rgba, collides=False)
 
 
-def add_floor(spec: mujoco.MjSpec, z: float, rgba=(0.45, 0.43, 0.4, 1)) -> None:
-    spec.worldbody.add_geom(name=f"{WALL}/floor", type=mujoco.mjtGeom.mjGEOM_PLANE, pos=[0, 0, z], size=[3, 3, 0.1],
-                            rgba=list(rgba), **DRAWN)
+def add_backdrop(spec: mujoco.MjSpec, name: str, x: float, y: tuple[float, float], z: tuple[float, float],
+                 material: str, repeat: float) -> None:
+    """A textured wall across the far side at ``x``, facing the robot, the texture repeated
+    ``repeat`` times per metre both ways (image columns along y, rows along z). A mesh quad
+    with its own texture coordinates: MuJoCo's uniform box mapping would stretch the texture
+    along the box's thin side on this face."""
+    (y0, y1), (z0, z1) = y, z
+    verts = np.array([[x, y1, z0], [x, y0, z0], [x, y0, z1], [x, y1, z1]], float)
+    uvs = np.array([[0.0, 0.0], [y1 - y0, 0.0], [y1 - y0, z1 - z0], [0.0, z1 - z0]]) * repeat
+    faces = np.array([[0, 1, 2], [0, 2, 3]])  # facing -x, toward the robot
+    shapes.draw_mesh(spec, spec.worldbody, f"{WALL}_{name}", verts, faces, uvs, material=material)
 
 
 # -- the toy kitchen of scene A ---------------------------------------------------------------

@@ -173,9 +173,14 @@ def _pot(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel, name: str, r
         _collide(body, m, _BOX, size=[0.05, 0.011, 0.005], pos=[hx + 0.048, 0, hz - 0.01])
         _draw(body, _BOX, (0.1, 0.1, 0.1, 1), size=[0.05, 0.011, 0.005], pos=[hx + 0.048, 0, hz - 0.01])
     else:
+        dark = tuple(0.7 * c for c in rgba[:3]) + (1.0,)
         for side in (1, -1):
-            _collide(body, m, _BOX, size=[0.02, 0.008, 0.004], pos=[0, side * (hx + 0.012), hz - 0.008])
-            _draw(body, _BOX, rgba, size=[0.02, 0.012, 0.004], pos=[0, side * (hx + 0.01), hz - 0.008])
+            _collide(body, m, _BOX, size=[0.022, 0.009, 0.004], pos=[0, side * (hx + 0.009), hz - 0.008])
+            # a loop handle: a bar out from the wall on two short arms
+            y_out, z = side * (hx + 0.016), hz - 0.008
+            _draw(body, _CAPSULE, dark, fromto=[-0.02, y_out, z, 0.02, y_out, z], size=[0.004, 0, 0])
+            for x in (-0.02, 0.02):
+                _draw(body, _CAPSULE, dark, fromto=[x, side * (hx - 0.002), z, x, y_out, z], size=[0.004, 0, 0])
 
 
 def _bowl(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel, name: str, base_radius: float,
@@ -186,13 +191,17 @@ def _bowl(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel, name: str, 
     _ring_walls(body, m, base_radius, rim - 0.002, floor_top, hz, 0.006)
     profile = shapes.container_profile(rim, 2 * hz, 0.006, base_radius, floor_top + hz)
     shapes.draw_mesh(spec, body, name, *shapes.lathe(profile, 32), rgba=rgba, material=material, pos=(0, 0, -hz))
-    if band is not None:  # a glazed stripe just under the rim
-        t0, t1 = 0.78, 0.9
-        r0, r1 = (base_radius + t * (rim - base_radius) + 0.0006 for t in (t0, t1))
+    if band is not None:  # a glazed stripe just under the rim, outside and inside
+        t0, t1 = 0.8, 0.92
+        r0, r1 = (base_radius + t * (rim - base_radius) for t in (t0, t1))
         z0, z1 = (t * 2 * hz for t in (t0, t1))
-        ring = [(r0, z0), (r1, z1), (r1 - 0.001, z1), (r0 - 0.001, z0)]
-        verts, faces, _ = shapes.lathe(ring, 32)
-        shapes.draw_mesh(spec, body, f"{name}_band", verts, faces, rgba=band, pos=(0, 0, -hz))
+        wall = 0.006
+        outer = [(r0 + 0.0006, z0), (r1 + 0.0006, z1), (r1 - 0.0004, z1), (r0 - 0.0004, z0)]
+        inner = [(r1 - wall - 0.0006, z1), (r0 - wall - 0.0006, z0), (r0 - wall + 0.0004, z0),
+                 (r1 - wall + 0.0004, z1)]
+        for part, ring in (("outer", outer), ("inner", inner)):
+            verts, faces, _ = shapes.lathe(ring, 32)
+            shapes.draw_mesh(spec, body, f"{name}_band_{part}", verts, faces, rgba=band, pos=(0, 0, -hz))
 
 
 def _orange_pot(spec, body, m):
@@ -255,9 +264,18 @@ def _toothpaste(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> No
     # The tube (a flattened box) from -x, its cap at +x.
     _collide(body, m, _BOX, size=[0.075, 0.024, 0.016], pos=[-0.01, 0, 0])
     _collide(body, m, _CYLINDER, size=[0.012, 0.01, 0], pos=[0.075, 0, -0.004], quat=_ALONG_X)
-    _draw(body, _ELLIPSOID, (0.96, 0.96, 0.95, 1), size=[0.075, 0.024, 0.016], pos=[-0.01, 0, 0])
-    _draw(body, _BOX, (0.96, 0.96, 0.95, 1), size=[0.004, 0.026, 0.003], pos=[-0.084, 0, 0])  # the crimp
-    _draw(body, _ELLIPSOID, (0.82, 0.08, 0.1, 1), size=[0.03, 0.0245, 0.0163], pos=[-0.01, 0, 0])
+    # A tube of elliptical section (4.8 x 3.2 cm) with rounded shoulders, a crimped seal at -x.
+    # (the lathe's local x turns to vertical: 1.6 cm half height there, 2.4 cm half width along y)
+    ellipse = lambda theta: (0.016 / 0.024) / np.sqrt((0.016 / 0.024 * np.sin(theta)) ** 2 + np.cos(theta) ** 2)  # noqa: E731
+    tube = [(0.0, -0.082), (0.6, -0.082), (0.95, -0.075), (1.0, -0.06), (1.0, 0.052), (0.8, 0.062), (0.5, 0.065),
+            (0.0, 0.065)]
+    verts, faces, uvs = shapes.lathe([(0.024 * r, z) for r, z in tube], 24, ellipse)
+    shapes.draw_mesh(spec, body, "toothpaste_tube", verts, faces, rgba=(0.96, 0.96, 0.95, 1), quat=_ALONG_X,
+                     pos=(-0.01, 0, 0))
+    verts, faces, _ = shapes.lathe([(0.0, -0.03), (0.0243, -0.03), (0.0243, 0.02), (0.0, 0.02)], 24, ellipse)
+    shapes.draw_mesh(spec, body, "toothpaste_band", verts, faces, rgba=(0.82, 0.08, 0.1, 1), quat=_ALONG_X,
+                     pos=(-0.01, 0, 0))
+    _draw(body, _BOX, (0.93, 0.93, 0.92, 1), size=[0.005, 0.026, 0.0025], pos=[-0.095, 0, 0])  # the crimp
     _draw(body, _CYLINDER, (0.15, 0.3, 0.75, 1), size=[0.012, 0.01, 0], pos=[0.075, 0, -0.004], quat=_ALONG_X)
 
 

@@ -114,7 +114,7 @@ SCENE_A = SceneLayout(
     rack=RACK,
 )
 
-_TABLE_B = Tabletop(x=(-0.12, 0.62), y=(-0.5, 0.5))
+_TABLE_B = Tabletop(x=(-0.12, 0.56), y=(-0.5, 0.5))
 _WORK_B = Region(x=(0.13, 0.52), y=(-0.27, 0.27), z=0.0)
 SCENE_B = SceneLayout(
     name="B",
@@ -122,8 +122,8 @@ SCENE_B = SceneLayout(
     objects=("bell_pepper", "orange_pot", "ceramic_bowl", "sponge", "cup", "banana"),
     spawn={
         "bell_pepper": _WORK_B, "orange_pot": _WORK_B, "ceramic_bowl": _WORK_B,
-        "sponge": Region(x=(0.44, 0.6), y=(0.05, 0.35), z=0.0),
-        "cup": Region(x=(0.44, 0.6), y=(-0.35, -0.05), z=0.0),
+        "sponge": Region(x=(0.42, 0.55), y=(0.05, 0.35), z=0.0),
+        "cup": Region(x=(0.42, 0.55), y=(-0.35, -0.05), z=0.0),
         "banana": Region(x=(0.08, 0.3), y=(0.22, 0.4), z=0.0),
     },
     camera=TABLETOP_CAMERA,
@@ -134,7 +134,7 @@ SCENE_B = SceneLayout(
     table=_TABLE_B,
 )
 
-_TABLE_C = Tabletop(x=(-0.12, 0.62), y=(-0.5, 0.5))
+_TABLE_C = Tabletop(x=(-0.12, 0.56), y=(-0.5, 0.5))
 WOODEN_BOWL_LEFT = (0.31, 0.19)  # where the wooden bowl stays in the put-in tasks
 # The three objects lie right of the bowl, each turned up to 45 deg from pointing away from
 # the robot (the paper's "rotated up to 45 degrees from vertical", vertical in the image).
@@ -205,27 +205,25 @@ def _scene_a(spec: mujoco.MjSpec) -> None:
                                     repeat=(8, 8), uniform=True, specular=0.2)
     basin = textures.add_material(spec, "basin", textures.speckle_texture((0.6, 0.62, 0.66), 0.03, seed=2),
                                   repeat=(8, 8), uniform=True, specular=0.5, shininess=0.6)
-    tiles = textures.add_material(spec, "backsplash", textures.tile_texture((0.62, 0.78, 0.86), seed=3),
-                                  repeat=(5, 5), uniform=True)
+    tiles = textures.add_material(spec, "backsplash", textures.tile_texture((0.62, 0.78, 0.86), seed=3))
     furniture.add_toy_sink(spec, SINK, counter, basin)
     furniture.add_drying_rack(spec, RACK)
-    furniture.add_wall(spec, "backsplash", (SINK.counter_x[1], -0.8, -0.4), (SINK.counter_x[1] + 0.02, 0.8, 0.6),
-                       material=tiles)
+    furniture.add_backdrop(spec, "backsplash", SINK.counter_x[1], (-0.8, 0.8), (-0.05, 0.6), tiles, repeat=5)
     furniture.add_wall(spec, "kitchen_side", (-0.4, SINK.counter_y[1] + 0.01, -0.4),
                        (SINK.counter_x[1], SINK.counter_y[1] + 0.03, 0.5), rgba=(0.88, 0.86, 0.8, 1))
 
 
 def _scene_b(spec: mujoco.MjSpec) -> None:
-    wood = textures.Wood(mean=(0.72, 0.58, 0.42), along_y=True, contrast=0.18)
-    table = textures.add_material(spec, "table_wood", textures.wood_texture(wood, seed=11), repeat=(1.5, 1.5),
+    wood = textures.Wood(mean=(0.74, 0.6, 0.44), along_y=False, contrast=0.12)
+    table = textures.add_material(spec, "table_wood", textures.wood_texture(wood, seed=11), repeat=(4, 4),
                                   uniform=True, specular=0.15)
     curtain = textures.add_material(
         spec, "curtain", textures.stripes_texture(
             [(0.85, 0.2, 0.25), (0.95, 0.9, 0.75), (0.15, 0.45, 0.55), (0.95, 0.9, 0.75)], [3, 1, 2, 1], seed=12),
-        repeat=(2.5, 1), uniform=True, specular=0.0)
+        specular=0.0)
     furniture.add_tabletop(spec, _TABLE_B, table)
     x1 = _TABLE_B.x[1]
-    furniture.add_wall(spec, "curtain", (x1 + 0.03, -1.0, -0.6), (x1 + 0.05, 1.0, 0.8), material=curtain)
+    furniture.add_backdrop(spec, "curtain", x1 + 0.03, (-1.0, 1.0), (-0.6, 0.8), curtain, repeat=2.5)
     furniture.add_wall(spec, "side", (-0.5, _TABLE_B.y[1] + 0.05, -0.6), (x1 + 0.03, _TABLE_B.y[1] + 0.07, 0.8),
                        rgba=(0.8, 0.82, 0.78, 1))
 
