@@ -74,7 +74,9 @@ RESET_OPTIONS = frozenset({"layout", "state"})
 ROBOT_OBS_SIZE = 14
 OBJECT_OBS_SIZE = 7
 _STATE_SIG = mujoco.mjtState.mjSTATE_INTEGRATION
-_CONTROLLER_STATE = 3 + 4 + 1  # commanded position, commanded quaternion, gripper command
+# commanded position, commanded rotation matrix (row-major; a quaternion's round trip would change
+# its last bits, and the simulation amplifies those), gripper command
+_CONTROLLER_STATE = 3 + 9 + 1
 
 
 class WidowXEnv(gym.Env):
@@ -191,9 +193,7 @@ class WidowXEnv(gym.Env):
         command) as one float64 vector; ``reset(options={"state": ...})`` restores it."""
         physics = np.empty(self._state_size - _CONTROLLER_STATE)
         mujoco.mj_getState(self.model, self.data, physics, _STATE_SIG)
-        quat = np.empty(4)
-        mujoco.mju_mat2Quat(quat, self._target_mat.ravel())
-        return np.concatenate([physics, self._target_pos, quat, [self._gripper_command]])
+        return np.concatenate([physics, self._target_pos, self._target_mat.ravel(), [self._gripper_command]])
 
     def _set_state(self, state) -> None:
         state = np.asarray(state, dtype=np.float64)
@@ -201,17 +201,15 @@ class WidowXEnv(gym.Env):
             raise ValueError(f"state must have shape ({self._state_size},) (from get_state()), got {state.shape}")
         if not np.all(np.isfinite(state)):
             raise ValueError("state contains NaN or inf")
-        quat = state[-5:-1]
-        if abs(np.linalg.norm(quat) - 1) > 1e-6:
-            raise ValueError(f"state's commanded quaternion {quat} is not a unit quaternion")
+        mat = state[-10:-1].reshape(3, 3)
+        if np.abs(mat @ mat.T - np.eye(3)).max() > 1e-6 or np.linalg.det(mat) < 0:
+            raise ValueError(f"state's commanded orientation {mat.tolist()} is not a rotation matrix")
         command = float(state[-1])
         if not 0.0 <= command <= 1.0:
             raise ValueError(f"state's gripper command {command} is outside [0, 1]")
         mujoco.mj_resetData(self.model, self.data)
         mujoco.mj_setState(self.model, self.data, state[:-_CONTROLLER_STATE], _STATE_SIG)
-        mat = np.empty(9)
-        mujoco.mju_quat2Mat(mat, quat)
-        self._target_pos, self._target_mat = state[-8:-5].copy(), mat.reshape(3, 3)
+        self._target_pos, self._target_mat = state[-13:-10].copy(), mat.copy()
         self._gripper_command = command
         self._bad_physics_count = instability_count(self.data)
         mujoco.mj_kinematics(self.model, self.data)

@@ -32,22 +32,31 @@ def footprint(name: str, x: float, y: float, yaw: float) -> np.ndarray:
 def footprints_apart(a: np.ndarray, b: np.ndarray, margin: float) -> bool:
     """Whether two convex footprints (corner arrays) are at least ``margin`` apart along some
     edge normal (for rectangles: whether they are separated by that gap)."""
-    for poly in (a, b):
-        edges = np.roll(poly, -1, axis=0) - poly
-        for normal in np.stack([edges[:, 1], -edges[:, 0]], axis=1):
-            normal = normal / np.linalg.norm(normal)
-            pa, pb = a @ normal, b @ normal
-            if pa.min() - pb.max() >= margin or pb.min() - pa.max() >= margin:
-                return True
-    return False
+    edges = np.concatenate([np.roll(a, -1, axis=0) - a, np.roll(b, -1, axis=0) - b])
+    normals = np.stack([edges[:, 1], -edges[:, 0]], axis=1)
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    pa, pb = a @ normals.T, b @ normals.T  # (corners, normals) projections
+    gaps = np.maximum(pa.min(axis=0) - pb.max(axis=0), pb.min(axis=0) - pa.max(axis=0))
+    return bool(gaps.max() >= margin)
+
+
+def _radius(name: str) -> float:
+    hx, hy, _ = OBJECTS[name].half_extents
+    return float(np.hypot(hx, hy))
 
 
 def is_clear(name: str, placement: Placement, placed: Mapping[str, Placement], margin: float = MIN_GAP) -> bool:
     """Whether ``name`` at ``placement`` keeps ``margin`` from every object in ``placed``."""
     x, y, _, yaw = placement
-    mine = footprint(name, x, y, yaw)
-    return all(footprints_apart(mine, footprint(other, px, py, pyaw), margin)
-               for other, (px, py, _, pyaw) in placed.items())
+    mine = None
+    for other, (px, py, _, pyaw) in placed.items():
+        if np.hypot(px - x, py - y) >= _radius(name) + _radius(other) + margin:
+            continue  # the discs round the two footprints are apart already
+        if mine is None:
+            mine = footprint(name, x, y, yaw)
+        if not footprints_apart(mine, footprint(other, px, py, pyaw), margin):
+            return False
+    return True
 
 
 def resting(name: str, x: float, y: float, yaw: float, surface_z: float, clearance: float = 0.002) -> Placement:

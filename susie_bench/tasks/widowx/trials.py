@@ -26,6 +26,7 @@ apart; the env lets them settle.
 
 from __future__ import annotations
 
+import functools
 import hashlib
 from collections.abc import Mapping
 from typing import Any
@@ -126,15 +127,27 @@ _SCENE_TRIALS = {"A": _scene_a, "B": _scene_b, "C": _scene_c}
 
 def trial_layout(task: str, trial: int) -> Layout:
     """The placement of every object of the task's scene in trial ``trial`` (0, 1, ...)."""
-    spec = get_task(task)
+    get_task(task)
     if not isinstance(trial, (int, np.integer)) or isinstance(trial, bool) or trial < 0:
         raise ValueError(f"trial must be an integer >= 0, got {trial!r}")
-    rng = trial_rng(task, int(trial))
+    return dict(_cached_layout(task, int(trial)))
+
+
+def draw_layout(task: str, trial: int) -> Layout:
+    """Draw trial ``trial`` of ``task`` from its generator (what :func:`trial_layout` caches)."""
+    rng = trial_rng(task, trial)
     for _ in range(20):
-        layout = _SCENE_TRIALS[spec.scene](task, int(trial), rng)
+        layout = _SCENE_TRIALS[TASKS_BY_NAME[task].scene](task, trial, rng)
         if layout is not None:
             return layout
     raise RuntimeError(f"could not lay out trial {trial} of {task!r}")  # the regions leave ample room
+
+
+@functools.lru_cache(maxsize=None)
+def _cached_layout(task: str, trial: int) -> tuple[tuple[str, placement.Placement], ...]:
+    # Drawing the crowded sink takes tens of milliseconds of rejection sampling; a run asks once
+    # per episode, the protocol's tests and tools many times.
+    return tuple(draw_layout(task, trial).items())
 
 
 def trial_start(task: str, trial: int) -> dict[str, Any]:
