@@ -19,7 +19,7 @@ PLACE_TASKS = [task for task in W.TASKS if isinstance(task.success_test, PlacedI
 EPS = 1e-4
 # sha256 of every trial start of the nine tasks (json, 10 trials each). A change of placements
 # changes the benchmark: results before and after no longer compare. Update deliberately.
-TRIALS_SHA256 = "6722b0d12b496fcb3c13d437ff3aa1a53a4e6b43dae6ec432decc34f7eba7c00"
+TRIALS_SHA256 = "09d49ed183929130ae0632711e7f338c75a3f2beffd02643ad4cfa08b69cb3b7"
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:

@@ -127,8 +127,8 @@ class DryingRack:
     """A plastic dish rack standing on the counter: a tray (top at ``tray_z``), low side rails
     and upright slats along the far side."""
 
-    x: tuple[float, float] = (0.19, 0.43)
-    y: tuple[float, float] = (0.13, 0.35)
+    x: tuple[float, float] = (0.30, 0.50)
+    y: tuple[float, float] = (0.115, 0.31)
     tray_z: float = 0.012
 
 

@@ -190,7 +190,8 @@ def _bowl(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel, name: str, 
     _collide(body, m, _CYLINDER, size=[base_radius, (floor_top + hz) / 2, 0], pos=[0, 0, (floor_top - hz) / 2])
     _ring_walls(body, m, base_radius, rim - 0.002, floor_top, hz, 0.006)
     profile = shapes.container_profile(rim, 2 * hz, 0.006, base_radius, floor_top + hz)
-    shapes.draw_mesh(spec, body, name, *shapes.lathe(profile, 32), rgba=rgba, material=material, pos=(0, 0, -hz))
+    shapes.draw_mesh(spec, body, name, *shapes.lathe(profile, 32, textured=bool(material)), rgba=rgba,
+                     material=material, pos=(0, 0, -hz))
     if band is not None:  # a glazed stripe just under the rim, outside and inside
         t0, t1 = 0.8, 0.92
         r0, r1 = (base_radius + t * (rim - base_radius) for t in (t0, t1))

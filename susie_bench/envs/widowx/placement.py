@@ -2,9 +2,10 @@
 (world frame, metres and radians about z), and the geometry that keeps placements apart.
 
 A *layout* maps every movable object of a scene to its placement; ``WidowXEnv.reset(options=
-{"layout": ...})`` puts the objects there and lets them settle. Two objects may not overlap in
-the xy plane: each covers the rectangle of its bounding box turned by its yaw, and two
-rectangles must be at least ``margin`` apart (a separating-axis test).
+{"layout": ...})`` puts the objects there and lets them settle. Sampled placements keep two
+objects apart in the xy plane (each covers the rectangle of its bounding box turned by its
+yaw, and two rectangles must be at least ``margin`` apart: a separating-axis test) and inside
+the camera's view, so a policy that sees only the image sees every object.
 """
 
 from __future__ import annotations
@@ -14,11 +15,12 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from susie_bench.envs.widowx.objects import OBJECTS
-from susie_bench.envs.widowx.scenes import Region, SceneLayout, Spot
+from susie_bench.envs.widowx.scenes import CAMERA_RESOLUTION, Region, SceneLayout, Spot, project
 
 Placement = tuple[float, float, float, float]
 Layout = dict[str, Placement]
 MIN_GAP = 0.01  # m between the footprints of two objects placed side by side
+VIEW_MARGIN = 12  # pixels (of 640 x 480) between a placed object's footprint and the image's edge
 
 
 def footprint(name: str, x: float, y: float, yaw: float) -> np.ndarray:
@@ -73,15 +75,37 @@ def inside(name: str, placement: Placement, region: Region) -> bool:
                 and np.all(corners[:, 1] >= region.y[0]) and np.all(corners[:, 1] <= region.y[1]))
 
 
-def sample_in_region(rng: np.random.Generator, name: str, region: Region, placed: Mapping[str, Placement],
-                     tries: int = 200, margin: float = MIN_GAP) -> Placement | None:
-    """A placement of ``name`` with its footprint in ``region``, clear of ``placed``: the centre
-    uniform over the region, the yaw uniform over its range (rejection sampling), or None
-    after ``tries``."""
+def outline(name: str, x: float, y: float, yaw: float) -> np.ndarray:
+    """Points round the object seen from above: its footprint's corners, or for a round object
+    (equal half extents in x and y: pots, bowls, the plate, the pepper) 12 points on its rim."""
+    hx, hy, _ = OBJECTS[name].half_extents
+    if hx != hy:
+        return footprint(name, x, y, yaw)
+    angles = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    return np.column_stack([x + hx * np.cos(angles), y + hx * np.sin(angles)])
+
+
+def in_view(scene: SceneLayout, name: str, placement: Placement, margin: float = VIEW_MARGIN) -> bool:
+    """Whether the camera sees all of ``name`` at ``placement`` (its outline at the object's
+    centre height), ``margin`` pixels inside the image's edges."""
+    x, y, z, yaw = placement
+    points = outline(name, x, y, yaw)
+    pixels = project(scene.camera, np.column_stack([points, np.full(len(points), z)]))
+    width, height = CAMERA_RESOLUTION
+    return bool(np.all(np.isfinite(pixels)) and np.all(pixels >= margin)
+                and np.all(pixels[:, 0] <= width - margin) and np.all(pixels[:, 1] <= height - margin))
+
+
+def sample_in_region(rng: np.random.Generator, scene: SceneLayout, name: str, region: Region,
+                     placed: Mapping[str, Placement], tries: int = 200, margin: float = MIN_GAP) -> Placement | None:
+    """A placement of ``name`` with its footprint in ``region`` and in the camera's view, clear
+    of ``placed``: the centre uniform over the region, the yaw uniform over its range
+    (rejection sampling), or None after ``tries``."""
     for _ in range(tries):
         candidate = resting(name, rng.uniform(*region.x), rng.uniform(*region.y), rng.uniform(*region.yaw),
                             region.z)
-        if inside(name, candidate, region) and is_clear(name, candidate, placed, margin):
+        if (inside(name, candidate, region) and in_view(scene, name, candidate)
+                and is_clear(name, candidate, placed, margin)):
             return candidate
     return None
 
@@ -97,7 +121,8 @@ def sample_layout(scene: SceneLayout, rng: np.random.Generator, attempts: int = 
         layout: Layout = {}
         for name in scene.objects:
             where = scene.spawn[name]
-            spot = spot_placement(name, where) if isinstance(where, Spot) else sample_in_region(rng, name, where, layout)
+            spot = (spot_placement(name, where) if isinstance(where, Spot)
+                    else sample_in_region(rng, scene, name, where, layout))
             if spot is None:
                 break
             layout[name] = spot

@@ -88,6 +88,21 @@ class SceneLayout:
     table: Tabletop | None = None
 
 
+def project(camera: Camera, points) -> np.ndarray:
+    """Pixel coordinates (column, row; (0, 0) the top-left corner of the 640 x 480 image) of
+    world ``points`` (N, 3) seen by ``camera``; NaN for points behind it."""
+    eye, forward = np.asarray(camera.eye, float), np.asarray(camera.forward, float)
+    forward = forward / np.linalg.norm(forward)
+    axes = np.array(camera_xyaxes(eye, eye + forward, (0.0, 0.0, 1.0)))
+    right, up = axes[:3], axes[3:]
+    d = np.atleast_2d(np.asarray(points, float)) - eye
+    depth = d @ forward
+    depth = np.where(depth > 1e-6, depth, np.nan)
+    width, height = CAMERA_RESOLUTION
+    return np.stack([width / 2 + CAMERA_FOCAL_PIXELS * (d @ right) / depth,
+                     height / 2 - CAMERA_FOCAL_PIXELS * (d @ up) / depth], axis=1)
+
+
 # SimplerEnv's calibrated cameras (mani_skill2_real2sim, WidowX configs), relative to the base.
 TABLETOP_CAMERA = Camera(eye=(0.0, -0.16, 0.36), forward=(1.0, 0.553, -1.085))
 SINK_CAMERA = Camera(eye=(-0.003, -0.21, 0.39), forward=(0.659, 0.296, -0.692))
@@ -96,7 +111,7 @@ SINK = ToySink()
 RACK = DryingRack()
 _BASIN = Region(x=(SINK.basin_x[0] + 0.005, SINK.basin_x[1] - 0.005),
                 y=(SINK.basin_y[0] + 0.005, SINK.basin_y[1] - 0.005), z=SINK.floor_z)
-POT_IN_RACK = (0.30, 0.24, np.pi / 2)  # x, y, yaw (the handle points left, off the rack)
+POT_IN_RACK = (0.40, 0.205, np.pi / 2)  # x, y, yaw (the handle points left, off the rack)
 SCENE_A = SceneLayout(
     name="A",
     description="toy kitchen sink: a steel pot on the drying rack, a plate, an eggplant and a carrot in the sink",
@@ -115,16 +130,16 @@ SCENE_A = SceneLayout(
 )
 
 _TABLE_B = Tabletop(x=(-0.12, 0.56), y=(-0.5, 0.5))
-_WORK_B = Region(x=(0.13, 0.52), y=(-0.27, 0.27), z=0.0)
+_WORK_B = Region(x=(0.15, 0.52), y=(-0.25, 0.32), z=0.0)  # clipped further by the camera's view
 SCENE_B = SceneLayout(
     name="B",
     description="wooden tabletop before a striped curtain: a bell pepper, an orange pot, a ceramic bowl, distractors",
     objects=("bell_pepper", "orange_pot", "ceramic_bowl", "sponge", "cup", "banana"),
     spawn={
         "bell_pepper": _WORK_B, "orange_pot": _WORK_B, "ceramic_bowl": _WORK_B,
-        "sponge": Region(x=(0.42, 0.55), y=(0.05, 0.35), z=0.0),
-        "cup": Region(x=(0.42, 0.55), y=(-0.35, -0.05), z=0.0),
-        "banana": Region(x=(0.08, 0.3), y=(0.22, 0.4), z=0.0),
+        "sponge": Region(x=(0.44, 0.55), y=(-0.05, 0.2), z=0.0),
+        "cup": Region(x=(0.4, 0.55), y=(-0.25, -0.05), z=0.0),
+        "banana": Region(x=(0.3, 0.55), y=(0.2, 0.5), z=0.0),
     },
     camera=TABLETOP_CAMERA,
     workspace_low=(0.08, -0.35, -0.01),

@@ -18,18 +18,20 @@ DRAWN = dict(contype=0, conaffinity=0, density=0, group=1)
 
 
 def lathe(profile: Sequence[tuple[float, float]], segments: int = 24,
-          radius_scale: Callable[[np.ndarray], np.ndarray] | None = None,
-          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Vertices, triangles and texture coordinates of the surface swept by the (r, z)
-    ``profile`` about the z axis.
+          radius_scale: Callable[[np.ndarray], np.ndarray] | None = None, textured: bool = False,
+          ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Vertices, triangles and (if ``textured``) texture coordinates of the surface swept by the
+    (r, z) ``profile`` about the z axis.
 
     Profile points with r = 0 become single pole vertices. ``radius_scale(theta)`` (optional)
-    scales the radius by angle, for lobed shapes like a bell pepper. Each ring repeats its
-    first vertex at 2 pi, so the texture (u around, v along the profile, one unit per 0.1 m)
-    has no seam.
+    scales the radius by angle, for lobed shapes like a bell pepper. A textured surface repeats
+    each ring's first vertex at 2 pi, so the texture (u around, v along the profile, one unit
+    per 0.1 m) has no seam; an untextured one does not, as the renderer would show the split
+    normals there as a line.
     """
-    theta = np.linspace(0, 2 * np.pi, segments + 1)
-    scale = np.ones(segments + 1) if radius_scale is None else np.asarray(radius_scale(theta), float)
+    ring = segments + 1 if textured else segments
+    theta = np.linspace(0, 2 * np.pi, segments + 1)[:ring]
+    scale = np.ones(ring) if radius_scale is None else np.asarray(radius_scale(theta), float)
     pts = np.asarray(profile, float)
     along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(pts, axis=0).T))]) / 0.1
     verts, uvs, rings = [], [], []
@@ -40,13 +42,13 @@ def lathe(profile: Sequence[tuple[float, float]], segments: int = 24,
             uvs.append((0.5, v))
         else:
             start = len(verts)
-            verts.extend(zip(r * scale * np.cos(theta), r * scale * np.sin(theta), np.full(segments + 1, z)))
-            uvs.extend(zip(theta / (2 * np.pi) * 2 * np.pi * r / 0.1, np.full(segments + 1, v)))
-            rings.append(list(range(start, start + segments + 1)))
+            verts.extend(zip(r * scale * np.cos(theta), r * scale * np.sin(theta), np.full(ring, z)))
+            uvs.extend(zip(theta * r / 0.1, np.full(ring, v)))
+            rings.append(list(range(start, start + ring)))
     faces = []
     for a, b in zip(rings[:-1], rings[1:]):
         for i in range(segments):
-            j = i + 1
+            j = (i + 1) % ring
             # Winding: the normal is (direction of increasing angle) x (direction along the
             # profile), outward for a profile that runs up the outside and down the inside.
             if len(a) == 1 and len(b) == 1:
@@ -58,7 +60,7 @@ def lathe(profile: Sequence[tuple[float, float]], segments: int = 24,
             else:
                 faces.append((a[i], a[j], b[j]))
                 faces.append((a[i], b[j], b[i]))
-    return np.asarray(verts, float), np.asarray(faces, int), np.asarray(uvs, float)
+    return np.asarray(verts, float), np.asarray(faces, int), np.asarray(uvs, float) if textured else None
 
 
 def prism(polygon: Sequence[tuple[float, float]], length: float) -> tuple[np.ndarray, np.ndarray]:

@@ -21,7 +21,7 @@ follow the paper's appendix:
   and the other objects lie clear of its way up.
 
 Every object rests on its support 2 mm up (``placement.resting``), footprints at least 1 cm
-apart; the env lets them settle.
+apart and wholly in the camera's view; the env lets them settle.
 """
 
 from __future__ import annotations
@@ -59,12 +59,13 @@ def trial_rng(task: str, trial: int) -> np.random.Generator:
     return np.random.default_rng(np.random.SeedSequence([TRIAL_SEED, task_key(task), trial]))
 
 
-def _place_all(rng, names, regions: Mapping[str, Region], placed: Layout, keep_out=()) -> Layout | None:
-    """Each of ``names`` in its region, clear of ``placed`` and of the ``keep_out`` footprints."""
+def _place_all(rng, scene, names, regions: Mapping[str, Region], placed: Layout, keep_out=()) -> Layout | None:
+    """Each of ``names`` in its region and the camera's view, clear of ``placed`` and of the
+    ``keep_out`` footprints."""
     placed = dict(placed)
     for name in names:
         for _ in range(_ATTEMPTS):
-            spot = placement.sample_in_region(rng, name, regions[name], placed, tries=1)
+            spot = placement.sample_in_region(rng, scene, name, regions[name], placed, tries=1)
             if spot is not None and all(
                     placement.footprints_apart(placement.footprint(name, spot[0], spot[1], spot[3]), area,
                                                placement.MIN_GAP) for area in keep_out):
@@ -85,7 +86,7 @@ def _scene_a(task: str, trial: int, rng: np.random.Generator) -> Layout | None:
         floor_z = pot[2] + OBJECTS["pot"].receptacle.floor
         dx, dy = rng.uniform(-CARROT_IN_POT_JITTER, CARROT_IN_POT_JITTER, 2)
         layout["carrot"] = placement.resting("carrot", pot[0] + dx, pot[1] + dy, rng.uniform(-np.pi, np.pi), floor_z)
-    layout = _place_all(rng, in_sink, spawn, layout)
+    layout = _place_all(rng, SCENE_A, in_sink, spawn, layout)
     return None if layout is None else {name: layout[name] for name in SCENE_A.objects}
 
 
@@ -94,13 +95,13 @@ def _scene_b(task: str, trial: int, rng: np.random.Generator) -> Layout | None:
     nearer = trial % 2 == 0
     spawn = SCENE_B.spawn
     for _ in range(_ATTEMPTS):
-        layout = _place_all(rng, ("bell_pepper", "orange_pot", "ceramic_bowl"), spawn, {})
+        layout = _place_all(rng, SCENE_B, ("bell_pepper", "orange_pot", "ceramic_bowl"), spawn, {})
         if layout is None:
             continue
         pepper = np.array(layout["bell_pepper"][:2])
         to_target, to_other = (np.linalg.norm(np.array(layout[name][:2]) - pepper) for name in (target, other))
         if (to_other - to_target if nearer else to_target - to_other) >= NEARER_MARGIN:
-            layout = _place_all(rng, ("sponge", "cup", "banana"), spawn, layout)
+            layout = _place_all(rng, SCENE_B, ("sponge", "cup", "banana"), spawn, layout)
             if layout is not None:
                 return {name: layout[name] for name in SCENE_B.objects}
     return None
@@ -110,7 +111,8 @@ def _scene_c(task: str, trial: int, rng: np.random.Generator) -> Layout | None:
     spawn = SCENE_C.spawn
     small = ("toothpaste", "crayon", "spoon")
     if task != "bowl_to_top":
-        layout = _place_all(rng, small, spawn, {"wooden_bowl": placement.spot_placement("wooden_bowl", spawn["wooden_bowl"])})
+        bowl = placement.spot_placement("wooden_bowl", spawn["wooden_bowl"])
+        layout = _place_all(rng, SCENE_C, small, spawn, {"wooden_bowl": bowl})
         return None if layout is None else {name: layout[name] for name in SCENE_C.objects}
     bowl = placement.resting("wooden_bowl", BOWL_BOTTOM_X, rng.uniform(*BOWL_BOTTOM_Y), 0.0, 0.0)
     # the bowl's way to the top: a strip as wide as the bowl plus 2 cm each side, up to the far edge
@@ -118,7 +120,7 @@ def _scene_c(task: str, trial: int, rng: np.random.Generator) -> Layout | None:
     way = np.array([[BOWL_BOTTOM_X - r, bowl[1] - r], [SCENE_C.table.x[1], bowl[1] - r],
                     [SCENE_C.table.x[1], bowl[1] + r], [BOWL_BOTTOM_X - r, bowl[1] + r]])
     anywhere = Region(x=(0.12, 0.5), y=(-0.3, 0.3), z=0.0, yaw=(-np.pi / 4, np.pi / 4))
-    layout = _place_all(rng, small, {name: anywhere for name in small}, {"wooden_bowl": bowl}, keep_out=(way,))
+    layout = _place_all(rng, SCENE_C, small, {name: anywhere for name in small}, {"wooden_bowl": bowl}, keep_out=(way,))
     return None if layout is None else {name: layout[name] for name in SCENE_C.objects}
 
 
