@@ -104,7 +104,8 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--agent", required=True, help="registered agent name or module:Class")
     run.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
                      help="agent constructor argument (repeatable; JSON values, else strings)")
-    run.add_argument("--env", required=True, help="calvin-A..calvin-D, widowx-A..widowx-C, or a registered gymnasium id")
+    run.add_argument("--env", required=True,
+                     help="calvin-A..calvin-D, widowx-A..widowx-C, or a registered gymnasium id")
     run.add_argument("--protocol", choices=PROTOCOLS, default=None,
                      help="chains (CALVIN's default): CALVIN's chained evaluation; single-task: per-task episodes "
                           "(Table 3; the only one, and the default, for the WidowX scenes)")

@@ -4,6 +4,7 @@ bad input."""
 from __future__ import annotations
 
 import gymnasium as gym
+import mujoco
 import numpy as np
 import pytest
 
@@ -94,8 +95,6 @@ def test_ik_tracks_cartesian_deltas(env_b):
         obs, _, _, _, info = env_b.step(np.r_[0, 0, 0, 0, 0, 0.1, 1])
     np.testing.assert_allclose(info["robot"]["ee_pos"], mid_pos, atol=3e-3)
     start = np.empty(9)
-    import mujoco
-
     mujoco.mju_quat2Mat(start, start_quat)
     expected = euler_to_mat(np.array([0, 0, 0.3])) @ start.reshape(3, 3)
     now = np.empty(9)

@@ -115,8 +115,10 @@ def test_tables_put_our_columns_beside_the_papers(tmp_path):
     assert table_2.startswith("Table 2") and "| A | Average | 0.63 | 0.47 | 0.00 | 0.43 | 0.87 | 0.87 |" in table_2
     assert "| B | Bell pepper in pot | 0.10 | 0.00 | 0.00 | 0.00 | 0.50 | – |" in table_2
     assert "| C | Average | 0.18 | 0.10 | 0.05 | 0.75 | 0.88 | 0.88 |" in table_2
-    assert r"\toprule" in latex_2 and "Oracle GCBC (paper)" in table_3 and "| A | Eggplant on plate | 0.70 | 1.00 |" in table_3
-    assert "| A |" not in table_4 and "BridgeData only (paper)" in table_4 and "| C | Average | 0.80 | 0.88 | 0.88 |" in table_4
+    assert r"\toprule" in latex_2 and "Oracle GCBC (paper)" in table_3
+    assert "| A | Eggplant on plate | 0.70 | 1.00 | 1.00 |" in table_3
+    assert "| A |" not in table_4 and "BridgeData only (paper)" in table_4
+    assert "| C | Average | 0.80 | 0.88 | 0.88 |" in table_4
     assert [c.method for c in PAPER_TABLE_2] == ["LCBC", "MOO", "UniPi", "RT-2-X", "SuSIE"]
     # two runs of one agent on one scene: which one is meant?
     twice = _fake_results(tmp_path / "a2", "susie", "A", [0.0, 0.0, 0.0])

@@ -79,7 +79,8 @@ def test_placed_in_boundaries(task):
 
 
 def _bowl_info(x, y=0.0, quat=None, contacts=("table",), grasped=False):
-    return {"objects": {"wooden_bowl": {"pos": np.array([x, y, 0.0325]), "quat": _yaw_quat(0) if quat is None else quat}},
+    quat = _yaw_quat(0) if quat is None else quat
+    return {"objects": {"wooden_bowl": {"pos": np.array([x, y, 0.0325]), "quat": quat}},
             "contacts": {"wooden_bowl": contacts}, "grasped": {"wooden_bowl": grasped}}
 
 

@@ -12,6 +12,8 @@ per finished chain); ``evaluate(..., resume=True)`` continues a killed run from 
 ``evaluate_single_task(agent, env, episodes, tasks=TABLE_3_TASKS)`` runs the per-task protocol
 of SuSIE's Table 3 on the same machinery: each episode a chain of one instruction, its results
 per task (``success_rates``, ``task_info``, ``average_success_rate``).
+``evaluate_single_task(agent, "widowx-A")`` runs the real-world protocol in a WidowX scene: its
+tasks, 10 fixed trials each, 120 steps per trial (SuSIE's Tables 2-4).
 """
 
 from susie_bench.evaluation.chains import CHAIN_SEED_RULE, ChainSeeds

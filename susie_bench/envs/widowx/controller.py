@@ -1,8 +1,9 @@
 """Cartesian control of the WidowX: end-effector pose target -> joint set points by damped least
 squares inverse kinematics.
 
-Each control step solves, from a starting guess (the env passes the previous set point), for the joints that put the ``ee``
-site at the commanded pose: Gauss-Newton iterations on the 6x6 Jacobian with a small damping
+Each control step solves, from a starting guess (the env passes the previous set point), for
+the joints that put the ``ee`` site at the commanded pose: Gauss-Newton iterations on the 6x6
+Jacobian with a small damping
 (Levenberg-Marquardt style), which keeps the step bounded near the wrist's singularity (forearm
 roll and wrist rotate aligned) and at the edge of the reach, where the target is then met as
 closely as the arm can. The position error is weighed in metres and the rotation error in

@@ -267,7 +267,11 @@ def _toothpaste(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> No
     _collide(body, m, _CYLINDER, size=[0.012, 0.01, 0], pos=[0.075, 0, -0.004], quat=_ALONG_X)
     # A tube of elliptical section (4.8 x 3.2 cm) with rounded shoulders, a crimped seal at -x.
     # (the lathe's local x turns to vertical: 1.6 cm half height there, 2.4 cm half width along y)
-    ellipse = lambda theta: (0.016 / 0.024) / np.sqrt((0.016 / 0.024 * np.sin(theta)) ** 2 + np.cos(theta) ** 2)  # noqa: E731
+    aspect = 0.016 / 0.024
+
+    def ellipse(theta):
+        return aspect / np.sqrt((aspect * np.sin(theta)) ** 2 + np.cos(theta) ** 2)
+
     tube = [(0.0, -0.082), (0.6, -0.082), (0.95, -0.075), (1.0, -0.06), (1.0, 0.052), (0.8, 0.062), (0.5, 0.065),
             (0.0, 0.065)]
     verts, faces, uvs = shapes.lathe([(0.024 * r, z) for r, z in tube], 24, ellipse)

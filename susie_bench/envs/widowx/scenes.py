@@ -19,6 +19,13 @@ of 2 atan(240 / 623.588) = 42.1 deg, horizontal 54.3 deg), placed relative to th
 The camera is modelled by its intrinsics (sensor size and focal length), so an image of any
 size shows the full 4:3 field: 256 x 256 is squeezed horizontally exactly as BridgeData's
 640 x 480 frames are when resized to SuSIE's 256 x 256.
+
+Timing: 5 Hz control as BridgeData's, physics at 250 Hz (SimplerEnv simulates at 500 Hz). At
+this 4 ms step the overdamped servos, the geared fingers (their coupling as stiff as two steps
+allow) and the objects' contacts (time constant two steps) are stable: a held pepper stays in
+the pads through lifting, carrying and turning, every trial placement settles, and the random
+agent's flailing raises no physics error (the tests). Half the steps doubles the state-only
+speed; the physics is most of a step's cost.
 """
 
 from __future__ import annotations
@@ -34,7 +41,7 @@ from susie_bench.envs.widowx import furniture, objects, robot, textures
 from susie_bench.envs.widowx.furniture import DryingRack, Tabletop, ToySink
 
 SceneName = Literal["A", "B", "C"]
-PHYSICS_TIMESTEP = 0.004  # 250 Hz (SimplerEnv: 500 Hz); see the module docstring
+PHYSICS_TIMESTEP = 0.004  # 250 Hz (SimplerEnv: 500 Hz); see "Timing" above
 CONTROL_PERIOD = 0.2  # 5 Hz, BridgeData's control rate
 SUBSTEPS = round(CONTROL_PERIOD / PHYSICS_TIMESTEP)
 CAMERA = "bridge_camera"

@@ -58,7 +58,8 @@ def upright(quat) -> bool:
 def receptacle_floor(name: str, info: Info) -> np.ndarray:
     """World position of the centre of ``name``'s receptacle floor."""
     state = info["objects"][name]
-    return np.asarray(state["pos"], float) + rotation(state["quat"]) @ np.array([0.0, 0.0, OBJECTS[name].receptacle.floor])
+    floor = np.array([0.0, 0.0, OBJECTS[name].receptacle.floor])
+    return np.asarray(state["pos"], float) + rotation(state["quat"]) @ floor
 
 
 @dataclass(frozen=True)

@@ -40,7 +40,8 @@ class Task:
 
 TASKS: tuple[Task, ...] = (
     Task("eggplant_on_plate", "A", "Eggplant on plate", "put the eggplant on the plate",
-         ("place the eggplant on the plate", "move the eggplant onto the plate", "put the purple eggplant on the pink plate"),
+         ("place the eggplant on the plate", "move the eggplant onto the plate",
+          "put the purple eggplant on the pink plate"),
          PlacedIn("eggplant", "plate")),
     Task("carrot_on_plate", "A", "Carrot on plate", "put the carrot on the plate",
          ("place the carrot on the plate", "move the carrot onto the plate", "put the orange carrot on the pink plate"),

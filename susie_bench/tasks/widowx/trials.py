@@ -164,7 +164,8 @@ def initial_obs(start_state: Mapping[str, Any], scene: str, rng: np.random.Gener
         raise ValueError(f"unknown WidowX scene {scene!r}; expected one of {sorted(SCENES)}")
     layout = start_state.get("layout") if isinstance(start_state, Mapping) else None
     if not isinstance(layout, Mapping):
-        raise ValueError(f"a WidowX start state is {{'trial': k, 'layout': {{object: [x, y, z, yaw]}}}}, got {start_state!r}")
+        raise ValueError("a WidowX start state is {'trial': k, 'layout': {object: [x, y, z, yaw]}}, "
+                         f"got {start_state!r}")
     expected = set(SCENES[scene].objects)
     if set(layout) != expected:
         raise ValueError(f"the start's objects {sorted(layout)} are not scene {scene}'s {sorted(expected)}")
