@@ -33,9 +33,9 @@ OBJECT_CONAFFINITY = 1 | 2 | 4  # scenery, robot, other objects
 HIDDEN_GROUP = 3
 OBJECT_SOLREF = (0.008, 1.0)  # as stiff as the 4 ms physics step allows (2 steps)
 OBJECT_SOLIMP = (0.95, 0.99, 0.001, 0.5, 2.0)
-_BOX, _CAPSULE, _CYLINDER, _ELLIPSOID, _SPHERE = (
+_BOX, _CAPSULE, _CYLINDER, _ELLIPSOID = (
     mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CAPSULE, mujoco.mjtGeom.mjGEOM_CYLINDER,
-    mujoco.mjtGeom.mjGEOM_ELLIPSOID, mujoco.mjtGeom.mjGEOM_SPHERE,
+    mujoco.mjtGeom.mjGEOM_ELLIPSOID,
 )
 _ALONG_X = [0.5**0.5, 0.0, 0.5**0.5, 0.0]  # turns a shape's z axis onto x
 
