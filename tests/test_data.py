@@ -330,7 +330,7 @@ def test_unknown_task_from_the_expert_is_named(tmp_path, monkeypatch):
 
 def test_physics_blow_up_re_records_the_episode(tmp_path, monkeypatch):
     from susie_bench.data import collect
-    from susie_bench.envs.calvin.env import PhysicsError
+    from susie_bench.envs.physics import PhysicsError
 
     original = collect.run_episode
 

@@ -21,7 +21,7 @@ from gymnasium import spaces
 
 from susie_bench.agents import InstructionRefused
 from susie_bench.agents.random_agent import RandomAgent
-from susie_bench.envs.calvin.env import PhysicsError
+from susie_bench.envs.physics import PhysicsError
 from susie_bench.evaluation import AgentError, RunConfigError, evaluate, summarize
 from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE
 

@@ -42,7 +42,8 @@ from susie_bench.data import layout
 from susie_bench.data.images import resize_rgb
 from susie_bench.envs import calvin_env_id
 from susie_bench.envs.calvin import layout as scene_layout
-from susie_bench.envs.calvin.env import CalvinEnv, PhysicsError
+from susie_bench.envs.calvin.env import CalvinEnv
+from susie_bench.envs.physics import PhysicsError
 from susie_bench.processes import parent_gone, spawn_context, stream_messages
 from susie_bench.ray_cluster import RayTaskFailed, connected, import_ray, run_batches
 from susie_bench.tasks.calvin import TASKS_BY_NAME, embed, get_task, instructions

@@ -52,14 +52,13 @@ neutral robot. Rejected with a ``ValueError`` naming the field and the allowed r
   into the drawer).
 
 The env has no task of its own: reward is always 0 and it never terminates (tasks and their
-success tests live in :mod:`susie_bench.tasks`). A physics blow-up raises :class:`PhysicsError`.
+success tests live in :mod:`susie_bench.tasks`). A physics blow-up raises :class:`~susie_bench.envs.physics.PhysicsError`.
 """
 
 from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
@@ -70,8 +69,7 @@ from susie_bench.envs.calvin.transforms import (
     euler_to_mat, euler_to_quat, mat_to_euler, rotation_error, rotvec_to_mat,
 )
 from susie_bench.envs.calvin.scene import STATIC_CAMERA, SUBSTEPS, CalvinModel, ROBOT_LABEL
-from susie_bench.envs.physics import PhysicsError, instability_count
-from susie_bench.envs.rendering import MultiCameraRenderer
+from susie_bench.envs.base import MujocoRobotEnv, image_size_hw
 
 POS_STEP = 0.02  # metres per unit of relative action (calvin_env max_rel_pos)
 ROT_STEP = 0.05  # radians of euler angle per unit of relative action (calvin_env max_rel_orn)
@@ -95,7 +93,7 @@ MAX_ROBOT_PENETRATION = 0.015
 TCP_TOLERANCE = (0.01, 0.05)  # metres, radians (geodesic angle between the rotations)
 
 
-class CalvinEnv(gym.Env):
+class CalvinEnv(MujocoRobotEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
 
     def __init__(
@@ -131,7 +129,7 @@ class CalvinEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self._controller = CartesianController(self._cm)
 
-        static_hw, gripper_hw, render_hw = (_size(s) for s in (static_size, gripper_size, render_size))
+        static_hw, gripper_hw, render_hw = (image_size_hw(s) for s in (static_size, gripper_size, render_size))
         obs_spaces: dict[str, spaces.Space] = {
             "robot_obs": spaces.Box(-np.inf, np.inf, (15,), np.float64),
             "scene_obs": spaces.Box(-np.inf, np.inf, (24,), np.float64),
@@ -155,7 +153,7 @@ class CalvinEnv(gym.Env):
             high = np.concatenate([WORKSPACE_HIGH, [np.pi] * 3, [1.0]])
             self.action_space = spaces.Box(low.astype(np.float32), high.astype(np.float32), dtype=np.float32)
         self._views = views
-        self._renderer: MultiCameraRenderer | None = None  # created on first use, see _render
+        self._renderer = None  # created on first use, see _render
 
         # The commanded TCP pose, as calvin_env's Robot.target_pos / target_orn: world xyz and
         # xyz euler angles (R = Rz Ry Rx), never wrapped.
@@ -218,25 +216,6 @@ class CalvinEnv(gym.Env):
         mujoco.mj_collision(self.model, d)
         self._update_lights()
         return self._observation(), 0.0, False, False, self._info()
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn('render() called without render_mode; create the env with render_mode="rgb_array"')
-            return None
-        return self._render(("render",))["render"][0]
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def _render(self, views):
-        # The GL context is made on first use, not in __init__: gymnasium's AsyncVectorEnv
-        # builds a throwaway env in the parent before forking its workers, and a GL context
-        # alive across fork() deadlocks Mesa in the children.
-        if self._renderer is None:
-            self._renderer = MultiCameraRenderer(self.model, self._views, depth=self.obs_mode == "rgbd")
-        return self._renderer.render(self.data, views)
 
     # -- state -----------------------------------------------------------------------------
     def _set_robot_neutral(self) -> None:
@@ -374,14 +353,6 @@ class CalvinEnv(gym.Env):
         raise RuntimeError("could not sample a collision-free block placement in 1000 tries")
 
     # -- per step --------------------------------------------------------------------------
-    def _check_action(self, action) -> np.ndarray:
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (7,):
-            raise ValueError(f"action must have shape (7,), got {action.shape}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"action contains NaN or inf: {action}")
-        return action
-
     def _leash_target(self, pos: np.ndarray, euler: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The optional ``target_leash`` (not CALVIN's behaviour): keep the commanded pose inside
         the workspace box and within (metres, radians) of the measured TCP, so pushing against
@@ -401,17 +372,6 @@ class CalvinEnv(gym.Env):
             # keep the angles continuous with the unwrapped commanded ones
             euler = pulled + 2 * np.pi * np.round((euler - pulled) / (2 * np.pi))
         return pos, euler
-
-    def _check_physics(self) -> None:
-        # A rising count of MuJoCo's instability warnings is the blow-up signal (MuJoCo resets
-        # the data and carries on otherwise; see susie_bench.envs.physics).
-        bad = instability_count(self.data)
-        if bad > self._bad_physics_count:
-            self._bad_physics_count = bad
-            raise PhysicsError(
-                f"simulation became unstable at t={self.data.time:.3f}s (MuJoCo found non-finite "
-                "or exploding positions, velocities or accelerations); reset the env"
-            )
 
     def _update_lights(self) -> None:
         d, cm, m = self.data, self._cm, self.model
@@ -514,13 +474,6 @@ def _servo_setpoint(q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
         left -= np.clip(robot.PYBULLET_GAIN * left, -robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP,
                         robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP)
     return q + (err - left) / (1 - (1 - robot.PYBULLET_GAIN) ** SUBSTEPS)
-
-
-def _size(size: int | tuple[int, int]) -> tuple[int, int]:
-    hw = (size, size) if isinstance(size, int) else tuple(size)
-    if len(hw) != 2 or not all(isinstance(v, int) and v > 0 for v in hw):
-        raise ValueError(f"image size must be a positive int or (height, width), got {size!r}")
-    return hw
 
 
 def _vector(value, n: int, name: str) -> np.ndarray:

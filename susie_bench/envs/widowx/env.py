@@ -52,14 +52,13 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium as gym
 import mujoco
 import numpy as np
 from gymnasium import spaces
 
 from susie_bench.envs.calvin.transforms import euler_to_mat, mat_to_euler, rotation_error, rotvec_to_mat
-from susie_bench.envs.physics import PhysicsError, instability_count
-from susie_bench.envs.rendering import MultiCameraRenderer
+from susie_bench.envs.base import MujocoRobotEnv, image_size_hw
+from susie_bench.envs.physics import instability_count
 from susie_bench.envs.widowx import placement, robot, scenes
 from susie_bench.envs.widowx.controller import CartesianController
 from susie_bench.envs.widowx.scenes import CAMERA, ROBOT_LABEL, SUBSTEPS, WidowXModel
@@ -79,7 +78,7 @@ _STATE_SIG = mujoco.mjtState.mjSTATE_INTEGRATION
 _CONTROLLER_STATE = 3 + 9 + 1
 
 
-class WidowXEnv(gym.Env):
+class WidowXEnv(MujocoRobotEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 5}
 
     def __init__(
@@ -104,7 +103,7 @@ class WidowXEnv(gym.Env):
         self.data = mujoco.MjData(self.model)
         self._controller = CartesianController(self.model)
 
-        image_hw, render_hw = _size(image_size), _size(render_size)
+        image_hw, render_hw = image_size_hw(image_size), image_size_hw(render_size)
         n_objects = len(self.scene.objects)
         obs_spaces: dict[str, spaces.Space] = {
             "robot_obs": spaces.Box(-np.inf, np.inf, (ROBOT_OBS_SIZE,), np.float64),
@@ -121,7 +120,7 @@ class WidowXEnv(gym.Env):
         self.observation_space = spaces.Dict(obs_spaces)
         self.action_space = spaces.Box(ACTION_LOW, ACTION_HIGH, dtype=np.float32)
         self._views = views
-        self._renderer: MultiCameraRenderer | None = None  # made on first use, see _render
+        self._renderer = None  # made on first use, see _render
         self._workspace = (np.array(self.scene.workspace_low), np.array(self.scene.workspace_high))
         self._target_pos = np.zeros(3)
         self._target_mat = np.eye(3)
@@ -167,25 +166,6 @@ class WidowXEnv(gym.Env):
         mujoco.mj_kinematics(self.model, d)
         mujoco.mj_collision(self.model, d)
         return self._observation(), 0.0, False, False, self._info()
-
-    def render(self):
-        if self.render_mode is None:
-            gym.logger.warn('render() called without render_mode; create the env with render_mode="rgb_array"')
-            return None
-        return self._render(("render",))["render"][0]
-
-    def close(self):
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
-
-    def _render(self, views):
-        # The GL context is made on first use, not in __init__: a GL context alive across
-        # fork() deadlocks Mesa in the children (gymnasium's AsyncVectorEnv forks after making
-        # a throwaway env).
-        if self._renderer is None:
-            self._renderer = MultiCameraRenderer(self.model, self._views, depth=self.obs_mode == "rgbd")
-        return self._renderer.render(self.data, views)
 
     # -- exact state -----------------------------------------------------------------------
     def get_state(self) -> np.ndarray:
@@ -255,15 +235,6 @@ class WidowXEnv(gym.Env):
                 )
 
     # -- per step --------------------------------------------------------------------------
-    @staticmethod
-    def _check_action(action) -> np.ndarray:
-        action = np.asarray(action, dtype=np.float64)
-        if action.shape != (7,):
-            raise ValueError(f"action must have shape (7,), got {action.shape}")
-        if not np.all(np.isfinite(action)):
-            raise ValueError(f"action contains NaN or inf: {action}")
-        return action
-
     def _leash(self, pos: np.ndarray, mat: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """The commanded pose kept inside the workspace box and within LEASH of the measured one."""
         d, wm = self.data, self._wm
@@ -280,15 +251,6 @@ class WidowXEnv(gym.Env):
         if angle > max_angle:
             mat = rotvec_to_mat(turn * (max_angle / angle)) @ ee_mat
         return pos, mat
-
-    def _check_physics(self) -> None:
-        bad = instability_count(self.data)
-        if bad > self._bad_physics_count:
-            self._bad_physics_count = bad
-            raise PhysicsError(
-                f"simulation became unstable at t={self.data.time:.3f}s (MuJoCo found non-finite or exploding "
-                "positions, velocities or accelerations); reset the env"
-            )
 
     # -- observation and info --------------------------------------------------------------
     def _gripper_opening(self) -> float:
@@ -372,10 +334,3 @@ class WidowXEnv(gym.Env):
                 "target_quat": target_quat,
             },
         }
-
-
-def _size(size: int | tuple[int, int]) -> tuple[int, int]:
-    hw = (size, size) if isinstance(size, int) else tuple(size)
-    if len(hw) != 2 or not all(isinstance(v, int) and v > 0 for v in hw):
-        raise ValueError(f"image size must be a positive int or (height, width), got {size!r}")
-    return hw

@@ -12,7 +12,6 @@ import difflib
 import hashlib
 import importlib
 import importlib.util
-import json
 import os
 import re
 import tempfile
@@ -22,7 +21,8 @@ from pathlib import Path
 
 import numpy as np
 
-from susie_bench.tasks.calvin.tasks import TASKS, TASKS_BY_NAME
+from susie_bench.tasks.calvin.tasks import TASKS
+from susie_bench.tasks.instructions import instruction_sets
 
 EMBEDDING_DIM = 384
 ENCODER_NAME = "all-MiniLM-L6-v2"
@@ -32,37 +32,7 @@ CACHE_ENV_VAR = "SUSIE_BENCH_CACHE"
 def instructions(which: str | os.PathLike = "eval") -> dict[str, list[str]]:
     """Sentences per task name: ``"eval"`` (one each), ``"train"`` (ten each), or the path of
     a JSON file ``{task_name: [sentence, ...]}`` covering any subset of the tasks."""
-    if which == "eval":
-        return {task.name: [task.instruction_eval] for task in TASKS}
-    if which == "train":
-        return {task.name: list(task.instructions_train) for task in TASKS}
-    path = Path(which)
-    if not path.is_file():
-        raise ValueError(
-            f"instructions: expected 'eval', 'train' or a JSON file, got {str(which)!r}"
-        )
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON: {error}") from None
-    return _validated(data, source=str(path))
-
-
-def _validated(data: object, source: str) -> dict[str, list[str]]:
-    if not isinstance(data, dict):
-        raise ValueError(f"{source}: expected a JSON object {{task_name: [sentences]}}")
-    unknown = sorted(name for name in data if name not in TASKS_BY_NAME)
-    if unknown:
-        hints = {name: difflib.get_close_matches(name, TASKS_BY_NAME, n=1) for name in unknown}
-        raise ValueError(f"{source}: unknown task names {unknown} (closest: {hints})")
-    bad = sorted(
-        name for name, sentences in data.items()
-        if not isinstance(sentences, list) or not sentences
-        or not all(isinstance(s, str) and s.strip() for s in sentences)
-    )
-    if bad:
-        raise ValueError(f"{source}: tasks {bad} need a non-empty list of non-empty sentences")
-    return {name: list(sentences) for name, sentences in data.items()}
+    return instruction_sets(TASKS, which)
 
 
 def normalize(text: str) -> str:

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import difflib
 import json
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -24,6 +23,7 @@ from susie_bench.tasks.calvin.success import (
     UnstackBlock,
 )
 from susie_bench.tasks.calvin.symbolic import Rule, SymbolicState, Value, check_state
+from susie_bench.tasks.instructions import lookup_task
 
 COLORS = tuple(block.removesuffix("_block") for block in BLOCK_NAMES)  # red, blue, pink
 SLIDER_SIDES = ("slider_left", "slider_right")
@@ -199,11 +199,7 @@ TASK_NAMES: tuple[str, ...] = tuple(TASKS_BY_NAME)
 
 def get_task(name: str) -> Task:
     """The task called ``name``; ValueError with the closest names if there is none."""
-    try:
-        return TASKS_BY_NAME[name]
-    except KeyError:
-        close = difflib.get_close_matches(str(name), TASK_NAMES, n=3)
-        raise ValueError(f"unknown CALVIN task {name!r}; did you mean one of {close}?") from None
+    return lookup_task(TASKS_BY_NAME, name, "CALVIN")
 
 
 def applicable(task_name: str, state: Mapping[str, Value]) -> bool:

@@ -2,13 +2,11 @@
 
 from __future__ import annotations
 
-import difflib
-import json
 import os
 from dataclasses import dataclass
-from pathlib import Path
 
 from susie_bench.envs.widowx.scenes import SCENE_C, TABLE_TOP_LINE_X
+from susie_bench.tasks.instructions import instruction_sets, lookup_task
 from susie_bench.tasks.widowx.success import Info, MovedPast, PlacedIn
 
 SuccessTest = PlacedIn | MovedPast
@@ -88,35 +86,10 @@ def scene_tasks(scene: str) -> tuple[str, ...]:
 
 def get_task(name: str) -> Task:
     """The task called ``name``; ValueError with the closest names if there is none."""
-    try:
-        return TASKS_BY_NAME[name]
-    except KeyError:
-        close = difflib.get_close_matches(str(name), TASK_NAMES, n=3)
-        raise ValueError(f"unknown WidowX task {name!r}; did you mean one of {close}?") from None
+    return lookup_task(TASKS_BY_NAME, name, "WidowX")
 
 
 def instructions(which: str | os.PathLike = "eval") -> dict[str, list[str]]:
     """Sentences per task name: ``"eval"`` (the paper's phrasing), ``"train"`` (three
     paraphrases each), or the path of a JSON file ``{task_name: [sentence, ...]}``."""
-    if which == "eval":
-        return {task.name: [task.instruction_eval] for task in TASKS}
-    if which == "train":
-        return {task.name: list(task.instructions_train) for task in TASKS}
-    path = Path(which)
-    if not path.is_file():
-        raise ValueError(f"instructions: expected 'eval', 'train' or a JSON file, got {str(which)!r}")
-    try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except json.JSONDecodeError as error:
-        raise ValueError(f"{path} is not valid JSON: {error}") from None
-    if not isinstance(data, dict):
-        raise ValueError(f"{path}: expected a JSON object {{task_name: [sentences]}}")
-    unknown = sorted(name for name in data if name not in TASKS_BY_NAME)
-    if unknown:
-        raise ValueError(f"{path}: unknown task names {unknown}; the WidowX tasks are {list(TASK_NAMES)}")
-    bad = sorted(name for name, sentences in data.items()
-                 if not isinstance(sentences, list) or not sentences
-                 or not all(isinstance(s, str) and s.strip() for s in sentences))
-    if bad:
-        raise ValueError(f"{path}: tasks {bad} need a non-empty list of non-empty sentences")
-    return {name: list(sentences) for name, sentences in data.items()}
+    return instruction_sets(TASKS, which)
