@@ -141,10 +141,12 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--no-paper", action="store_true", help="leave out the paper's rows (Tables 1 and 3)")
     table.set_defaults(func=_table)
 
-    train = commands.add_parser("train", help="train a policy on play data in CALVIN's layout")
-    from susie_bench.training import add_policy_arguments
+    train = commands.add_parser("train", help="train a policy or the subgoal model on play data in CALVIN's layout",
+                                description="train KIND --data DIR --out DIR ...: a policy (lcbc, gcbc, oracle-gcbc, "
+                                            "moo) or SuSIE's subgoal model (subgoal); `train KIND -h` lists its options")
+    from susie_bench.training import add_train_commands
 
-    add_policy_arguments(train)
+    add_train_commands(train)
     train.set_defaults(func=_train)
 
     export = commands.add_parser("export", help="copy a trained model directory with fp16 weights (for shipping)")
@@ -340,13 +342,17 @@ def _table(args: argparse.Namespace) -> int:
 
 def _train(args: argparse.Namespace) -> int:
     try:
-        from susie_bench.training.policy import TrainingError, args_from_namespace, main as train_policy
+        if args.kind == "subgoal":
+            from susie_bench.training.subgoal import args_from_namespace, main as train_main
+        else:
+            from susie_bench.training.policy import args_from_namespace, main as train_main
         from susie_bench.data.calvin_dataset import DatasetError
         from susie_bench.models.checkpoint import CheckpointError
+        from susie_bench.training.common import TrainingError
     except ImportError as e:
         raise UsageError(f"train needs the agents extra (pip install 'susie_bench[agents]'): {e}") from e
     try:
-        final = train_policy(args_from_namespace(args))
+        final = train_main(args_from_namespace(args))
     except (TrainingError, DatasetError, CheckpointError) as e:
         raise UsageError(f"train: {e}") from e
     except KeyboardInterrupt:

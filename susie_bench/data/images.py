@@ -26,3 +26,47 @@ def resize_rgb(image: np.ndarray, size: int) -> np.ndarray:
         flat = image.reshape(-1, *image.shape[-3:])
         return np.stack([resize_rgb(frame, size) for frame in flat]).reshape(*image.shape[:-3], size, size, 3)
     return cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
+
+
+def labelled_grid(rows: list[list[np.ndarray]], tile: int, labels: list[list[str]] | None = None,
+                  header: str | None = None, label_height: int = 16) -> np.ndarray:
+    """uint8 RGB images laid out as rows of ``tile`` x ``tile`` cells (each resized with
+    nearest-neighbour so pixels stay visible), a caption strip above each cell (``labels``,
+    same shape as ``rows``) and an optional header line; empty cells stay white."""
+    n_cols = max((len(r) for r in rows), default=0)
+    top = label_height + 4 if header else 0
+    cell_h = tile + (label_height if labels else 0)
+    canvas = np.full((top + len(rows) * cell_h, max(n_cols, 1) * tile, 3), 255, np.uint8)
+    if header:
+        _put_text(canvas, header, (3, label_height - 3), tile * n_cols - 6)
+    for r, row in enumerate(rows):
+        for c, image in enumerate(row):
+            y, x = top + r * cell_h + (label_height if labels else 0), c * tile
+            image = np.asarray(image, dtype=np.uint8)
+            canvas[y:y + tile, x:x + tile] = cv2.resize(image, (tile, tile), interpolation=cv2.INTER_NEAREST)
+            if labels and labels[r][c]:
+                _put_text(canvas, labels[r][c], (x + 2, y - 4), tile - 4)
+    return canvas
+
+
+def _put_text(canvas: np.ndarray, text: str, origin: tuple[int, int], width: int) -> None:
+    """Black text at ``origin``, the font shrunk (then the text cut) to fit ``width`` pixels."""
+    font, scale = cv2.FONT_HERSHEY_SIMPLEX, 0.4
+    while scale > 0.25 and cv2.getTextSize(text, font, scale, 1)[0][0] > width:
+        scale -= 0.05
+    while len(text) > 4 and cv2.getTextSize(text, font, scale, 1)[0][0] > width:
+        text = text[:-4] + "..."
+    cv2.putText(canvas, text, origin, font, scale, (0, 0, 0), 1, cv2.LINE_AA)
+
+
+def write_png(path, image: np.ndarray) -> None:
+    """An RGB uint8 image as a PNG, written to a temporary name and renamed into place."""
+    import os
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
+    if not cv2.imwrite(str(tmp), cv2.cvtColor(np.asarray(image, dtype=np.uint8), cv2.COLOR_RGB2BGR)):
+        raise OSError(f"cannot write {tmp}")
+    os.replace(tmp, path)

@@ -139,3 +139,20 @@ class CalvinTrainingDataset(Dataset):
         sample["frame_id"] = i
         sample["goal_offset"] = j - i
         return sample
+
+
+# CALVIN's k for SuSIE's subgoal model: the frame exactly 20 steps ahead (the spec's
+# k_min 20, k_max 21; Bridge and human video: 11, 14).
+SUBGOAL_K_RANGE = (20, 21)
+
+
+def subgoal_pairs(root: str | os.PathLike, split: str = "training", k_range: tuple[int, int] = SUBGOAL_K_RANGE,
+                  image_size: int | None = None, **kwargs) -> CalvinTrainingDataset:
+    """The subgoal model's training pairs: ``(rgb_static at t, instruction) -> goal_rgb_static``
+    at ``t + k``, ``k`` uniform in ``k_range`` (high exclusive) and clipped to the end of the
+    language window that ``t`` lies in; every (window, frame) pair of the labelled windows is a
+    sample. The samples are :class:`CalvinTrainingDataset`'s (they also carry the action chunk
+    and ``robot_obs``, which the subgoal model ignores), read from the same packed cache as the
+    policies'."""
+    return CalvinTrainingDataset(root, split, labelled_only=True, goal_range=k_range, image_keys=("rgb_static",),
+                                 goal_keys=("rgb_static",), image_size=image_size, **kwargs)

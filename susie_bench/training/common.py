@@ -1,10 +1,191 @@
-"""What every trainer shares: the loss-curve picture."""
+"""What every trainer shares: step-seeded batches, the Accelerate setup, the run directory
+(resume checks, atomic checkpoints, LATEST), metrics.csv and the loss-curve picture.
+
+The habits they implement (see :mod:`susie_bench.training.policy`): a batch is a function of
+(seed, step) alone, so a resumed run ends where an uninterrupted one does; checkpoints are
+written to a temporary directory and renamed into place; a resumed run must have the settings
+it started with.
+"""
 
 from __future__ import annotations
 
 import csv
+import json
 import os
+import shutil
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+METRICS_FILE, RUN_FILE, LATEST_FILE = "metrics.csv", "run.json", "LATEST"
+KEEP_CHECKPOINTS = 2
+
+
+class TrainingError(RuntimeError):
+    """The run cannot start or continue as asked (a clear message, no traceback needed)."""
+
+
+# -- batches -------------------------------------------------------------------------------------
+try:
+    from torch.utils.data import Sampler as _Sampler
+except ImportError:  # pragma: no cover - the trainers need torch anyway
+    _Sampler = object
+
+
+class StepBatchSampler(_Sampler):
+    """Batches of ``(dataset index, goal seed)`` for steps ``start .. steps - 1``, each drawn
+    from ``SeedSequence([seed, step])``: a batch depends on its step alone."""
+
+    def __init__(self, size: int, batch_size: int, seed: int, start: int, steps: int):
+        self.size, self.batch_size, self.seed, self.start, self.steps = size, batch_size, seed, start, steps
+
+    def __len__(self) -> int:
+        return self.steps - self.start
+
+    def __iter__(self) -> Iterator[list[tuple[int, int]]]:
+        for step in range(self.start, self.steps):
+            rng = np.random.default_rng([self.seed, step])
+            indices = rng.integers(0, self.size, self.batch_size)
+            seeds = rng.integers(0, 2**63 - 1, self.batch_size)
+            yield [(int(i), int(s)) for i, s in zip(indices, seeds)]
+
+
+def collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
+    """torch's default collation, with the instructions kept as a list of strings."""
+    import torch
+
+    batch = torch.utils.data.default_collate([{k: v for k, v in s.items() if k != "instruction"} for s in samples])
+    batch["instruction"] = [s["instruction"] for s in samples]
+    return batch
+
+
+def step_generator(seed: int, step: int, rank: int, device):
+    """The torch.Generator of one process's share of a step (augmentation, noise, dropout)."""
+    import torch
+
+    generator = torch.Generator(device=device)
+    generator.manual_seed(int(np.random.SeedSequence([seed, step, rank, 1]).generate_state(1, np.uint64)[0] >> 1))
+    return generator
+
+
+def make_accelerator(device: str, mixed_precision: str):
+    """Accelerate on one CPU, one GPU (bf16 autocast by default) or, under ``accelerate launch``
+    / ``torchrun``, several processes, each taking its share of every step's batch."""
+    import torch
+    from accelerate import Accelerator, DataLoaderConfiguration
+
+    if device not in ("auto", "cpu", "cuda"):
+        raise TrainingError(f"--device must be auto, cpu or cuda, got {device!r}")
+    if device == "cuda" and not torch.cuda.is_available():
+        raise TrainingError("--device cuda: no CUDA device is available")
+    on_gpu = device != "cpu" and torch.cuda.is_available()
+    precision = ("bf16" if on_gpu else "no") if mixed_precision == "auto" else mixed_precision
+    # split_batches: each step's batch (drawn by StepBatchSampler) is shared out among the
+    # processes, so the step count and the global batch do not depend on how many there are.
+    return Accelerator(cpu=not on_gpu, mixed_precision=precision,
+                       dataloader_config=DataLoaderConfiguration(split_batches=True))
+
+
+# -- the run directory ---------------------------------------------------------------------------
+def open_run_dir(out: Path, run: Mapping[str, Any], resume: bool, accelerator) -> str | None:
+    """Check that ``out`` is new (or, with ``resume``, a run of the same ``run`` settings),
+    write its run.json, and return the name of its newest checkpoint (None: none yet)."""
+    checkpoints = out / "checkpoints"
+    latest = (checkpoints / LATEST_FILE).read_text().strip() if (checkpoints / LATEST_FILE).exists() else None
+    if resume:
+        if not (out / RUN_FILE).exists():
+            raise TrainingError(f"--resume: {out / RUN_FILE} not found; start the run without --resume")
+        stored = json.loads((out / RUN_FILE).read_text())
+        if stored != json.loads(json.dumps(run)):
+            changed = sorted(k for k in run["args"] if stored.get("args", {}).get(k) != run["args"][k])
+            raise TrainingError(f"--resume: {out} was trained with other settings ({changed or 'model config'}); "
+                                "use the original settings or a new --out")
+    elif out.exists() and any(out.iterdir()):
+        raise TrainingError(f"{out} is not empty; pass --resume to continue its run, or choose a new --out")
+    accelerator.wait_for_everyone()  # every process has checked the directory before any writes to it
+    if accelerator.is_main_process:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / RUN_FILE).write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
+    return latest if resume else None
+
+
+def write_checkpoint(checkpoints: Path, step: int, write: Callable[[Path], None]) -> Path:
+    """``checkpoints/<step>/``: ``write(tmp)`` fills a temporary directory, which is renamed into
+    place; then LATEST names it and the oldest beyond KEEP_CHECKPOINTS go."""
+    name = f"{step:07d}"
+    tmp = checkpoints / f".{name}.{os.getpid()}.tmp"
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    write(tmp)
+    final = checkpoints / name
+    shutil.rmtree(final, ignore_errors=True)
+    os.replace(tmp, final)
+    latest_tmp = checkpoints / f".{LATEST_FILE}.tmp"
+    latest_tmp.write_text(name + "\n")
+    os.replace(latest_tmp, checkpoints / LATEST_FILE)
+    for old in sorted(p for p in checkpoints.iterdir() if p.is_dir() and p.name.isdigit())[:-KEEP_CHECKPOINTS]:
+        shutil.rmtree(old)
+    return final
+
+
+def save_training_state(state: Path, module, optimizer, lr_schedule, ema, step: int) -> None:
+    """What exact resume needs, in ``state/``: the raw weights of ``module``, the optimiser,
+    the learning-rate schedule, the EMA and the step."""
+    import torch
+    from safetensors.torch import save_file
+
+    state.mkdir(parents=True, exist_ok=True)
+    save_file({k: v.detach().cpu().contiguous() for k, v in module.state_dict().items()}, state / "model.safetensors")
+    torch.save({"optimizer": optimizer.state_dict(), "lr_schedule": lr_schedule.state_dict(), "ema": ema.state_dict()},
+               state / "optimizer.pt")
+    (state / "state.json").write_text(json.dumps({"step": step}) + "\n")
+
+
+def load_training_state(state: Path, module, optimizer, lr_schedule, ema) -> int:
+    """Restore what :func:`save_training_state` wrote; returns its step."""
+    import torch
+    from safetensors.torch import load_file
+
+    from susie_bench.models.checkpoint import CheckpointError
+
+    try:
+        module.load_state_dict(load_file(state / "model.safetensors"))
+        saved = torch.load(state / "optimizer.pt", weights_only=False)
+        step = json.loads((state / "state.json").read_text())["step"]
+    except (OSError, ValueError, RuntimeError, KeyError) as e:
+        raise CheckpointError(f"{state}: cannot resume from this training state ({e})") from None
+    optimizer.load_state_dict(saved["optimizer"])
+    lr_schedule.load_state_dict(saved["lr_schedule"])
+    ema.load_state_dict(saved["ema"])
+    return int(step)
+
+
+# -- metrics -------------------------------------------------------------------------------------
+def append_metrics(path: Path, row: Mapping[str, Any], fields: Sequence[str], accelerator) -> None:
+    if not accelerator.is_main_process:
+        return
+    new = not path.exists()
+    with open(path, "a", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(fields))
+        if new:
+            writer.writeheader()
+        writer.writerow(row)
+
+
+def truncate_metrics(path: Path, step: int, fields: Sequence[str]) -> None:
+    """Drop the rows logged after the checkpoint a run resumes from (they will be logged again)."""
+    if not path.exists():
+        return
+    with open(path, newline="") as f:
+        rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=list(fields))
+        writer.writeheader()
+        writer.writerows(rows)
+    os.replace(tmp, path)
 
 
 def plot_loss_curve(metrics_csv: Path, png: Path, title: str) -> None:

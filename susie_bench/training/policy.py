@@ -26,21 +26,18 @@ One loop, top to bottom, in :func:`main`. What makes it trustworthy:
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import shlex
-import shutil
 import sys
 import time
-from collections.abc import Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Sampler
+from torch.utils.data import DataLoader
 
 from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.data.moo import MooTrainingDataset
@@ -49,7 +46,24 @@ from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.diffusion_policy import DiffusionPolicy, DiffusionPolicyConfig, named_config
 from susie_bench.provenance import git_revision
 from susie_bench.training import CONFIG_NAMES, POLICY_KINDS, add_policy_arguments
-from susie_bench.training.common import plot_loss_curve
+from susie_bench.training.common import (
+    KEEP_CHECKPOINTS,
+    LATEST_FILE,
+    METRICS_FILE,
+    RUN_FILE,
+    StepBatchSampler,
+    TrainingError,
+    append_metrics,
+    collate,
+    load_training_state,
+    make_accelerator,
+    open_run_dir,
+    plot_loss_curve,
+    save_training_state,
+    step_generator,
+    truncate_metrics,
+    write_checkpoint,
+)
 
 
 @dataclass(frozen=True)
@@ -82,14 +96,10 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
 }
 LEARNING_RATE = 3e-4
 EMA_DECAY = 0.998  # the spec's Polyak step 0.002
-METRICS_FILE, RUN_FILE, LATEST_FILE = "metrics.csv", "run.json", "LATEST"
 METRIC_FIELDS = ("step", "loss", "lr", "samples_per_s", "val_loss", "elapsed_s")
-KEEP_CHECKPOINTS = 2
 assert sorted(KINDS) == sorted(POLICY_KINDS) and sorted(TRAIN_PRESETS) == sorted(CONFIG_NAMES)
-
-
-class TrainingError(RuntimeError):
-    """The run cannot start or continue as asked (a clear message, no traceback needed)."""
+__all__ = ["KEEP_CHECKPOINTS", "LATEST_FILE", "METRICS_FILE", "RUN_FILE", "StepBatchSampler", "TrainArgs",
+           "TrainingError", "main"]
 
 
 @dataclass
@@ -127,24 +137,6 @@ class TrainArgs:
         return {k: v for k, v in asdict(self).items() if k in keep} | {"data": str(Path(self.data).resolve())}
 
 
-class StepBatchSampler(Sampler):
-    """Batches of ``(dataset index, goal seed)`` for steps ``start .. steps - 1``, each drawn
-    from ``SeedSequence([seed, step])``: a batch depends on its step alone."""
-
-    def __init__(self, size: int, batch_size: int, seed: int, start: int, steps: int):
-        self.size, self.batch_size, self.seed, self.start, self.steps = size, batch_size, seed, start, steps
-
-    def __len__(self) -> int:
-        return self.steps - self.start
-
-    def __iter__(self) -> Iterator[list[tuple[int, int]]]:
-        for step in range(self.start, self.steps):
-            rng = np.random.default_rng([self.seed, step])
-            indices = rng.integers(0, self.size, self.batch_size)
-            seeds = rng.integers(0, 2**63 - 1, self.batch_size)
-            yield [(int(i), int(s)) for i, s in zip(indices, seeds)]
-
-
 def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig,
                  progress: bool = False) -> CalvinTrainingDataset | MooTrainingDataset:
     dataset = CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
@@ -159,31 +151,12 @@ def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: 
     return MooTrainingDataset(dataset, build_boxes(dataset.ds, progress=progress), config.image_size, embed)
 
 
-def _collate(samples: list[dict[str, Any]]) -> dict[str, Any]:
-    batch = torch.utils.data.default_collate([{k: v for k, v in s.items() if k != "instruction"} for s in samples])
-    batch["instruction"] = [s["instruction"] for s in samples]
-    return batch
-
-
-def _step_generator(seed: int, step: int, rank: int, device: torch.device) -> torch.Generator:
-    generator = torch.Generator(device=device)
-    generator.manual_seed(int(np.random.SeedSequence([seed, step, rank, 1]).generate_state(1, np.uint64)[0] >> 1))
-    return generator
+_collate = collate  # the names benchmarks/policy_throughput.py imports
+_step_generator = step_generator
 
 
 def _accelerator(args: TrainArgs):
-    from accelerate import Accelerator, DataLoaderConfiguration
-
-    if args.device not in ("auto", "cpu", "cuda"):
-        raise TrainingError(f"--device must be auto, cpu or cuda, got {args.device!r}")
-    if args.device == "cuda" and not torch.cuda.is_available():
-        raise TrainingError("--device cuda: no CUDA device is available")
-    on_gpu = args.device != "cpu" and torch.cuda.is_available()
-    precision = ("bf16" if on_gpu else "no") if args.mixed_precision == "auto" else args.mixed_precision
-    # split_batches: each step's batch (drawn by StepBatchSampler) is shared out among the
-    # processes, so the step count and the global batch do not depend on how many there are.
-    return Accelerator(cpu=not on_gpu, mixed_precision=precision,
-                       dataloader_config=DataLoaderConfiguration(split_batches=True))
+    return make_accelerator(args.device, args.mixed_precision)
 
 
 def main(args: TrainArgs) -> Path:
@@ -198,21 +171,7 @@ def main(args: TrainArgs) -> Path:
 
     # -- the run directory: new, or resumed with the same settings --------------------------------
     run = {"args": args.identity(), "model_config": config.to_dict()}
-    latest = (checkpoints / LATEST_FILE).read_text().strip() if (checkpoints / LATEST_FILE).exists() else None
-    if args.resume:
-        if not (out / RUN_FILE).exists():
-            raise TrainingError(f"--resume: {out / RUN_FILE} not found; start the run without --resume")
-        stored = json.loads((out / RUN_FILE).read_text())
-        if stored != run:
-            changed = sorted(k for k in run["args"] if stored["args"].get(k) != run["args"][k])
-            raise TrainingError(f"--resume: {out} was trained with other settings ({changed or 'model config'}); "
-                                "use the original settings or a new --out")
-    elif out.exists() and any(out.iterdir()):
-        raise TrainingError(f"{out} is not empty; pass --resume to continue its run, or choose a new --out")
-    accelerator.wait_for_everyone()  # every process has checked the directory before any writes to it
-    if accelerator.is_main_process:
-        out.mkdir(parents=True, exist_ok=True)
-        (out / RUN_FILE).write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
+    latest = open_run_dir(out, run, args.resume, accelerator)
 
     # -- data ----------------------------------------------------------------------------------------
     dataset = make_dataset(args.data, "training", kind, config, progress=args.progress)
@@ -230,9 +189,9 @@ def main(args: TrainArgs) -> Path:
     lr_schedule = get_scheduler("constant_with_warmup", optimizer, num_warmup_steps=TRAIN_PRESETS[args.config]["warmup_steps"])
     ema = EMAModel(policy.parameters(), decay=EMA_DECAY)
     start_step = 0
-    if args.resume and latest is not None:
+    if latest is not None:
         start_step = _load_training_state(checkpoints / latest / "training_state", policy, optimizer, lr_schedule, ema)
-        _truncate_metrics(out / METRICS_FILE, start_step)
+        truncate_metrics(out / METRICS_FILE, start_step, METRIC_FIELDS)
     ema.to(device)
 
     sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
@@ -275,13 +234,13 @@ def main(args: TrainArgs) -> Path:
             losses, window_samples, window_start = [], 0, time.monotonic()
             if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
                 row["val_loss"] = _validation_loss(policy, ema, val_dataset, args, device)
-                _append_metrics(out / METRICS_FILE, row, accelerator)
+                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
                 if accelerator.is_main_process:
                     _save_checkpoint(checkpoints, step + 1, policy, optimizer, lr_schedule, ema, args, fingerprint)
                     plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
                 last_checkpoint = time.monotonic()
             else:
-                _append_metrics(out / METRICS_FILE, row, accelerator)
+                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
         bar.update(1)
     bar.close()
     accelerator.wait_for_everyone()
@@ -296,73 +255,21 @@ def _save_checkpoint(checkpoints: Path, step: int, model: DiffusionPolicy, optim
                      fingerprint: str) -> None:
     """``checkpoints/<step>/`` written to a temporary directory and renamed into place, then
     LATEST pointed at it and the oldest checkpoints beyond KEEP_CHECKPOINTS removed."""
-    from safetensors.torch import save_file
-
-    name = f"{step:07d}"
-    tmp = checkpoints / f".{name}.{os.getpid()}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    (tmp / "training_state").mkdir(parents=True)
     meta = {"step": step, "data_fingerprint": fingerprint, "data": str(Path(args.data).resolve()), "kind": args.kind,
             "config_name": args.config, "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
             "git": git_revision(), "command": shlex.join(args.command), "torch": torch.__version__}
-    ema.store(model.parameters())
-    ema.copy_to(model.parameters())
-    model.save_pretrained(tmp / "model", meta)
-    ema.restore(model.parameters())
-    state = tmp / "training_state"
-    save_file({k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}, state / "model.safetensors")
-    torch.save({"optimizer": optimizer.state_dict(), "lr_schedule": lr_schedule.state_dict(), "ema": ema.state_dict()},
-               state / "optimizer.pt")
-    (state / "state.json").write_text(json.dumps({"step": step}) + "\n")
-    final = checkpoints / name
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(tmp, final)
-    latest_tmp = checkpoints / f".{LATEST_FILE}.tmp"
-    latest_tmp.write_text(name + "\n")
-    os.replace(latest_tmp, checkpoints / LATEST_FILE)
-    for old in sorted(p for p in checkpoints.iterdir() if p.is_dir() and p.name.isdigit())[:-KEEP_CHECKPOINTS]:
-        shutil.rmtree(old)
+
+    def write(tmp: Path) -> None:
+        ema.store(model.parameters())
+        ema.copy_to(model.parameters())
+        model.save_pretrained(tmp / "model", meta)
+        ema.restore(model.parameters())
+        save_training_state(tmp / "training_state", model, optimizer, lr_schedule, ema, step)
+
+    write_checkpoint(checkpoints, step, write)
 
 
-def _load_training_state(state: Path, model: DiffusionPolicy, optimizer, lr_schedule, ema) -> int:
-    from safetensors.torch import load_file
-
-    try:
-        model.load_state_dict(load_file(state / "model.safetensors"))
-        saved = torch.load(state / "optimizer.pt", weights_only=False)
-        step = json.loads((state / "state.json").read_text())["step"]
-    except (OSError, ValueError, RuntimeError, KeyError) as e:
-        raise CheckpointError(f"{state}: cannot resume from this training state ({e})") from None
-    optimizer.load_state_dict(saved["optimizer"])
-    lr_schedule.load_state_dict(saved["lr_schedule"])
-    ema.load_state_dict(saved["ema"])
-    return int(step)
-
-
-# -- metrics -----------------------------------------------------------------------------------------
-def _append_metrics(path: Path, row: dict[str, Any], accelerator) -> None:
-    if not accelerator.is_main_process:
-        return
-    new = not path.exists()
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
-
-
-def _truncate_metrics(path: Path, step: int) -> None:
-    """Drop the rows logged after the checkpoint a run resumes from (they will be logged again)."""
-    if not path.exists():
-        return
-    with open(path, newline="") as f:
-        rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=METRIC_FIELDS)
-        writer.writeheader()
-        writer.writerows(rows)
-    os.replace(tmp, path)
+_load_training_state = load_training_state
 
 
 @torch.no_grad()

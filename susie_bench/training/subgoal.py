@@ -1,0 +1,303 @@
+"""Train SuSIE's subgoal model on the language-labelled windows of play data in CALVIN's layout.
+
+    susie-bench train subgoal --data data/abc_d --config cpu --out runs/subgoal-cpu
+    susie-bench train subgoal --data data/calvin --config ip2p --init models/instruct-pix2pix --out runs/subgoal-ip2p
+    accelerate launch --multi_gpu --num_processes 8 -m susie_bench.training.subgoal --data ... --config ip2p --init ...
+
+Pairs: frame ``t`` of a labelled window and its instruction -> the frame ``t + k`` (``k`` in
+``[--k-min, --k-max)``, CALVIN's 20 by default, clipped to the window's end), augmented with
+one draw for both frames (:func:`susie_bench.data.torch_dataset.subgoal_pairs`). The loop has
+the policy trainer's habits (:mod:`susie_bench.training.policy`, helpers in
+:mod:`susie_bench.training.common`): batches that are a function of (seed, step), so a killed
+run continued with ``--resume`` ends with the same weights; atomic checkpoints
+``OUT/checkpoints/<step>/{model,training_state}`` every ``--checkpoint-minutes`` and at the end,
+``LATEST``, a refusal to resume with other settings; ``metrics.csv`` and ``loss.png`` (with the
+EMA model's validation loss); Accelerate for one CPU, one GPU (bf16 autocast) or several.
+Each checkpoint also draws ``OUT/samples.png``: fixed validation frames, the EMA model's
+subgoals for them and the true frames k steps later.
+
+Optimiser (the paper's finetuning recipe, SuSIE's code): AdamW, weight decay 0.01, gradient
+clipping at 1.0, constant learning rate after a linear warmup, EMA of the UNet with decay 0.999
+(diffusers' ``EMAModel``), whose weights are saved as the model. Only the UNet trains; a VAE and
+CLIP text encoder (``ip2p``) stay frozen.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from susie_bench.data.calvin_dataset import DatasetError
+from susie_bench.data.images import labelled_grid, write_png
+from susie_bench.data.torch_dataset import CalvinTrainingDataset, subgoal_pairs
+from susie_bench.models.checkpoint import CheckpointError
+from susie_bench.models.subgoal import SubgoalModel, named_config
+from susie_bench.provenance import git_revision
+from susie_bench.training import SUBGOAL_CONFIG_NAMES, add_subgoal_arguments
+from susie_bench.training.common import (
+    METRICS_FILE,
+    StepBatchSampler,
+    TrainingError,
+    append_metrics,
+    collate,
+    load_training_state,
+    make_accelerator,
+    open_run_dir,
+    plot_loss_curve,
+    save_training_state,
+    step_generator,
+    truncate_metrics,
+    write_checkpoint,
+)
+
+# The trainer's settings per named config (the architecture is in models.subgoal.config).
+# ip2p: the spec's (SuSIE's CALVIN config: batch 128, 40k steps; AdamW 1e-4, 800 warmup steps).
+# cpu: batch 32 and a higher learning rate for a small UNet trained from scratch. Whole steps
+# (data, augmentation, EMA) measured on 2 cores shared with a policy training run: see the
+# README's "Subgoal model" section for the rate and hence the 4-hour step count.
+TRAIN_PRESETS: dict[str, dict[str, Any]] = {
+    "ip2p": dict(batch_size=128, steps=40_000, warmup_steps=800, learning_rate=1e-4),
+    "cpu": dict(batch_size=32, steps=16_000, warmup_steps=500, learning_rate=2e-4),
+    "tiny": dict(batch_size=4, steps=20, warmup_steps=2, learning_rate=1e-3),
+}
+WEIGHT_DECAY = 0.01
+GRAD_CLIP = 1.0
+EMA_DECAY = 0.999
+METRIC_FIELDS = ("step", "loss", "lr", "samples_per_s", "val_loss", "elapsed_s")
+SAMPLE_PICTURE, SAMPLE_PAIRS = "samples.png", 6
+assert sorted(TRAIN_PRESETS) == sorted(SUBGOAL_CONFIG_NAMES)
+
+
+@dataclass
+class TrainArgs:
+    data: str
+    out: str
+    config: str = "cpu"
+    init: str | None = None  # ip2p: the InstructPix2Pix directory
+    steps: int | None = None  # default: the config's
+    batch_size: int | None = None  # default: the config's
+    k_min: int = 20
+    k_max: int = 21
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda
+    resume: bool = False
+    num_workers: int = 1
+    checkpoint_minutes: float = 10.0
+    log_every: int = 50
+    val_batches: int = 4
+    mixed_precision: str = "auto"  # auto (bf16 on a GPU) | no | bf16 | fp16
+    compile: str = "auto"  # auto (on a GPU) | yes | no
+    progress: bool = True
+    samples: bool = True  # draw samples.png at every checkpoint
+    command: list[str] = field(default_factory=lambda: list(sys.argv))
+
+    def resolved(self) -> TrainArgs:
+        if self.config not in TRAIN_PRESETS:
+            raise TrainingError(f"unknown subgoal config {self.config!r}; expected one of {sorted(TRAIN_PRESETS)}")
+        if not 0 <= self.k_min < self.k_max:
+            raise TrainingError(f"--k-min {self.k_min} / --k-max {self.k_max}: need 0 <= k_min < k_max")
+        preset = TRAIN_PRESETS[self.config]
+        return TrainArgs(**{**asdict(self), "steps": self.steps or preset["steps"],
+                            "batch_size": self.batch_size or preset["batch_size"]})
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (all that change numbers)."""
+        keep = ("config", "steps", "batch_size", "seed", "k_min", "k_max")
+        return {k: v for k, v in asdict(self).items() if k in keep} | {
+            "data": str(Path(self.data).resolve()), "init": str(Path(self.init).resolve()) if self.init else None}
+
+
+def main(args: TrainArgs) -> Path:
+    """Train (or, with ``resume``, continue training) and return the final model directory."""
+    args = args.resolved()
+    config = named_config(args.config)
+    preset = TRAIN_PRESETS[args.config]
+    out = Path(args.out)
+    checkpoints = out / "checkpoints"
+    accelerator = make_accelerator(args.device, args.mixed_precision)
+    device = accelerator.device
+
+    # -- the model first: a bad --init fails before the run directory is touched ---------------
+    torch.manual_seed(args.seed)
+    model = SubgoalModel.from_config(config, init=args.init)
+    model.null_text()  # the empty prompt's embedding, encoded once up front
+
+    # -- the run directory: new, or resumed with the same settings --------------------------------
+    run = {"args": args.identity(), "model_config": config.to_dict()}
+    latest = open_run_dir(out, run, args.resume, accelerator)
+
+    # -- data ----------------------------------------------------------------------------------------
+    k_range = (args.k_min, args.k_max)
+    dataset = subgoal_pairs(args.data, "training", k_range, image_size=config.image_size)
+    fingerprint = dataset.ds.fingerprint()
+    has_validation = (Path(args.data) / "validation").is_dir()
+    val_dataset = subgoal_pairs(args.data, "validation", k_range, image_size=config.image_size) if has_validation else None
+    if not len(dataset):
+        raise DatasetError(f"{dataset.ds.dir}: no language-labelled frames to train on")
+    model.text(sorted({ann.instruction for ann in dataset.ds.annotations}))  # every instruction encoded once
+
+    # -- optimiser, EMA ------------------------------------------------------------------------------
+    from diffusers.optimization import get_scheduler
+    from diffusers.training_utils import EMAModel
+
+    unet = model.unet
+    optimizer = torch.optim.AdamW(unet.parameters(), lr=preset["learning_rate"], weight_decay=WEIGHT_DECAY)
+    lr_schedule = get_scheduler("constant_with_warmup", optimizer, num_warmup_steps=preset["warmup_steps"])
+    ema = EMAModel(unet.parameters(), decay=EMA_DECAY)
+    start_step = 0
+    if latest is not None:
+        start_step = load_training_state(checkpoints / latest / "training_state", unet, optimizer, lr_schedule, ema)
+        truncate_metrics(out / METRICS_FILE, start_step, METRIC_FIELDS)
+    model.to(device)
+    ema.to(device)
+
+    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
+    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=collate,
+                        persistent_workers=args.num_workers > 0)
+    use_compile = args.compile == "yes" or (args.compile == "auto" and device.type == "cuda")
+    # The training call goes through `wrapped`: compiled and, with several processes, DDP-wrapped.
+    wrapped, optimizer, loader, lr_schedule = accelerator.prepare(torch.compile(model) if use_compile else model,
+                                                                  optimizer, loader, lr_schedule)
+
+    # -- the loop ------------------------------------------------------------------------------------
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.steps, initial=start_step, unit="step", disable=not (args.progress and accelerator.is_main_process),
+               desc=f"train subgoal ({args.config})", dynamic_ncols=True)
+    last_checkpoint, window_start, window_samples, losses = time.monotonic(), time.monotonic(), 0, []
+    began = time.monotonic()
+    unet.train()
+    step = start_step
+    for step, batch in enumerate(loader, start=start_step):
+        rank = accelerator.process_index
+        torch.manual_seed(args.seed * 1_000_003 + step + 1_000_000_007 * rank)
+        generator = step_generator(args.seed, step, rank, device)
+        with accelerator.autocast():
+            loss, _ = wrapped(batch, generator)
+        accelerator.backward(loss)
+        accelerator.clip_grad_norm_(unet.parameters(), GRAD_CLIP)
+        optimizer.step()
+        lr_schedule.step()
+        optimizer.zero_grad(set_to_none=True)
+        ema.step(unet.parameters())
+        losses.append(float(loss.detach()))
+        window_samples += len(batch["instruction"]) * accelerator.num_processes
+
+        done = step + 1 == args.steps
+        if (step + 1) % args.log_every == 0 or done:
+            rate = window_samples / max(time.monotonic() - window_start, 1e-9)
+            row = {"step": step + 1, "loss": float(np.mean(losses)), "lr": lr_schedule.get_last_lr()[0],
+                   "samples_per_s": rate, "val_loss": "", "elapsed_s": time.monotonic() - began}
+            bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.1f}")
+            losses, window_samples, window_start = [], 0, time.monotonic()
+            if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
+                row["val_loss"] = _validation_loss(model, ema, val_dataset, args, device)
+                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
+                if accelerator.is_main_process:
+                    _save_checkpoint(checkpoints, step + 1, model, optimizer, lr_schedule, ema, args, fingerprint)
+                    plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"subgoal model ({args.config})")
+                    if args.samples:
+                        _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step + 1)
+                last_checkpoint = time.monotonic()
+            else:
+                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
+        bar.update(1)
+    bar.close()
+    accelerator.wait_for_everyone()
+    final = checkpoints / f"{args.steps:07d}" / "model"
+    if not final.is_dir():
+        raise TrainingError(f"training ended at step {step + 1} without its final checkpoint {final}")
+    return final
+
+
+# -- checkpoints -------------------------------------------------------------------------------------
+def _save_checkpoint(checkpoints: Path, step: int, model: SubgoalModel, optimizer, lr_schedule, ema, args: TrainArgs,
+                     fingerprint: str) -> None:
+    """``checkpoints/<step>/model`` (the EMA weights, diffusers' layout) and ``training_state``."""
+    meta = {"step": step, "data_fingerprint": fingerprint, "data": str(Path(args.data).resolve()),
+            "kind": "subgoal", "config_name": args.config,
+            "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
+            "git": git_revision(), "command": shlex.join(args.command), "torch": torch.__version__}
+
+    def write(tmp: Path) -> None:
+        with _ema_weights(model, ema):
+            model.save_pretrained(tmp / "model", meta)
+        save_training_state(tmp / "training_state", model.unet, optimizer, lr_schedule, ema, step)
+
+    write_checkpoint(checkpoints, step, write)
+
+
+class _ema_weights:
+    """``with _ema_weights(model, ema):`` the UNet holds the EMA weights, in eval mode."""
+
+    def __init__(self, model: SubgoalModel, ema):
+        self.model, self.ema = model, ema
+
+    def __enter__(self) -> SubgoalModel:
+        self.ema.store(self.model.unet.parameters())
+        self.ema.copy_to(self.model.unet.parameters())
+        self.model.unet.eval()
+        return self.model
+
+    def __exit__(self, *exc) -> None:
+        self.model.unet.train()
+        self.ema.restore(self.model.unet.parameters())
+
+
+# -- validation --------------------------------------------------------------------------------------
+@torch.no_grad()
+def _validation_loss(model: SubgoalModel, ema, dataset: CalvinTrainingDataset | None, args: TrainArgs,
+                     device: torch.device) -> float | str:
+    """The EMA model's loss on ``val_batches`` fixed batches (no augmentation, fixed noise)."""
+    if dataset is None or args.val_batches < 1 or not len(dataset):
+        return ""
+    losses = []
+    with _ema_weights(model, ema):
+        sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed + 1, 0, args.val_batches)
+        for step, indices in enumerate(sampler):
+            batch = collate([dataset[i] for i in indices])
+            batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+            loss, _ = model.compute_loss(batch, step_generator(args.seed, step, 0, device), augment=False)
+            losses.append(float(loss))
+    return float(np.mean(losses))
+
+
+@torch.no_grad()
+def _sample_picture(model: SubgoalModel, ema, dataset: CalvinTrainingDataset, path: Path, step: int) -> None:
+    """Fixed pairs spread over ``dataset``: (now | the EMA model's subgoal | k steps later)."""
+    picks = np.linspace(0, len(dataset) - 1, SAMPLE_PAIRS).round().astype(int)
+    samples = [dataset[(int(i), 0)] for i in picks]
+    now = torch.stack([s["rgb_static"] for s in samples])
+    with _ema_weights(model, ema):
+        generated = model.sample(now, [s["instruction"] for s in samples],
+                                 [torch.Generator().manual_seed(k) for k in range(len(samples))]).cpu()
+    hwc = lambda x: x.permute(1, 2, 0).numpy()  # noqa: E731
+    rows = [[hwc(s["rgb_static"]), hwc(g), hwc(s["goal_rgb_static"])] for s, g in zip(samples, generated)]
+    labels = [[s["instruction"], "subgoal", f"+{int(s['goal_offset'])} steps"] for s in samples]
+    write_png(path, labelled_grid(rows, 160, labels, header=f"step {step}: now | generated | true"))
+
+
+# -- command line ------------------------------------------------------------------------------------
+def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
+    return TrainArgs(data=ns.data, out=ns.out, config=ns.config, init=ns.init, steps=ns.steps, batch_size=ns.batch_size,
+                     k_min=ns.k_min, k_max=ns.k_max, seed=ns.seed, device=ns.device, resume=ns.resume,
+                     num_workers=ns.num_workers, checkpoint_minutes=ns.checkpoint_minutes,
+                     mixed_precision=ns.mixed_precision, compile=ns.compile, progress=not ns.no_progress)
+
+
+if __name__ == "__main__":  # accelerate launch -m susie_bench.training.subgoal ...
+    parser = argparse.ArgumentParser(prog="python -m susie_bench.training.subgoal")
+    add_subgoal_arguments(parser)
+    try:
+        print(main(args_from_namespace(parser.parse_args())))
+    except (TrainingError, DatasetError, CheckpointError) as e:
+        sys.exit(f"error: {e}")
