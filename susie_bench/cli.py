@@ -5,6 +5,7 @@
     susie-bench run ... --backend ray --address auto         # chains as tasks on a Ray cluster
     susie-bench run --protocol single-task --episodes 25 --agent random --env calvin-D --out results/t3
     susie-bench table results/random results/susie           # Markdown + LaTeX, paper rows beside
+    susie-bench subgoals runs/subgoal-cpu/checkpoints/0016000/model --env calvin-D   # 34 tasks' subgoals
     susie-bench tasks [--instructions train]
     susie-bench collect --env calvin-D --frames 100000 --workers 2 --out data/D   # CALVIN's layout
     susie-bench collect --zero-shot --frames 300000 --out data/abc_d            # ABC -> D split
@@ -124,6 +125,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--video", type=_non_negative_int, default=0, metavar="K",
                      help="write mp4s of the first K chains (single-task: of each task's first K episodes) "
                           "to OUT/videos")
+    run.add_argument("--subgoals", type=_non_negative_int, default=0, metavar="K",
+                     help="for agents that make subgoal images (susie): draw the first K chains' subgoals, one "
+                          "PNG per instruction (current | subgoal | frame 20 steps later), to OUT/subgoals")
     run.add_argument("--batch-size", type=_positive_int, default=None,
                      help="chains stepped in lockstep for agents with act_batch (default: the agent's)")
     run.add_argument("--out", required=True, help="output directory (must be new or empty unless --resume)")
@@ -154,6 +158,20 @@ def build_parser() -> argparse.ArgumentParser:
     export.add_argument("dest", help="where to write the copy")
     export.add_argument("--dtype", choices=("float16", "bfloat16", "float32"), default="float16")
     export.set_defaults(func=_export)
+
+    subgoals = commands.add_parser(
+        "subgoals", help="draw a subgoal model's subgoals for all 34 tasks from one start state",
+        description="One start state (CALVIN's first evaluation chain's, laid out with --seed) in --env, and the "
+                    "subgoal model's image for each task's evaluation instruction, as a labelled PNG grid.")
+    subgoals.add_argument("checkpoint", help="a subgoal model directory (e.g. RUN/checkpoints/0016000/model)")
+    subgoals.add_argument("--env", default="calvin-D", help="calvin-A..calvin-D (default calvin-D)")
+    subgoals.add_argument("--out", default=None, help="the PNG to write (default: subgoals_<scene>.png beside CHECKPOINT)")
+    subgoals.add_argument("--seed", type=_non_negative_int, default=0)
+    subgoals.add_argument("--steps", type=_positive_int, default=None, help="DDIM steps (default: the model's)")
+    subgoals.add_argument("--text-guidance", type=float, default=None, help="default: the model's")
+    subgoals.add_argument("--image-guidance", type=float, default=None, help="default: the model's")
+    subgoals.add_argument("--device", default="cpu")
+    subgoals.set_defaults(func=_subgoals)
 
     tasks = commands.add_parser("tasks", help="list the tasks and their instructions")
     tasks.add_argument("--instructions", default="eval", metavar="eval|train|FILE")
@@ -292,7 +310,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed, workers=args.workers, backend=args.backend, address=args.address,
         agent_kwargs=dict(args.agent_kwarg), out_dir=args.out, resume=args.resume, instructions=args.instructions,
         video=args.video, batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
-        command=args.command_line,
+        command=args.command_line, subgoals=args.subgoals,
     )
     try:
         if args.protocol == "chains":
@@ -361,6 +379,21 @@ def _train(args: argparse.Namespace) -> int:
     return 0
 
 
+def _subgoals(args: argparse.Namespace) -> int:
+    try:
+        from susie_bench.evaluation.subgoals import task_grid
+        from susie_bench.models.checkpoint import CheckpointError
+    except ImportError as e:
+        raise UsageError(f"subgoals needs the agents extra (pip install 'susie_bench[agents]'): {e}") from e
+    try:
+        path = task_grid(args.checkpoint, args.env, args.out, seed=args.seed, steps=args.steps,
+                         text_guidance=args.text_guidance, image_guidance=args.image_guidance, device=args.device)
+    except (CheckpointError, ValueError) as e:
+        raise UsageError(f"subgoals: {e}") from e
+    print(path)
+    return 0
+
+
 def _export(args: argparse.Namespace) -> int:
     try:
         import torch
@@ -372,7 +405,7 @@ def _export(args: argparse.Namespace) -> int:
         path = export_model_dir(args.source, args.dest, getattr(torch, args.dtype))
     except CheckpointError as e:
         raise UsageError(f"export: {e}") from e
-    size = sum(p.stat().st_size for p in path.iterdir()) / 1e6
+    size = sum(p.stat().st_size for p in path.rglob("*") if p.is_file()) / 1e6
     print(f"{path}: {size:.1f} MB")
     return 0
 

@@ -44,6 +44,12 @@ when the agent is given by name, so declare them as class attributes):
     ``act_batch`` gets the slot of every observation, since chains end at different times and
     the batch shrinks at the end of a run. The harness then never calls ``act``.
 
+``new_subgoal(slot=0) -> np.ndarray | None`` (agents that plan with generated subgoal images)
+    The subgoal image (uint8 ``(H, W, 3)``) the agent made for ``slot`` during its latest
+    ``act`` / ``act_batch`` call, or None if that call made none. Read by the harness after
+    every step of the chains that ``susie-bench run --subgoals K`` draws (``slot`` only for
+    batching agents); the harness, not the agent, writes the pictures.
+
 Plugging in your own agent: ``susie-bench run --agent my_pkg.my_module:MyAgent`` (any importable
 ``module:Class``), with constructor arguments as ``--agent-kwarg key=value`` pairs, or register a
 name in your package's ``pyproject.toml``::

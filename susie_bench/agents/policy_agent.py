@@ -24,14 +24,29 @@ from susie_bench.models.diffusion_policy import DiffusionPolicy
 from susie_bench.models.preprocess import frames_to_batch
 
 SHIPPED_CHECKPOINTS = "checkpoints"  # inside the susie_bench package
+# How each shipped checkpoint is made (train, then `susie-bench export RUN/checkpoints/<step>/model
+# susie_bench/checkpoints/NAME`), for the error that says one is missing.
+TRAINING_COMMANDS = {
+    "lcbc-cpu": "susie-bench train lcbc --data data/abc_d --config cpu --out runs/lcbc-cpu",
+    "gcbc-cpu": "susie-bench train gcbc --data data/abc_d --config cpu --out runs/gcbc-cpu",
+    "oracle-gcbc-cpu": "susie-bench train oracle-gcbc --data data/abc_d --config cpu --out runs/oracle-gcbc-cpu",
+    "moo-cpu": "susie-bench train moo --data data/abc_d --config cpu --out runs/moo-cpu",
+    "subgoal-cpu": "susie-bench train subgoal --data data/abc_d --config cpu --out runs/subgoal-cpu",
+}
 
 
-def shipped_checkpoint(name: str) -> Path:
-    """The model directory of a checkpoint that ships with susie_bench."""
+def shipped_checkpoint(name: str, option: str = "checkpoint") -> Path:
+    """The model directory of a checkpoint that ships with susie_bench; a CheckpointError
+    saying how to make it (or to pass ``option=PATH``) when this installation lacks it."""
     path = Path(str(resources.files("susie_bench") / SHIPPED_CHECKPOINTS / name))
     if not path.is_dir():
-        raise CheckpointError(f"{path}: the shipped {name!r} checkpoint is missing from this installation; "
-                              "pass checkpoint=PATH to a model directory")
+        how = ""
+        if name in TRAINING_COMMANDS:
+            run = TRAINING_COMMANDS[name].rpartition("--out ")[2]
+            how = (f"; train it with `{TRAINING_COMMANDS[name]}` and ship it with "
+                   f"`susie-bench export {run}/checkpoints/<step>/model susie_bench/checkpoints/{name}`, or")
+        raise CheckpointError(f"{path}: the shipped {name!r} checkpoint is missing from this installation{how or ';'} "
+                              f"pass {option}=PATH to a model directory")
     return path
 
 

@@ -17,6 +17,7 @@ BUILTIN_AGENTS: dict[str, str] = {
     "lcbc": "susie_bench.agents.lcbc:LCBCAgent",
     "oracle-gcbc": "susie_bench.agents.oracle_gcbc:OracleGCBCAgent",
     "moo": "susie_bench.agents.moo:MOOAgent",
+    "susie": "susie_bench.agents.susie:SusieAgent",
 }
 
 

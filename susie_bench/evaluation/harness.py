@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import datetime
 import hashlib
 import importlib
@@ -37,6 +38,7 @@ from susie_bench.evaluation.protocols import (
     SingleTaskProtocol,
 )
 from susie_bench.evaluation.rundir import RunDirectory
+from susie_bench.evaluation.subgoals import SUBGOALS_DIR
 from susie_bench.evaluation.workers import AgentRecipe
 from susie_bench.provenance import git_revision
 
@@ -152,14 +154,20 @@ class _Plan:
 def _plan(
     protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, backend: ChainBackend,
     agent_kwargs: Mapping[str, Any] | None, instructions: str, video: int, video_dir: Path | None,
-    batch_size: int | None, task_suite: str,
+    batch_size: int | None, task_suite: str, subgoals: int = 0, subgoal_dir: Path | None = None,
 ) -> _Plan:
-    for name, value, minimum in (("ep_len", ep_len, 1), ("seed", seed, 0), ("video", video, 0)):
+    for name, value, minimum in (("ep_len", ep_len, 1), ("seed", seed, 0), ("video", video, 0),
+                                 ("subgoals", subgoals, 0)):
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     protocol.check(video)
     if video and video_dir is None:
         raise ValueError("videos need an output directory (out_dir)")
+    limit = getattr(protocol, "num_chains", None) or protocol.episodes
+    if subgoals > limit:
+        raise ValueError(f"subgoals={subgoals} asks for more {protocol.unit}s than the run has ({limit})")
+    if subgoals and subgoal_dir is None:
+        raise ValueError("subgoal pictures need an output directory (out_dir)")
 
     if isinstance(agent, str):
         agent_cls = load_agent_class(agent)
@@ -191,6 +199,9 @@ def _plan(
         agent_meta = {"name": target, "target": target, "kwargs": None}
 
     obs_mode = agent_obs_mode(described)
+    if subgoals and not callable(getattr(described, "new_subgoal", None)):
+        raise ValueError(f"subgoals={subgoals}: agent {agent_meta['name']!r} makes no subgoal images "
+                         "(it has no new_subgoal(slot) method)")
     if is_batch_agent(described):
         batch_size = batch_size if batch_size is not None else getattr(described, "batch_size", DEFAULT_BATCH_SIZE)
         if not isinstance(batch_size, int) or batch_size < 1:
@@ -205,11 +216,15 @@ def _plan(
     scene = env_scene(env_id)
     phrasings, instruction_meta = _load_instructions(suite, instructions)
     jobs = protocol.jobs(suite, phrasings, seed, video)
+    if subgoals:  # the first `subgoals` chains (single-task: episodes of each task), named like their videos
+        jobs = [dataclasses.replace(job, subgoal_name=_job_stem(job)) if _job_number(job) < subgoals else job
+                for job in jobs]
     settings = ChainSettings(
         env_id=env_id, scene=scene, obs_mode=obs_mode, ep_len=ep_len, seed=seed, task_suite=task_suite,
         instructions=phrasings, batch_size=batch_size,
         video_dir=str(video_dir) if video_dir is not None else None,
         video_chains=sum(job.video_name is not None for job in jobs),
+        subgoal_dir=str(subgoal_dir) if subgoal_dir is not None else None,
     )
     run_settings = {
         "agent": agent_meta, "env": env_id, "scene": scene, "seed": seed, "ep_len": ep_len,
@@ -239,6 +254,7 @@ def evaluate(
     task_suite: str = DEFAULT_TASK_SUITE,
     progress: bool = True,
     command: str | None = None,
+    subgoals: int = 0,
 ) -> EvaluationResult:
     """Run CALVIN's long-horizon evaluation: ``num_chains`` chains of 5 instructions each.
 
@@ -268,6 +284,10 @@ def evaluate(
         progress: show a progress bar with the running 1/5..5/5 success rates.
         command: the command line that started the run, recorded in ``results.json``
             (``susie-bench run`` passes its own).
+        subgoals: for an agent with the ``new_subgoal`` hook (SuSIE), draw the first
+            ``subgoals`` chains' subgoals into ``out_dir/subgoals/`` (one PNG per instruction:
+            current frame | subgoal | frame reached 20 steps later; see
+            :mod:`susie_bench.evaluation.subgoals`).
 
     Returns the metrics (CALVIN's ``avg_seq_len``, ``chain_sr``, ``task_info``) with the run's
     metadata, and the chain records. Raises :class:`AgentError` when the agent fails (the run
@@ -276,7 +296,7 @@ def evaluate(
     return _evaluate(
         ChainedProtocol(num_chains), agent, env_id, ep_len, seed, workers, backend=backend, address=address,
         agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions, video=video,
-        batch_size=batch_size, task_suite=task_suite, progress=progress, command=command,
+        batch_size=batch_size, task_suite=task_suite, progress=progress, command=command, subgoals=subgoals,
     )
 
 
@@ -300,6 +320,7 @@ def evaluate_single_task(
     task_suite: str = DEFAULT_TASK_SUITE,
     progress: bool = True,
     command: str | None = None,
+    subgoals: int = 0,
 ) -> EvaluationResult:
     """Run the single-task protocol of SuSIE's Table 3: ``episodes`` episodes of each task.
 
@@ -316,6 +337,8 @@ def evaluate_single_task(
         ep_len: steps allowed per episode (the paper's Table 3: 144).
         video: film the first ``video`` episodes of every task into
             ``out_dir/videos/TASK_XXXX.mp4``.
+        subgoals: draw the subgoals of every task's first ``subgoals`` episodes (see
+            :func:`evaluate`).
 
     The other arguments are :func:`evaluate`'s. ``results.json`` holds ``success_rates`` and
     ``task_info`` per task, ``average_success_rate`` and the run's metadata; ``chains.jsonl``
@@ -327,14 +350,24 @@ def evaluate_single_task(
         SingleTaskProtocol(tuple(tasks), episodes), agent, env_id, ep_len, seed, workers, backend=backend,
         address=address, agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions,
         video=video, batch_size=batch_size, task_suite=task_suite, progress=progress, command=command,
+        subgoals=subgoals,
     )
+
+
+def _job_number(job: ChainJob) -> int:
+    """A job's place among those of its kind: the chain index, or a single-task episode's number."""
+    return job.episode if job.episode is not None else job.index
+
+
+def _job_stem(job: ChainJob) -> str:
+    return f"{job.tasks[0]}_{job.episode:04d}" if job.episode is not None else f"chain_{job.index:04d}"
 
 
 def _evaluate(
     protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, workers: int | None, *,
     backend: str | ChainBackend, address: str | None, agent_kwargs: Mapping[str, Any] | None,
     out_dir: str | os.PathLike | None, resume: bool, instructions: str, video: int, batch_size: int | None,
-    task_suite: str, progress: bool, command: str | None,
+    task_suite: str, progress: bool, command: str | None, subgoals: int = 0,
 ) -> EvaluationResult:
     """Either protocol's run: plan its jobs, step them on the backend, write the run directory."""
     run_dir = RunDirectory(out_dir) if out_dir is not None else None
@@ -344,7 +377,8 @@ def _evaluate(
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
         chain_backend = make_backend(backend, workers, address)
         plan = _plan(protocol, agent, env_id, ep_len, seed, chain_backend, agent_kwargs, instructions, video,
-                     run_dir.videos_path if run_dir else None, batch_size, task_suite)
+                     run_dir.videos_path if run_dir else None, batch_size, task_suite, subgoals,
+                     run_dir.path / SUBGOALS_DIR if run_dir else None)
     except (ValueError, TypeError, ImportError, OSError, gym.error.Error) as e:
         if isinstance(e, RunConfigError):
             raise

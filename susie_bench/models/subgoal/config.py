@@ -45,13 +45,13 @@ class SubgoalConfig:
 
     image_size: int = 96
     space: str = "pixel"
-    patch_size: int = 4
+    patch_size: int = 2
     text_encoder: str = "minilm"
     max_text_tokens: int = 24
     pretrained: bool = False
-    block_out_channels: tuple[int, ...] = (32, 64, 128)
+    block_out_channels: tuple[int, ...] = (32, 32, 64, 128)
     layers_per_block: int = 1
-    attention_levels: tuple[bool, ...] = (False, True, True)
+    attention_levels: tuple[bool, ...] = (False, False, True, True)
     head_dim: int = 32
     cross_attention_dim: int = 128
     norm_num_groups: int = 16
@@ -141,7 +141,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # benchmarks/subgoal_prediction.py (see the README).
     "cpu": dict(),
     # For tests: trains and samples in seconds.
-    "tiny": dict(image_size=32, block_out_channels=(16, 32), attention_levels=(False, True), head_dim=16,
+    "tiny": dict(image_size=32, patch_size=2, block_out_channels=(16, 32), attention_levels=(False, True), head_dim=16,
                  cross_attention_dim=32, norm_num_groups=8, max_text_tokens=8, num_inference_steps=4,
                  output_size=32),
 }

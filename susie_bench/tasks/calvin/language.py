@@ -189,9 +189,12 @@ def embed_tokens(sentences: Sequence[str]) -> list[np.ndarray]:
             tokens[sentence] = np.load(path)
     missing = sorted(set(sentences) - set(tokens))
     if missing:
-        encoded = _encoder().encode(missing, output_value="token_embeddings", convert_to_numpy=False)
-        for sentence, states in zip(missing, encoded):
-            array = states.detach().cpu().numpy().astype(np.float32)
+        for sentence, array in zip(missing, _encode_tokens(missing)):
             _save_atomically(_cache_path(sentence, "tokens"), array)
             tokens[sentence] = array
     return [tokens[s] for s in sentences]
+
+
+def _encode_tokens(sentences: list[str]) -> list[np.ndarray]:
+    encoded = _encoder().encode(sentences, output_value="token_embeddings", convert_to_numpy=False)
+    return [states.detach().cpu().numpy().astype(np.float32) for states in encoded]
