@@ -4,6 +4,10 @@ Table 1 (chained runs): rows are methods, columns the success rate with 1..5 ins
 row and the average length (expected number of instructions completed in a row, 0..5).
 Table 3 (single-task runs, CALVIN part): rows are methods, columns the success rate per task
 (slider, lightbulb, drawer, LED) and their average.
+
+A row of ours is labelled by its agent's name; the options it was run with (``--agent-kwarg``:
+for ``susie`` its subgoal model, policy and sampler settings, which together make the method)
+are listed under the table.
 """
 
 from __future__ import annotations
@@ -75,6 +79,7 @@ class TableRow:
     avg_len_derived: bool = False
     mujoco: str | None = None  # the simulator version a results.json was made with
     path: str | None = None  # the results.json it came from
+    options: str | None = None  # the agent's constructor arguments, "key=value, ..."
 
 
 def paper_rows() -> list[TableRow]:
@@ -117,6 +122,25 @@ def results_protocol(results: Mapping) -> str:
     return results.get("protocol", PROTOCOL_CHAINS)
 
 
+def agent_options(results: Mapping) -> str | None:
+    """``"key=value, ..."`` of the agent's constructor arguments in a results.json (None: none);
+    paths shortened to their last four parts."""
+    kwargs = results.get("agent", {}).get("kwargs") or {}
+    if not isinstance(kwargs, Mapping) or not kwargs:
+        return None
+
+    def short(value) -> str:
+        text = str(value)
+        parts = Path(text).parts
+        return str(Path(*parts[-4:])) if "/" in text and len(parts) > 4 else text
+
+    return ", ".join(f"{key}={short(value)}" for key, value in sorted(kwargs.items()))
+
+
+def _options_notes(rows: Sequence) -> list[str]:
+    return [f"{row.method}: {row.options}." for row in rows if row.source != PAPER_SOURCE and row.options]
+
+
 def _mujoco_version(results: Mapping) -> str | None:
     versions = results.get("versions")
     return versions.get("mujoco") if isinstance(versions, dict) else None
@@ -135,7 +159,7 @@ def results_row(path: str | os.PathLike) -> TableRow:
     evaluation = _evaluation(results)
     rates = tuple(results["chain_sr"][str(i)] for i in range(1, len(results["chain_sr"]) + 1))
     return TableRow(method, "ours", evaluation, results["num_chains_scored"], rates, results["avg_seq_len"],
-                    mujoco=_mujoco_version(results), path=str(path))
+                    mujoco=_mujoco_version(results), path=str(path), options=agent_options(results))
 
 
 def _evaluation(results: Mapping) -> str:
@@ -180,7 +204,7 @@ def markdown_table(rows: Sequence[TableRow]) -> str:
 def _notes(rows: Sequence[TableRow]) -> list[str]:
     notes = [FOOTNOTE] if any(row.source == PAPER_SOURCE for row in rows) else []
     note = simulator_note(rows)
-    return notes + ([note] if note else [])
+    return notes + _options_notes(rows) + ([note] if note else [])
 
 
 def _latex_escape(text: str) -> str:
@@ -233,6 +257,7 @@ class SingleTaskRow:
     average: float | None  # the mean of the per-task rates (None: a task has no episode yet)
     mujoco: str | None = None
     path: str | None = None
+    options: str | None = None
 
     @property
     def own_tasks(self) -> bool:
@@ -259,7 +284,8 @@ def single_task_row(path: str | os.PathLike) -> SingleTaskRow:
         method += f" (partial: {results['num_episodes_scored']}/{results['num_episodes']} episodes)"
     rates = {task: results["success_rates"].get(task) for task in results["tasks"]}
     return SingleTaskRow(method, "ours", _evaluation(results), results["episodes_per_task"], results["ep_len"],
-                         rates, results["average_success_rate"], mujoco=_mujoco_version(results), path=str(path))
+                         rates, results["average_success_rate"], mujoco=_mujoco_version(results), path=str(path),
+                         options=agent_options(results))
 
 
 def table_3_columns(rows: Sequence[SingleTaskRow]) -> list[str]:
@@ -292,7 +318,7 @@ def _table_3_notes(rows: Sequence[SingleTaskRow], columns: Sequence[str]) -> lis
     if any(row.own_tasks for row in rows):
         notes.append(OWN_TASKS_NOTE)
     note = simulator_note(rows)
-    return notes + ([note] if note else [])
+    return notes + _options_notes(rows) + ([note] if note else [])
 
 
 def markdown_table_3(rows: Sequence[SingleTaskRow]) -> str:

@@ -120,25 +120,34 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # paper's sampler (DDIM 50 steps, image guidance 2.5, text guidance 7.5).
     "ip2p": dict(image_size=256, space="latent", text_encoder="clip", pretrained=True, conditioning_dropout=0.0,
                  beta_schedule="scaled_linear", num_inference_steps=50, text_guidance=7.5, image_guidance=2.5),
-    # From scratch on 2 CPU cores, in pixel space at 96 px (the policy's goal size) with 4x4
-    # patches as channels (a 24x24x48 sample, 96 channels in with the current frame's), widths
-    # 32-64-128, one ResNet layer per level, self- and cross-attention at 12x12 and 6x6 only.
-    # Measured on 2 cores shared with a policy training run (1 thread, torch 2.13, diffusers
-    # 0.43, batch 32, fwd + bwd + AdamW, UNet alone; the cpu policy's step as a yardstick ran at
-    # 165 samples/s in the same run, 200 on an idle machine with 2 threads):
-    #   pixel, 4x4 patches, 32-64-128:   36 samples/s (4.3M params); UNet forward 258 ms at batch 24
-    #   pixel, 4x4 patches, 48-96-192:   19 samples/s (9.5M)
-    #   pixel, 4x4 patches, 64-128-256:  12 samples/s (16.6M); 2 layers per level: 8
-    #   pixel, 2x2 patches (48x48), 32-64-128-256: 9 samples/s (16.3M)
-    #   latent (a 4x-downsampling AutoencoderKL, 32-64-128) with a 64-128-256 UNet: 12 samples/s
-    #     for the UNet, and the VAE encoder alone manages 30 images/s (two per sample), so a
-    #     latent model pays more for encoding than for denoising; pixel space needs no
-    #     autoencoder stage at all
-    #   bf16 autocast (AMX) slowed training (36 -> 14); attention with diffusers' default of
-    #     attention_head_dim=32 heads (head width 1-4) cost a third of the step: head_dim 32 here
-    # So 32-64-128 in pixel space. The trainer's full step (data, augmentation, EMA) reaches
-    # the rate given in training.subgoal.TRAIN_PRESETS["cpu"]. Guidance and step defaults:
-    # benchmarks/subgoal_prediction.py (see the README).
+    # From scratch on 2 CPU cores, in pixel space at 96 px (the policy's goal size) with 2x2
+    # patches folded into channels (a 48x48x12 sample; 24 channels in with the current
+    # frame's), a 4-level UNet of widths 32-32-64-128 (48, 24, 12, 6 px), one ResNet layer per
+    # level, self- and cross-attention (MiniLM tokens, 384-d, projected to 128) at 12 and 6 px
+    # only. Chosen from these measurements, all on 2 cores shared with other training runs, so
+    # read the ratios (benchmarks/subgoal_throughput.py, torch 2.13, diffusers 0.43, 1 thread,
+    # batch 32, fwd + bwd + AdamW; the cpu policy's training step as a yardstick in the same
+    # rounds: 73.5 samples/s there, 200 on an idle machine with 2 threads):
+    #   2x2 patches, 32-32-64-128 (this config):   9.1 samples/s (4.4M params)
+    #   2x2 patches, 32-64-64-128:                 7.2
+    #   4x4 patches (24x24x48), 32-64-128:         14.0 (4.3M)
+    #   4x4 patches, 64-64-128:                    11.0
+    #   4x4 patches, 64-128-256:                   5.8 (16.6M)
+    # and, in an earlier probe on the same machine: a latent model (a 4x-downsampling
+    # AutoencoderKL, 32-64-128, 4 channels) whose VAE encoder alone ran at 30 images/s (two per
+    # sample: more than its UNet's cost), so no latent space and no autoencoder stage here;
+    # bf16 autocast (AMX) made training 2.5x slower; diffusers' default attention_head_dim
+    # (read as the number of heads: width-1 to -4 heads) made attention a third of the step.
+    # 4x4 patches are faster per step but learn far slower: overfitting 16 held-out pairs for
+    # 80 steps (AdamW 1e-3) took the loss from 1.12 to 0.70 (32-64-128), 0.54 (64-64-128) and
+    # 0.25 (2x2, 32-32-64-128); on the ABC training set the 4x4 model was at 0.90 after 300
+    # steps where this one was at 0.56. The UNet's 32-wide top level cannot carry a 48-channel
+    # sample plus its 48-channel condition; 2x2 patches (12 + 12 channels) fit it.
+    # The trainer's whole step reaches about 0.12x the policy's rate, ~24 samples/s on an idle
+    # 2-core machine: the 10k steps of 32 of training.subgoal.TRAIN_PRESETS["cpu"] take ~3.7 h.
+    # Sampling: DDIM 20 steps, the three guidance branches in one batch: 3.2 s per subgoal
+    # alone, 2.7 s each in a batch of 8, in the same shared-machine run (~1.2 s idle); weights
+    # chosen with benchmarks/subgoal_prediction.py (README, "Subgoal model").
     "cpu": dict(),
     # For tests: trains and samples in seconds.
     "tiny": dict(image_size=32, patch_size=2, block_out_channels=(16, 32), attention_levels=(False, True), head_dim=16,
