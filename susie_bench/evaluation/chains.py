@@ -295,6 +295,8 @@ class ChainStepper:
     def _finish(self, chain: _Chain, status: str, error: dict | None = None) -> dict:
         if chain.video is not None:
             chain.video.close()
+        if chain.subgoals is not None:  # an instruction cut short (physics or agent error) keeps its strips
+            chain.subgoals.end(f"ended: {status}")
         record = {
             "chain": chain.job.index,
             **({"episode": chain.job.episode} if chain.job.episode is not None else {}),
