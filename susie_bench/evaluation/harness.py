@@ -163,7 +163,8 @@ def _plan(
     protocol.check(video)
     if video and video_dir is None:
         raise ValueError("videos need an output directory (out_dir)")
-    limit = getattr(protocol, "num_chains", None) or protocol.episodes
+    # the first K chains, or K episodes of each task
+    limit = getattr(protocol, "num_chains", None) or getattr(protocol, "episodes", None) or protocol.num_jobs
     if subgoals > limit:
         raise ValueError(f"subgoals={subgoals} asks for more {protocol.unit}s than the run has ({limit})")
     if subgoals and subgoal_dir is None:
