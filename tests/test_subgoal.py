@@ -161,8 +161,9 @@ def test_conditioning_dropout_draws_one_category_per_sample(monkeypatch):
     assert sum(counts) == n and min(counts) > 50
 
 
-def test_a_few_steps_on_a_tiny_set_lower_the_loss():
-    model = tiny_model(augment=False)
+@pytest.mark.parametrize("prediction_type, ratio", [("sample", 0.7), ("epsilon", 0.7), ("v_prediction", 0.85)])
+def test_a_few_steps_on_a_tiny_set_lower_the_loss(prediction_type, ratio):
+    model = tiny_model(augment=False, prediction_type=prediction_type)
     now = images(4, 1)  # the future is the present moved a pixel: learnable from the condition
     batch = {"rgb_static": now, "goal_rgb_static": now.roll(1, dims=3),
              "instruction": ["open the drawer", "turn on the led", "open the drawer", "push it"]}
@@ -178,7 +179,7 @@ def test_a_few_steps_on_a_tiny_set_lower_the_loss():
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()
-    assert mean_loss() < 0.7 * before
+    assert mean_loss() < ratio * before
 
 
 def test_wrong_image_size_is_a_clear_error():

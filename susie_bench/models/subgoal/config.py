@@ -8,6 +8,7 @@ from dataclasses import dataclass
 from typing import Any
 
 SPACES = ("pixel", "latent")
+PREDICTION_TYPES = ("epsilon", "v_prediction", "sample")
 TEXT_ENCODERS = ("minilm", "clip")
 
 
@@ -35,6 +36,8 @@ class SubgoalConfig:
             (resolution halving each level) has self- and cross-attention (the middle block
             always has both). ``head_dim``: channels per attention head.
         beta_schedule, num_train_timesteps: the noise schedule (diffusers' names).
+        prediction_type: what the UNet predicts (diffusers' names): ``"epsilon"`` (the noise,
+            InstructPix2Pix's), ``"v_prediction"`` or ``"sample"`` (the clean encoding).
         conditioning_dropout: InstructPix2Pix's p: per sample, one uniform draw u; u < p drops
             the text, p <= u < 2p both, 2p <= u < 3p the image only.
         augment: the policy's augmentation (random resized crop and colour jitter), one draw
@@ -58,6 +61,7 @@ class SubgoalConfig:
     text_dim: int = 384
     beta_schedule: str = "squaredcos_cap_v2"
     num_train_timesteps: int = 1000
+    prediction_type: str = "epsilon"
     conditioning_dropout: float = 0.05
     augment: bool = True
     num_inference_steps: int = 20
@@ -68,6 +72,8 @@ class SubgoalConfig:
     def __post_init__(self) -> None:
         if self.space not in SPACES:
             raise ValueError(f"space must be one of {SPACES}, got {self.space!r}")
+        if self.prediction_type not in PREDICTION_TYPES:
+            raise ValueError(f"prediction_type must be one of {PREDICTION_TYPES}, got {self.prediction_type!r}")
         if self.text_encoder not in TEXT_ENCODERS:
             raise ValueError(f"text_encoder must be one of {TEXT_ENCODERS}, got {self.text_encoder!r}")
         object.__setattr__(self, "block_out_channels", tuple(int(c) for c in self.block_out_channels))
@@ -143,14 +149,22 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # 0.25 (2x2, 32-32-64-128); on the ABC training set the 4x4 model was at 0.90 after 300
     # steps where this one was at 0.56. The UNet's 32-wide top level cannot carry a 48-channel
     # sample plus its 48-channel condition; 2x2 patches (12 + 12 channels) fit it.
+    # It predicts the clean sample (x0), not the noise: overfitting 16 held-out pairs for 150
+    # steps (AdamW 1e-3, no dropout) and sampling them (DDIM 20, no guidance) gave an RMSE
+    # against the true frames of 67.9 levels predicting epsilon (pure noise still), 44.5
+    # predicting v and 16.2 predicting x0 (copying the current frame: 30.4). A small UNet
+    # learns to carry the white noise of epsilon through to its output very slowly (its
+    # epsilon loss sat at 0.14 at every noise level past t = 300 after 1000 steps on the ABC
+    # set, where "the future is the present" alone gives 0.001 at t = 900, and its x0 error
+    # there was 116 levels); predicting x0 only asks it to carry the (smooth) frame.
     # The trainer's whole step reaches about 0.12x the policy's rate, ~24 samples/s on an idle
     # 2-core machine: the 10k steps of 32 of training.subgoal.TRAIN_PRESETS["cpu"] take ~3.7 h.
     # Sampling: DDIM 20 steps, the three guidance branches in one batch: 3.2 s per subgoal
     # alone, 2.7 s each in a batch of 8, in the same shared-machine run (~1.2 s idle); weights
     # chosen with benchmarks/subgoal_prediction.py (README, "Subgoal model").
-    "cpu": dict(),
+    "cpu": dict(prediction_type="sample"),
     # For tests: trains and samples in seconds.
-    "tiny": dict(image_size=32, patch_size=2, block_out_channels=(16, 32), attention_levels=(False, True), head_dim=16,
+    "tiny": dict(image_size=32, patch_size=2, prediction_type="sample", block_out_channels=(16, 32), attention_levels=(False, True), head_dim=16,
                  cross_attention_dim=32, norm_num_groups=8, max_text_tokens=8, num_inference_steps=4,
                  output_size=32),
 }

@@ -144,7 +144,7 @@ class SubgoalModel(nn.Module):
                                     prediction_type="epsilon", clip_sample=config.space == "pixel",
                                     set_alpha_to_one=False, steps_offset=1)
         keep = {k: v for k, v in dict(scheduler_config).items() if not k.startswith("_")}
-        keep["prediction_type"] = "epsilon"
+        keep["prediction_type"] = config.prediction_type
         self.noise_scheduler = DDPMScheduler.from_config(keep)
         self.sampler = DDIMScheduler.from_config(keep)
         self.augmentation = Augmentation()
@@ -333,7 +333,10 @@ class SubgoalModel(nn.Module):
         noise = torch.randn(target.shape, generator=generator, device=device)
         noisy = self.noise_scheduler.add_noise(target, noise, t)
         predicted = self.predict_noise(noisy, t, condition, text, mask)
-        loss = F.mse_loss(predicted.float(), noise)
+        goal = {"epsilon": noise, "sample": target}.get(self.config.prediction_type)
+        if goal is None:  # v_prediction
+            goal = self.noise_scheduler.get_velocity(target, noise, t)
+        loss = F.mse_loss(predicted.float(), goal)
         return loss, {"loss": float(loss.detach())}
 
     def forward(self, batch: Mapping[str, Any], generator: torch.Generator | None = None,
