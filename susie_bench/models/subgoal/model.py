@@ -3,22 +3,25 @@
 A ``UNet2DConditionModel`` denoises the encoding of the future frame with the encoding of the
 current frame stacked on its input channels (InstructPix2Pix: 4 noisy latents + 4 image
 latents = 8 channels) and the instruction's token embeddings as cross-attention context;
-epsilon prediction, diffusers' ``DDPMScheduler`` noise for training and ``DDIMScheduler``
-(deterministic, eta 0) for sampling.
+diffusers' ``DDPMScheduler`` noise for training and ``DDIMScheduler`` (deterministic, eta 0)
+for sampling. The UNet predicts the noise (epsilon, InstructPix2Pix's choice and the ``ip2p``
+config's) or, per ``SubgoalConfig.prediction_type``, v or the clean encoding (the ``cpu``
+config's: a small UNet trained from scratch learns that far faster; see its config).
 
 - **Encodings.** ``space="latent"``: the init's VAE; the future frame's latents are sampled and
   scaled by the VAE's scaling factor, the current frame's are the distribution's mode, unscaled
   (InstructPix2Pix's convention). ``space="pixel"``: the frame in [-1, 1] with each
   ``patch_size`` square folded into channels (``pixel_unshuffle``), exact and free.
-- **Training** (:meth:`SubgoalModel.compute_loss`): MSE between the noise and the UNet's
-  prediction, with InstructPix2Pix's conditioning dropout (one uniform draw per sample: below p
+- **Training** (:meth:`SubgoalModel.compute_loss`): MSE between the UNet's prediction and
+  its target (the noise, v or the clean encoding), with InstructPix2Pix's conditioning dropout (one uniform draw per sample: below p
   the text is dropped, p..2p both, 2p..3p the image only; null text = the empty prompt's
   embedding, null image = zeros) and the policy's augmentation, one draw for both frames.
 - **Sampling** (:meth:`SubgoalModel.sample`): classifier-free guidance on image and text
   separately, the three branches (text + image, image only, neither) in one UNet batch,
   ``eps = eps(0, 0) + s_T * (eps(img, txt) - eps(img, 0)) + s_I * (eps(img, 0) - eps(0, 0))``
-  (:func:`guide`); with both weights 1 that is the fully conditioned branch alone, which is
-  then all that runs. Each sample's starting noise comes from its own ``torch.Generator``.
+  (:func:`guide`; its weights sum to 1, so combining v or x0 predictions instead is the same
+  guidance); with both weights 1 that is the fully conditioned branch alone, which is then
+  all that runs. Each sample's starting noise comes from its own ``torch.Generator``.
 
 Model directories (``save_pretrained`` / ``from_pretrained``) hold diffusers' own component
 directories, ``unet/`` (and ``vae/``, ``text_encoder/``, ``tokenizer/`` for latent CLIP
