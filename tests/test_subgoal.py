@@ -103,6 +103,10 @@ def test_the_three_branches_run_as_one_batch(monkeypatch):
     spy.calls.clear()
     model.sample(images(2), ["open the drawer", "push the block left"], generators(1, 2), 3, 1.0, 1.0)
     assert [c["sample"].shape[0] for c in spy.calls] == [2, 2, 2]  # weights 1, 1: the full branch alone
+    spy.calls.clear()
+    model.sample(images(2), ["open the drawer", "push the block left"], generators(1, 2), 3, 2.0, 1.0)
+    assert [c["sample"].shape[0] for c in spy.calls] == [4, 4, 4]  # image weight 1: no unconditional branch
+    assert all(torch.equal(c["text"][2], null) for c in spy.calls)
 
 
 def test_text_weight_zero_ignores_the_text_and_weights_one_give_the_full_branch():
@@ -126,7 +130,13 @@ def test_text_weight_zero_ignores_the_text_and_weights_one_give_the_full_branch(
     with torch.no_grad():
         full = model.predict_noise(x, t, condition, text, mask)
     torch.testing.assert_close(guided(text, mask, 1.0, 1.0), full)  # weights 1: the fully conditioned branch
-    torch.testing.assert_close(guided(text, mask, 1.0 + 1e-7, 1.0), full, rtol=1e-4, atol=1e-4)  # via 3 branches
+    torch.testing.assert_close(guided(text, mask, 1.0 + 1e-7, 1.0 - 1e-7), full, rtol=1e-4, atol=1e-4)  # 3 branches
+    with torch.no_grad():  # the batched branches combine as guide() says
+        null, null_mask = (v[None].expand(2, *v.shape) for v in model.null_text())
+        branches = [model.predict_noise(x, t, c, txt, m) for c, txt, m in
+                    ((condition, text, mask), (condition, null, null_mask), (torch.zeros_like(condition), null, null_mask))]
+    torch.testing.assert_close(guided(text, mask, 7.5, 1.5), guide(*branches, 7.5, 1.5), rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(guided(text, mask, 3.0, 1.0), guide(*branches, 3.0, 1.0), rtol=1e-4, atol=1e-4)
 
 
 def test_each_sample_draws_its_noise_from_its_own_generator():
@@ -197,6 +207,8 @@ def test_configs_are_checked():
         SubgoalConfig(image_size=100)
     with pytest.raises(ValueError, match="conditioning_dropout"):
         SubgoalConfig(conditioning_dropout=0.5)
+    with pytest.raises(ValueError, match="prediction_type"):
+        SubgoalConfig(prediction_type="noise")
     assert named_config("cpu").output_size == 96 and named_config("ip2p").image_size == 256
 
 

@@ -66,7 +66,7 @@ class SubgoalConfig:
     augment: bool = True
     num_inference_steps: int = 20
     text_guidance: float = 2.0
-    image_guidance: float = 1.5
+    image_guidance: float = 1.0
     output_size: int = 96
 
     def __post_init__(self) -> None:
@@ -157,11 +157,18 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # epsilon loss sat at 0.14 at every noise level past t = 300 after 1000 steps on the ABC
     # set, where "the future is the present" alone gives 0.001 at t = 900, and its x0 error
     # there was 116 levels); predicting x0 only asks it to carry the (smooth) frame.
-    # The trainer's whole step reaches about 0.12x the policy's rate, ~24 samples/s on an idle
-    # 2-core machine: the 10k steps of 32 of training.subgoal.TRAIN_PRESETS["cpu"] take ~3.7 h.
-    # Sampling: DDIM 20 steps, the three guidance branches in one batch: 3.2 s per subgoal
-    # alone, 2.7 s each in a batch of 8, in the same shared-machine run (~1.2 s idle); weights
-    # chosen with benchmarks/subgoal_prediction.py (README, "Subgoal model").
+    # Speed: the whole training step ran at 0.12-0.13x the cpu policy's in the same rounds
+    # (9.1 vs 73.5 samples/s on a crowded machine, 20.4 vs 160 on a quieter one), so about 25
+    # samples/s on an idle 2-core machine: the 10k steps of 32 of
+    # training.subgoal.TRAIN_PRESETS["cpu"] take ~3.5 h (the trainer itself, 1 thread, shared
+    # machine: 19-22 samples/s). Sampling defaults, from benchmarks/subgoal_prediction.py on a
+    # 1200-step probe of this config (64 held-out D pairs; RMSE on the pixels that change in
+    # 20 steps, copying the current frame: 72.3, the mean frame: 54.2): DDIM 20 steps with
+    # text / image guidance 1/1: 62.0, 2/1: 61.7, 2/1.5: 62.9, 4/1.5: 63.2; 10 steps 60.5,
+    # 50 steps 62.5 (fewer steps blur more, which RMSE rewards). Guidance did not help that
+    # early model; text 2, image 1 (two branches: the unconditional one has weight 0) is kept
+    # so that the instruction is amplified, at 0.65 s per subgoal in a batch of 8 (0.95 s
+    # alone) on 1 shared core. Rerun the benchmark on the trained model to revisit them.
     "cpu": dict(prediction_type="sample"),
     # For tests: trains and samples in seconds.
     "tiny": dict(image_size=32, patch_size=2, prediction_type="sample", block_out_channels=(16, 32), attention_levels=(False, True), head_dim=16,

@@ -350,18 +350,22 @@ class SubgoalModel(nn.Module):
     # -- sampling ----------------------------------------------------------------------------
     def guided_noise(self, x: torch.Tensor, t: torch.Tensor, condition: torch.Tensor, text: torch.Tensor,
                      mask: torch.Tensor, text_guidance: float, image_guidance: float) -> torch.Tensor:
-        """The guided noise prediction; the three branches run as one UNet batch (only the
-        fully conditioned one when both weights are 1, where the others cancel)."""
-        if text_guidance == 1 and image_guidance == 1:
-            return self.predict_noise(x, t, condition, text, mask)
+        """The guided prediction; the branches run as one UNet batch. :func:`guide` weighs
+        them ``s_T`` (text + image), ``s_I - s_T`` (image only) and ``1 - s_I`` (neither), so a
+        branch of weight 0 is left out: both weights 1 run the fully conditioned branch alone,
+        an image weight of 1 skips the unconditional one."""
+        weights = {"text": text_guidance, "image": image_guidance - text_guidance, "uncond": 1.0 - image_guidance}
+        branches = [name for name, w in weights.items() if w != 0]  # never empty: the weights sum to 1
         b = len(x)
-        t = t.repeat(3) if t.ndim else t
         null, null_mask = self.null_text()
         null, null_mask = null[None].expand(b, *null.shape), null_mask[None].expand(b, *null_mask.shape)
-        eps = self.predict_noise(torch.cat([x, x, x]), t, torch.cat([condition, condition, torch.zeros_like(condition)]),
-                                 torch.cat([text, null, null]), torch.cat([mask, null_mask, null_mask]))
-        eps_text, eps_image, eps_uncond = eps.chunk(3)
-        return guide(eps_text, eps_image, eps_uncond, text_guidance, image_guidance)
+        inputs = {"text": (condition, text, mask), "image": (condition, null, null_mask),
+                  "uncond": (torch.zeros_like(condition), null, null_mask)}
+        n = len(branches)
+        out = self.predict_noise(torch.cat([x] * n), t.repeat(n) if t.ndim else t,
+                                 torch.cat([inputs[k][0] for k in branches]), torch.cat([inputs[k][1] for k in branches]),
+                                 torch.cat([inputs[k][2] for k in branches]))
+        return sum(weights[k] * chunk for k, chunk in zip(branches, out.chunk(n)))
 
     @torch.no_grad()
     def sample(self, images: torch.Tensor, instructions: Sequence[str], generators: Sequence[torch.Generator] | None = None,
