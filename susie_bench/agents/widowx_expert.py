@@ -323,6 +323,11 @@ def scenery_obstacles(scene: Any) -> list[Obstacle]:
     return obstacles
 
 
+def _lean_of(mat: np.ndarray, yaw: float) -> float:
+    """The lean of a gripper orientation (as :func:`gripper_orientation` takes it)."""
+    return float(np.arctan2(-(mat[:2, 0] @ np.array([np.cos(yaw), np.sin(yaw)])), -mat[2, 0]))
+
+
 def goal_of(task: Any) -> PlacedIn | MovedPast:
     """The success test of a task (a WidowX task, or the test itself)."""
     goal = getattr(task, "success_test", task)
@@ -581,31 +586,34 @@ class WidowXExpert:
         return None
 
     def _route(self, point, mat: np.ndarray, approach_dz: float, exclude: Sequence[str] = (),
-               wells: Sequence[Well] = (), slide: bool = True) -> list[tuple[np.ndarray, str]]:
+               wells: Sequence[Well] = (), slide: bool = True, hand: Hand | None = None) -> list[tuple[np.ndarray, str]]:
         """Waypoints from the hand to ``point`` past the scenery: out from under anything over
         the hand, up to a travel height that clears what lies between, across, and down
         (sliding in from the side under anything over ``point``), the last ``approach_dz``
-        slowly. Each waypoint is tagged "travel", "approach" or "final"."""
+        slowly. Each waypoint is tagged "leave", "rise" (both in the hand's present orientation),
+        "travel", "approach" or "final"; ``hand`` is the hand as it will be at ``point``."""
         point = np.asarray(point, float)
         here = self._pinch()
-        yaw = float(np.arctan2(-mat[0, 1], mat[1, 1]))
-        # the lean: how far the approach axis (mat's x) tips from straight down, signed as in
-        # gripper_orientation
-        lean = float(np.arctan2(-(mat[:2, 0] @ np.array([np.cos(yaw), np.sin(yaw)])), -mat[2, 0]))
-        hand = self._hand(yaw, lean)
+        if hand is None:
+            yaw = float(np.arctan2(-mat[0, 1], mat[1, 1]))
+            hand = self._hand(yaw, _lean_of(mat, yaw))
+        current = self._commanded_mat()
+        current_yaw = float(np.arctan2(-current[0, 1], current[1, 1]))
+        hand_now = self._hand(current_yaw, _lean_of(current, current_yaw))  # as it is, before turning
         scenery = self._scenery
         everything = scenery + self._object_obstacles(exclude)
         travel = max(self._travel_z, here[2], point[2] + approach_dz)
-        while travel < 0.3 and not self._segment_clear(here, point, travel, everything, hand):
+        while travel < 0.3 and not (self._segment_clear(here, point, travel, everything, hand)
+                                    and self._segment_clear(here, here, travel, everything, hand_now)):
             travel += 0.01
         waypoints: list[tuple[np.ndarray, str]] = []
         start = here
-        if not self._column_clear(here, here[2], travel, scenery, hand):
-            side = self._side_point(here, here[2], travel, scenery, hand, self._wells_at(here))
+        if not self._column_clear(here, here[2], travel, scenery, hand_now):
+            side = self._side_point(here, here[2], travel, scenery, hand_now, self._wells_at(here))
             if side is not None:
                 start = np.array([side[0], side[1], here[2]])
-                waypoints.append((start, "approach"))
-        waypoints.append((np.array([start[0], start[1], travel]), "travel"))
+                waypoints.append((start, "leave"))
+        waypoints.append((np.array([start[0], start[1], travel]), "rise"))
         above = point + np.array([0.0, 0.0, approach_dz])
         if self._column_clear(point, point[2], travel, scenery, hand):
             waypoints.append((np.array([point[0], point[1], travel]), "travel"))
@@ -625,11 +633,15 @@ class WidowXExpert:
         return waypoints
 
     def _go(self, point, mat: np.ndarray, approach_dz: float = 0.04, exclude: Sequence[str] = (),
-            wells: Sequence[Well] = (), final_speed: float = 0.02, tol: float = 0.003, slide: bool = True) -> Script:
-        """Move to ``point`` by :meth:`_route`."""
-        for waypoint, kind in self._route(point, mat, approach_dz, exclude, wells, slide):
+            wells: Sequence[Well] = (), final_speed: float = 0.02, tol: float = 0.003, slide: bool = True,
+            hand: Hand | None = None) -> Script:
+        """Move to ``point`` by :meth:`_route` (turning the hand to ``mat`` once up and away)."""
+        current = self._commanded_mat()
+        for waypoint, kind in self._route(point, mat, approach_dz, exclude, wells, slide, hand):
             self.phase = kind
-            if kind == "travel":
+            if kind in ("leave", "rise"):
+                yield from self._move(waypoint, current, tol=0.012 if kind == "rise" else 0.006)
+            elif kind == "travel":
                 yield from self._move(waypoint, mat, tol=0.012)
             elif kind == "approach":
                 yield from self._move(waypoint, mat, tol=0.006)
@@ -754,18 +766,19 @@ class WidowXExpert:
         yaw = _nearest_half_turn(yaw, float(np.arctan2(pos[1], pos[0])))
         mat = gripper_orientation(yaw)
         top = pos[2] + radius
-        contact = np.array([*(pos[:2] - side * 0.5 * radius), top + PAD_REACH - 0.004])
+        contact = np.array([*(pos[:2] - side * 0.5 * radius), top + PAD_REACH - 0.006])
         yield from self._grip(CLOSED, 1)
         yield from self._go(contact, mat, approach_dz=0.04, exclude=(name,), final_speed=0.015)
         # as far as a grasp needs, and a centimetre more; the hand travels twice as far as the
-        # object rolls
+        # object rolls, and slows down at the end so that the object stops under it
         distance = next((d for d in np.arange(0.01, 0.06, 0.005)
                          if self._plan_grasp(name, moved=(*(side * d), 0.0)) is not None), 0.05) + 0.01
         self.phase = "roll"
-        yield from self._move(np.r_[contact[:2] + side * 2 * distance, contact[2]], mat, speed=0.012, tol=0.004,
-                              noise=False)
-        yield from self._hold(1)
-        yield from self._move(self._pinch() + np.array([0.0, 0.0, 0.05]), mat, speed=0.02, tol=0.01, noise=False)
+        end = np.r_[contact[:2] + side * 2 * distance, contact[2]]
+        yield from self._move(end - np.r_[side * 0.01, 0.0], mat, speed=0.012, tol=0.004, noise=False)
+        yield from self._move(end, mat, speed=0.004, tol=0.002, noise=False)
+        yield from self._hold(2)
+        yield from self._move(self._pinch() + np.array([0.0, 0.0, 0.04]), mat, speed=0.01, tol=0.01, noise=False)
 
     def _pick(self, name: str, attempts: int = 3) -> Script:
         """Grasp ``name`` and lift it to the travel height; _GaveUp after ``attempts``."""
@@ -810,41 +823,63 @@ class WidowXExpert:
         yield from self._hold(1)
 
     def _place(self, goal: PlacedIn) -> Script:
-        obj, target = goal.obj, goal.target
-        mat = self._commanded_mat()
-        yaw = float(np.arctan2(-mat[0, 1], mat[1, 1]))
-        # lean for where the drop will be (the object turns with the hand, so first lean, then aim)
-        over = receptacle_floor(target, self._info)[:2] - (self._object(obj)[0] - self._pinch())[:2]
-        lean = self._lean(over, yaw)
-        if abs(lean - float(np.arctan2(-(mat[:2, 0] @ np.array([np.cos(yaw), np.sin(yaw)])), -mat[2, 0]))) > 0.05:
-            mat = gripper_orientation(yaw, lean)
-            yield from self._move(self._pinch(), mat, tol=0.01, max_steps=6, noise=False)
-        receptacle = OBJECTS[target].receptacle
-        floor = receptacle_floor(target, self._info)
-        obj_pos, obj_quat = self._object(obj)
-        pinch = self._pinch()
-        offset = obj_pos - pinch  # where in the hand the object is held
-        below = float(pinch[2] - (obj_pos[2] - half_height(obj, obj_quat)))  # its bottom under the pinch point
-        centre = floor[:2] + np.array([self._jitter(0.01), self._jitter(0.01)])
-        target_pos, _ = self._object(target)
-        rim = float(target_pos[2] + OBJECTS[target].half_extents[2])
-        release = floor[2] + self._drop_dz
-        if receptacle.deep and not self._fits_inside(obj, target):
-            release = max(release, rim + 0.01)  # too long to lower in: let it drop in from the rim
-        wells = [Well(rim=rim, centre=tuple(target_pos[:2]), radius=float(receptacle.half_extents[0]))] \
-            if receptacle.deep else []
-        wells += self._wells_at((*target_pos[:2], rim - 0.05))
-        drop = np.array([*(centre - offset[:2]), release + below])
-        # the pads open fully at the release; they must fit in the wells there
-        while drop[2] < self._travel_z and not gripper_fits(wells, drop, yaw, robot.FINGER_OPEN):
-            drop[2] += 0.005
-        yield from self._go(drop, mat, approach_dz=0.03, exclude=(target,), wells=wells, final_speed=0.025, tol=0.005)
+        drop, mat, hand, wells = self._plan_drop(goal)
+        yield from self._go(drop, mat, approach_dz=0.03, exclude=(goal.target,), wells=wells, final_speed=0.025,
+                            tol=0.005, hand=hand)
         self.phase = "release"
         yield from self._grip(OPEN, 2)
         self._holding = None
         up = self._pinch() + np.array([0.0, 0.0, 0.06])
-        if self._column_clear(up, up[2] - 0.06, up[2], self._scenery, Hand(yaw)):
+        if self._column_clear(up, up[2] - 0.06, up[2], self._scenery, Hand(hand.yaw, lean=hand.lean)):
             yield from self._move(up, mat, speed=0.025, tol=0.01, noise=False)
+
+    def _plan_drop(self, goal: PlacedIn) -> tuple[np.ndarray, np.ndarray, Hand, list[Well]]:
+        """Where the pinch point goes to let the held object go over ``goal.target``, the
+        gripper's orientation there, the hand as it will be (holding the object turned with it)
+        and the wells round the drop: the object's centre over the receptacle's middle, its
+        bottom a little above the floor (or above the rim, if it is too long to lower in). The
+        hand may turn the object on the way (about the vertical, to keep it off the scenery)
+        and let it go from higher up."""
+        obj, target = goal.obj, goal.target
+        current = self._commanded_mat()
+        yaw0 = float(np.arctan2(-current[0, 1], current[1, 1]))
+        receptacle = OBJECTS[target].receptacle
+        floor = receptacle_floor(target, self._info)
+        target_pos, _ = self._object(target)
+        rim = float(target_pos[2] + OBJECTS[target].half_extents[2])
+        wells = [Well(rim=rim, centre=tuple(target_pos[:2]), radius=float(receptacle.half_extents[0]))] \
+            if receptacle.deep else []
+        wells += self._wells_at((*target_pos[:2], rim - 0.05))
+        obj_pos, obj_quat = self._object(obj)
+        offset0 = obj_pos - self._pinch()  # where in the hand the object is held
+        half = np.asarray(OBJECTS[obj].half_extents)
+        centre = floor[:2] + np.array([self._jitter(0.01), self._jitter(0.01)])
+        heading = float(np.arctan2(centre[1], centre[0]))
+        for delta in (0.0, np.pi / 2, -np.pi / 2, np.pi / 4, -np.pi / 4, np.pi):
+            yaw = yaw0 + delta
+            if abs(_wrap(yaw - heading)) > 2.2:  # past what the last wrist joint turns to comfortably
+                continue
+            lean = self._lean(centre - offset0[:2], yaw)
+            mat = gripper_orientation(yaw, lean)
+            turn = mat @ current.T  # the held object turns with the hand about the pinch point
+            offset = turn @ offset0
+            extents = np.abs(turn @ rotation(obj_quat)) @ half
+            release = floor[2] + self._drop_dz
+            if receptacle.deep and float(np.hypot(*extents[:2])) > receptacle.half_extents[0] - 0.005:
+                release = max(release, rim + 0.01)  # too long to lower in: let it drop in from the rim
+            hand = Hand(yaw, (offset[0] - extents[0], offset[0] + extents[0], offset[1] - extents[1],
+                              offset[1] + extents[1], offset[2] - extents[2], offset[2] + extents[2]), lean)
+            for lift in (0.0, 0.01, 0.02, 0.035, 0.05):
+                drop = np.array([*(centre - offset[:2]), release + lift - (offset[2] - extents[2])])
+                # the pads open fully at the release; they must fit in the wells there
+                while drop[2] < self._travel_z and not gripper_fits(wells, drop, yaw, robot.FINGER_OPEN):
+                    drop[2] += 0.005
+                try:
+                    self._route(drop, mat, 0.03, (target,), wells, hand=hand)
+                except _GaveUp:
+                    continue
+                return drop, mat, hand, wells
+        raise _GaveUp(f"no way to bring {obj} over {target} past the scenery")
 
     def _fits_inside(self, obj: str, target: str) -> bool:
         """Whether the held object's footprint, centred, lies inside the container's opening."""
@@ -894,3 +929,21 @@ def task_from_instruction(instruction: str, env: Any) -> Any:
         if text in (task.instruction_eval, *task.instructions_train):
             return task
     raise ExpertRefused(f"the WidowX expert does not know the instruction {instruction!r}")
+
+
+def run_task(env: Any, agent: WidowXExpert, task: Any, max_steps: int = 120,
+             instruction: str | None = None) -> tuple[bool, int]:
+    """Let the expert do ``task`` from the env's current state, testing the task's success
+    after every step as the evaluation does. Returns (success, steps taken)."""
+    env = _unwrapped(env)
+    agent.attach(env)
+    if instruction is None:
+        agent.reset_task(task)
+    else:
+        agent.reset(instruction)
+    start_info = env.current_info()
+    for step in range(1, max_steps + 1):
+        _, _, _, _, info = env.step(agent.act())
+        if task.success(start_info, info):
+            return True, step
+    return False, max_steps

@@ -68,7 +68,7 @@ class ObjectModel:
 
 def _collide(body: mujoco.MjsBody, model: ObjectModel, geom_type, **kw) -> None:
     body.add_geom(type=geom_type, contype=OBJECT_CONTYPE, conaffinity=OBJECT_CONAFFINITY, group=HIDDEN_GROUP,
-                  friction=[model.friction, 0.01, 0.0005], condim=4, priority=2, solref=list(OBJECT_SOLREF),
+                  friction=[model.friction, 0.01, 0.0005], condim=6, priority=2, solref=list(OBJECT_SOLREF),
                   solimp=list(OBJECT_SOLIMP), density=0, rgba=[1, 0, 1, 0.3], **kw)
 
 
