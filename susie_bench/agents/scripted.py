@@ -19,6 +19,11 @@ centimetres of the measured one (CALVIN never pulls it back itself).
 ``variation=True`` draws gains, speed limits, approach offsets, pauses and small recoveries (a
 missed approach point, corrected) from the agent's seed, so repeated runs of one task are not
 one fixed trajectory. Without it the expert is deterministic.
+
+The WidowX scenes: :class:`ScriptedAgent` is the one expert registered as ``scripted``; attached
+to a WidowX env (``susie-bench run --agent scripted --env widowx-A``) it hands ``seed``,
+``reset`` and ``act`` over to :class:`~susie_bench.agents.widowx_expert.WidowXExpert` (same
+``variation``), which has the scripts for those scenes' robot and tasks.
 """
 
 from __future__ import annotations
@@ -253,16 +258,31 @@ class ScriptedAgent:
         self._lean = 0.0  # gripper tilt about world y (negative: fingertips toward +x), radians
         self._gripper = OPEN
         self._done = True
-        self.failure: str | None = None  # why the last script gave up, if it did
+        self._failure: str | None = None  # why the last script gave up, if it did
+        self._widowx: Any = None  # the WidowX expert, while attached to a WidowX env
         self._draw_style()
 
     # -- protocol ----------------------------------------------------------------------------------
     def seed(self, seed: int) -> None:
         self._rng = np.random.default_rng(seed)
+        if self._widowx is not None:
+            self._widowx.seed(seed)
 
     def attach(self, env: Any) -> None:
-        """Privileged access: the env whose state the expert plans from."""
+        """Privileged access: the env whose state the expert plans from (a WidowX env hands the
+        expert's work to :class:`~susie_bench.agents.widowx_expert.WidowXExpert`)."""
         self._env = _unwrapped(env)
+        from susie_bench.envs.widowx.env import WidowXEnv
+
+        if isinstance(self._env, WidowXEnv):
+            if self._widowx is None:
+                from susie_bench.agents.widowx_expert import WidowXExpert
+
+                self._widowx = WidowXExpert(variation=self.variation)
+                self._widowx._rng = self._rng
+            self._widowx.attach(self._env)
+        else:
+            self._widowx = None
 
     @property
     def task(self) -> str | None:
@@ -271,9 +291,22 @@ class ScriptedAgent:
     @property
     def done(self) -> bool:
         """Whether the current script has finished."""
-        return self._done
+        return self._widowx.done if self._widowx is not None else self._done
+
+    @property
+    def failure(self) -> str | None:
+        """Why the last script gave up, if it did."""
+        return self._widowx.failure if self._widowx is not None else self._failure
+
+    @failure.setter
+    def failure(self, value: str | None) -> None:
+        self._failure = value
 
     def reset(self, instruction: str) -> None:
+        if self._widowx is not None:
+            self._widowx.reset(instruction)
+            self._task = self._widowx.task
+            return
         task_name = task_from_instruction(instruction)  # ValueError for an unknown sentence
         if self._env is None:
             raise RuntimeError("ScriptedAgent needs the env: call attach(env) before reset()")
@@ -288,6 +321,8 @@ class ScriptedAgent:
         self._lean = 0.0
 
     def act(self, obs: Mapping[str, np.ndarray]) -> Action:
+        if self._widowx is not None:
+            return self._widowx.act(obs)
         self._obs = obs
         if self._script is not None and not self._done:
             try:

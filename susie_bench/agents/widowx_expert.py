@@ -54,7 +54,7 @@ from susie_bench.agents.base import InstructionRefused
 from susie_bench.envs.calvin.transforms import mat_to_euler, rotation_error, rotvec_to_mat
 from susie_bench.envs.widowx import robot
 from susie_bench.envs.widowx.objects import OBJECTS
-from susie_bench.envs.widowx.placement import footprints_apart
+from susie_bench.envs.widowx.placement import footprint, footprints_apart
 from susie_bench.tasks.widowx.success import MovedPast, PlacedIn, half_height, receptacle_floor, rotation
 
 Action = np.ndarray
@@ -66,7 +66,7 @@ PAD_REACH = robot.PAD_LENGTH / 2  # the fingertips lie this far past the pinch p
 PAD_HALF_WIDTH = robot.PAD_HALF_HEIGHT  # across the fingers' axis, seen from above
 PAD_THICKNESS = robot.PAD_THICKNESS
 BAR_HALF_LENGTH, BAR_HALF_WIDTH = 0.045, 0.012  # the bar that carries the fingers
-WALL_MARGIN = 0.004  # m kept between the gripper and a well's wall
+WALL_MARGIN = 0.003  # m kept between the gripper and a well's wall
 TIP_CLEARANCE = 0.003  # m between the fingertips and what the object lies on
 MAX_TURN = 0.2  # rad of orientation change per step
 REACH_START_LEAN = 0.45  # m from the base where the hand starts leaning outwards
@@ -88,8 +88,9 @@ class _GaveUp(Exception):
 
 @dataclass(frozen=True)
 class Section:
-    """A part of an object that the fingers can close on: along its body x axis from ``start``
-    to ``end`` (from its origin), ``half_width`` across, its middle ``dz`` above the origin."""
+    """A part of an object that the fingers can close on: pinch points along its body x axis
+    from ``start`` to ``end`` (from its origin; the 2.2 cm wide pads fit on the part there),
+    ``half_width`` across, its middle ``dz`` above the origin."""
 
     start: float
     end: float
@@ -117,7 +118,7 @@ class Grasp:
 # beside a wall), the spoon by its bowl.
 GRASPS: dict[str, Grasp] = {
     "eggplant": Grasp(-0.01, (Section(-0.035, 0.025, 0.024),), rolls=True),
-    "carrot": Grasp(-0.022, (Section(-0.03, -0.012, 0.0175), Section(0.008, 0.04, 0.01, dz=-0.0075))),
+    "carrot": Grasp(-0.022, (Section(-0.03, -0.012, 0.0175), Section(0.027, 0.042, 0.01, dz=-0.0075))),
     "bell_pepper": Grasp(0.0, (Section(0.0, 0.0, 0.033),), round=True),
     "toothpaste": Grasp(-0.01, (Section(-0.04, 0.02, 0.024),)),
     "crayon": Grasp(-0.012, (Section(-0.04, 0.015, 0.0175),)),
@@ -214,21 +215,31 @@ class Well:
         return (-out / r if r > 1e-9 else np.array([1.0, 0.0])), self.radius - r
 
 
-def gripper_fits(wells: Sequence[Well], pinch, yaw: float, half_gap: float) -> bool:
+def gripper_fits(wells: Sequence[Well], pinch, yaw: float, half_gap: float,
+                 neighbours: Sequence[tuple[np.ndarray, float]] = ()) -> bool:
     """Whether a straight-down gripper with its pinch point at ``pinch`` (x, y, z), fingers'
     axis at ``yaw`` and pads ``half_gap`` from the centre line, keeps inside every well whose
-    rim it reaches below."""
+    rim it reaches below, and off the ``neighbours`` (each its footprint's corners and its
+    top's height) it reaches below the top of."""
     pinch = np.asarray(pinch, float)
     centre = pinch[:2]
     along = np.array([-np.sin(yaw), np.cos(yaw)])
     across = np.array([np.cos(yaw), np.sin(yaw)])
-    pads = np.concatenate([_rectangle(centre, along, across, half_gap, half_gap + PAD_THICKNESS, PAD_HALF_WIDTH),
-                           _rectangle(centre, along, across, -half_gap - PAD_THICKNESS, -half_gap, PAD_HALF_WIDTH)])
+    pad_a = _rectangle(centre, along, across, half_gap, half_gap + PAD_THICKNESS, PAD_HALF_WIDTH)
+    pad_b = _rectangle(centre, along, across, -half_gap - PAD_THICKNESS, -half_gap, PAD_HALF_WIDTH)
+    pads = np.concatenate([pad_a, pad_b])
     bar = _rectangle(centre, along, across, -BAR_HALF_LENGTH, BAR_HALF_LENGTH, BAR_HALF_WIDTH)
     for well in wells:
         if pinch[2] - PAD_REACH < well.rim and not well.holds(pads):
             return False
         if pinch[2] + PAD_REACH < well.rim + WALL_MARGIN and not well.holds(bar):
+            return False
+    margin = WALL_MARGIN / 2  # objects are placed 1 cm apart, and one nudged aside does no harm
+    for corners, top in neighbours:
+        if pinch[2] - PAD_REACH < top + margin and not all(
+                footprints_apart(pad[[0, 1, 3, 2]], corners, margin) for pad in (pad_a, pad_b)):
+            return False
+        if pinch[2] + PAD_REACH < top + margin and not footprints_apart(bar[[0, 1, 3, 2]], corners, margin):
             return False
     return True
 
@@ -360,6 +371,7 @@ class WidowXExpert:
         self._env: Any = None
         self._script: Script | None = None
         self._goal: PlacedIn | MovedPast | None = None
+        self._task: str | None = None
         self._gripper = OPEN
         self._done = True
         self.failure: str | None = None
@@ -385,6 +397,11 @@ class WidowXExpert:
     def goal(self) -> PlacedIn | MovedPast | None:
         return self._goal
 
+    @property
+    def task(self) -> str | None:
+        """The name of the task being done (None for a bare success test)."""
+        return self._task
+
     def reset(self, instruction: str) -> None:
         if self._env is None:
             raise RuntimeError("WidowXExpert needs the env: call attach(env) before reset()")
@@ -403,6 +420,7 @@ class WidowXExpert:
         if isinstance(goal, PlacedIn) and goal.obj not in GRASPS:
             raise ExpertRefused(f"the expert has no grasp for {goal.obj!r}")
         self._goal = goal
+        self._task = getattr(task, "name", None)
         self._draw_style()
         self._holding = None
         self._gripper = float(self._info["robot"]["gripper_command"])
@@ -545,6 +563,25 @@ class WidowXExpert:
         return Hand(yaw, (rel[0] - extents[0], rel[0] + extents[0], rel[1] - extents[1], rel[1] + extents[1],
                           rel[2] - extents[2], rel[2] + extents[2]), lean)
 
+    def _neighbours(self, name: str) -> list[tuple[np.ndarray, float]]:
+        """The other objects near ``name`` (but not a container it lies in): each one's
+        footprint (corners, seen from above) and the height of its top."""
+        pos, _ = self._object(name)
+        near = []
+        for other in self._env.scene.objects:
+            if other in (name, self._holding):
+                continue
+            opos, oquat = self._object(other)
+            model = OBJECTS[other]
+            if np.hypot(*(opos[:2] - pos[:2])) > model.footprint + OBJECTS[name].footprint + 0.06:
+                continue
+            if model.receptacle is not None and model.receptacle.deep and \
+                    np.hypot(*(opos[:2] - pos[:2])) < model.receptacle.half_extents[0]:
+                continue  # it lies inside this one: the container's wall is a well
+            corners = footprint(other, opos[0], opos[1], _yaw_of(oquat))
+            near.append((corners, float(opos[2] + half_height(other, oquat))))
+        return near
+
     def _object_obstacles(self, exclude: Sequence[str]) -> list[Obstacle]:
         obstacles = []
         for name in self._env.scene.objects:
@@ -604,7 +641,7 @@ class WidowXExpert:
         everything = scenery + self._object_obstacles(exclude)
         travel = max(self._travel_z, here[2], point[2] + approach_dz)
         while travel < 0.3 and not (self._segment_clear(here, point, travel, everything, hand)
-                                    and self._segment_clear(here, here, travel, everything, hand_now)):
+                                    and self._segment_clear(here, point, travel, everything, hand_now)):
             travel += 0.01
         waypoints: list[tuple[np.ndarray, str]] = []
         start = here
@@ -667,6 +704,7 @@ class WidowXExpert:
         preferred first."""
         grasp = GRASPS[name]
         wells = self._wells_around(name)
+        neighbours = self._neighbours(name)
         pos, quat = self._object(name)
         pos = pos + np.asarray(moved, float)
         mat = rotation(quat)
@@ -683,7 +721,7 @@ class WidowXExpert:
             # of the section's half width over its middle
             middle = pos[2] + section.dz
             low = max(middle + grasp.height, bottom + PAD_REACH + TIP_CLEARANCE)
-            return np.linspace(low, max(low, middle + 0.25 * section.half_width + PAD_REACH), 3)
+            return np.linspace(low, max(low, middle + 0.6 * section.half_width + PAD_REACH), 7)
 
         def plan(section: Section, along: float, yaw_offset: float, gap: float, z: float,
                  shift: float = 0.0) -> _GraspPlan | None:
@@ -700,14 +738,20 @@ class WidowXExpert:
             half_gap = min(robot.FINGER_OPEN, width + abs(shift) + gap)
             if half_gap < width + abs(shift) + 0.0015:
                 return None
-            return _GraspPlan(point, yaw, half_gap) if gripper_fits(wells, point, yaw, half_gap) else None
+            # a neighbour lower than the section's middle does no harm: a pad that lands on it
+            # stops there, still beside the section
+            tall = [(corners, top) for corners, top in neighbours if top > pos[2] + section.dz - 0.003]
+            fits = gripper_fits(wells, point, yaw, half_gap, tall)
+            return _GraspPlan(point, yaw, half_gap) if fits else None
 
         first = plan(first_section, preferred_along, 0.0, clearance, float(heights(first_section)[0]))
         if first is not None:
             yield first
+        elif not wells and not neighbours:
+            return
         yaw_offsets = (list(np.linspace(0, np.pi, 12, endpoint=False)) if grasp.round
                        else [0.0, 0.15, -0.15, 0.3, -0.3])
-        shifts = (0.0, 0.005, -0.005, 0.01, -0.01, 0.015, -0.015, 0.02, -0.02, 0.025, -0.025)
+        shifts = [0.0] + [sign * step for step in np.arange(0.0025, 0.026, 0.0025) for sign in (1, -1)]
         for section in grasp.sections:
             nearest = float(np.clip(preferred_along, section.start, section.end))
             alongs = [nearest] + sorted((a for a in np.linspace(section.start, section.end, 4) if abs(a - nearest) > 1e-4),
