@@ -55,7 +55,7 @@ from susie_bench.envs.calvin.transforms import mat_to_euler, rotation_error, rot
 from susie_bench.envs.widowx import robot
 from susie_bench.envs.widowx.objects import OBJECTS
 from susie_bench.envs.widowx.placement import footprint, footprints_apart
-from susie_bench.tasks.widowx.success import MovedPast, PlacedIn, half_height, receptacle_floor, rotation
+from susie_bench.tasks.widowx.success import MovedBy, MovedPast, PlacedIn, half_height, receptacle_floor, rotation
 
 Action = np.ndarray
 Script = Iterator[Action]
@@ -126,6 +126,11 @@ GRASPS: dict[str, Grasp] = {
     "sponge": Grasp(0.0, (Section(-0.015, 0.015, 0.03),)),
     "banana": Grasp(0.0, (Section(-0.02, 0.02, 0.017),)),
     "cup": Grasp(0.0, (Section(0.0, 0.0, 0.04),), height=0.015, round=True),
+    # the training scenes' own objects
+    "corn": Grasp(0.0, (Section(-0.03, 0.03, 0.021),), rolls=True),
+    "lemon": Grasp(0.0, (Section(-0.006, 0.006, 0.026),)),
+    "block": Grasp(0.0, (Section(-0.004, 0.004, 0.02),)),
+    "tin": Grasp(0.0, (Section(0.0, 0.0, 0.028),), round=True),
 }
 
 
@@ -339,10 +344,10 @@ def _lean_of(mat: np.ndarray, yaw: float) -> float:
     return float(np.arctan2(-(mat[:2, 0] @ np.array([np.cos(yaw), np.sin(yaw)])), -mat[2, 0]))
 
 
-def goal_of(task: Any) -> PlacedIn | MovedPast:
-    """The success test of a task (a WidowX task, or the test itself)."""
+def goal_of(task: Any) -> PlacedIn | MovedPast | MovedBy:
+    """The success test of a task (a WidowX or training task, or the test itself)."""
     goal = getattr(task, "success_test", task)
-    if not isinstance(goal, (PlacedIn, MovedPast)):
+    if not isinstance(goal, (PlacedIn, MovedPast, MovedBy)):
         raise ExpertRefused(f"the WidowX expert has no script for a {type(goal).__name__} goal")
     return goal
 
@@ -932,45 +937,66 @@ class WidowXExpert:
         extents = np.abs(mat[:2, :]) @ np.asarray(OBJECTS[obj].half_extents)
         return float(np.hypot(*extents)) <= OBJECTS[target].receptacle.half_extents[0] - 0.005
 
-    def _push(self, goal: MovedPast) -> Script:
+    def _push(self, goal: MovedPast | MovedBy) -> Script:
         try:
-            yield from self._push_past(goal)
+            yield from self._push_along(goal)
         except _GaveUp as error:
             self.failure = str(error)
         yield from self._hold(1)
 
-    def _push_past(self, goal: MovedPast) -> Script:
+    def _push_along(self, goal: MovedPast | MovedBy) -> Script:
+        """Push the object along the goal's direction (MovedPast: forward, past its line) with
+        the fingers across the push: spread open (two contacts) on things wider than the open
+        hand, closed on smaller ones; the push steers to keep going through the object's
+        centre."""
         name = goal.obj
-        pos, _ = self._object(name)
-        hx, hy, _ = OBJECTS[name].half_extents
-        radius = max(hx, hy)
-        goal_x = goal.line_x + 0.02 + abs(self._jitter(0.02))
-        mat = gripper_orientation(0.0)  # fingers across the push (along y), spread: two contacts
-        self._gripper = OPEN
-        height = PAD_REACH + 0.006 + abs(self._jitter(0.004))  # fingertips just over the table
-        behind = np.array([pos[0] - radius - 0.03, pos[1], height])
+        start, quat = self._object(name)
+        unit = np.array([1.0, 0.0]) if isinstance(goal, MovedPast) else goal.unit
+        side = np.array([-unit[1], unit[0]])
+        extents = np.abs(rotation(quat)[:2, :]) @ np.asarray(OBJECTS[name].half_extents)
+        depth = float(np.abs(unit) @ extents[:2])  # from its centre to its back, along the push
+        width = float(np.abs(side) @ extents[:2])
+        margin = 0.02 + abs(self._jitter(0.02))
+        if isinstance(goal, MovedPast):
+            done = lambda pos: pos[0] >= goal.line_x + margin  # noqa: E731
+        else:
+            done = lambda pos: (pos[:2] - start[:2]) @ unit >= goal.distance + margin  # noqa: E731
+        heading = float(np.arctan2(start[1], start[0]))
+        yaw = _nearest_half_turn(float(np.arctan2(unit[1], unit[0])), heading)  # fingers' axis across the push
+        mat = gripper_orientation(yaw)
+        self._gripper = OPEN if width > robot.FINGER_OPEN + 0.01 else CLOSED
+        bottom = start[2] - half_height(name, quat)
+        height = bottom + PAD_REACH + 0.006 + abs(self._jitter(0.004))  # fingertips just over the surface
+        behind = np.r_[start[:2] - unit * (depth + 0.03), height]
         yield from self._go(behind, mat, approach_dz=0.06, exclude=(name,), tol=0.004)
         speed = 0.012 + abs(self._jitter(0.006))
         self.phase = "push"
         for _ in range(60):
             pos, _ = self._object(name)
-            if pos[0] >= goal_x:
+            if done(pos):
                 break
             pinch = self._pinch()
-            # keep the contact on the line through the object's centre: steer y toward it
-            yield self._step_to((pinch[0] + speed, pos[1], height), mat, speed + 0.01, noise=False)
-        pinch = self._pinch()
-        yield from self._move(pinch - np.array([0.03, 0.0, 0.0]), mat, speed=0.02, tol=0.006, noise=False)
+            # on along the push; across it, toward the line through the object's centre
+            lateral = (pos[:2] - pinch[:2]) @ side
+            target = pinch[:2] + unit * speed + side * lateral
+            yield self._step_to((target[0], target[1], height), mat, speed + 0.01, noise=False)
+        back = self._pinch() - np.r_[unit * 0.03, 0.0]
+        yield from self._move(back, mat, speed=0.02, tol=0.006, noise=False)
         yield from self._move(self._pinch() + np.array([0.0, 0.0, 0.08]), mat, speed=0.025, tol=0.01, noise=False)
 
 def task_from_instruction(instruction: str, env: Any) -> Any:
     """The task an instruction names: one of the WidowX suite's sentences (the paper's and the
-    training paraphrases)."""
+    training paraphrases), or in a bridge-like training scene one of its tasks' phrasings."""
+    from susie_bench.tasks import bridge
     from susie_bench.tasks.widowx import TASKS
 
     text = " ".join(str(instruction).lower().split())
     for task in TASKS:
         if text in (task.instruction_eval, *task.instructions_train):
+            return task
+    scene = _unwrapped(env).scene
+    for task in bridge.all_tasks(scene):
+        if text in bridge.phrasings(task):
             return task
     raise ExpertRefused(f"the WidowX expert does not know the instruction {instruction!r}")
 

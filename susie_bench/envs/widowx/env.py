@@ -84,19 +84,17 @@ class WidowXEnv(gym.Env):
 
     def __init__(
         self,
-        scene: str = "A",
+        scene: str | scenes.SceneLayout = "A",
         obs_mode: str = "rgb",
         render_mode: str | None = None,
         image_size: int | tuple[int, int] = 256,
         render_size: int | tuple[int, int] = (480, 640),
     ):
-        if scene not in scenes.SCENES:
-            raise ValueError(f"unknown WidowX scene {scene!r}; expected one of {sorted(scenes.SCENES)}")
         if obs_mode not in OBS_MODES:
             raise ValueError(f"unknown obs_mode {obs_mode!r}; expected one of {OBS_MODES}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"unknown render_mode {render_mode!r}; expected None or 'rgb_array'")
-        self.scene = scenes.SCENES[scene]
+        self.scene = scenes.get_scene(scene)
         self.obs_mode = obs_mode
         self.render_mode = render_mode
         self._wm = WidowXModel.build(self.scene)
@@ -143,7 +141,7 @@ class WidowXEnv(gym.Env):
             self._set_state(options["state"])
         else:
             layout = (placement.check_layout(self.scene, options["layout"]) if "layout" in options
-                      else placement.sample_layout(self.scene, self.np_random))
+                      else (self.scene.sample or placement.sample_layout)(self.scene, self.np_random))
             self._place(layout)
         return self._observation(), self._info()
 

@@ -21,8 +21,8 @@ DRAWN = dict(contype=0, conaffinity=0, group=1)
 _BOX, _CYLINDER, _CAPSULE = mujoco.mjtGeom.mjGEOM_BOX, mujoco.mjtGeom.mjGEOM_CYLINDER, mujoco.mjtGeom.mjGEOM_CAPSULE
 _FRICTION = [0.6, 0.005, 0.0001]
 
-TABLE, COUNTER, SINK, RACK, FAUCET, WALL = "table", "counter", "sink", "rack", "faucet", "wall"
-SCENERY_LABELS = (TABLE, COUNTER, SINK, RACK, FAUCET, WALL)
+TABLE, COUNTER, SINK, RACK, FAUCET, WALL, STOVE = "table", "counter", "sink", "rack", "faucet", "wall", "stove"
+SCENERY_LABELS = (TABLE, COUNTER, SINK, RACK, FAUCET, WALL, STOVE)
 
 
 def contact_label(geom_name: str) -> str | None:
@@ -144,3 +144,35 @@ def add_drying_rack(spec: mujoco.MjSpec, rack: DryingRack, rgba=(0.92, 0.93, 0.9
     for k, y in enumerate(np.linspace(y0 + 0.02, y1 - 0.02, 7)):
         box(w, (x1 - 0.012, y - 0.003, z), (x1, y + 0.003, 0.11), name=f"{RACK}/slat_{k}", rgba=rgba)
     box(w, (x1 - 0.012, y0, 0.1), (x1, y1, 0.11), name=f"{RACK}/slat_bar", rgba=rgba)
+
+
+# -- a toy stove (the bridge-like training kitchens) -------------------------------------------
+@dataclass(frozen=True)
+class ToyStove:
+    """A low toy stove top standing on the counter: a box (top at ``height``) with two burner
+    rings and a row of knobs along its near edge."""
+
+    x: tuple[float, float] = (0.28, 0.48)
+    y: tuple[float, float] = (0.05, 0.3)
+    height: float = 0.012
+
+    def burners(self) -> list[tuple[float, float]]:
+        (x0, x1), (y0, y1) = self.x, self.y
+        xm = 0.5 * (x0 + x1) + 0.01
+        return [(xm, y0 + 0.28 * (y1 - y0)), (xm, y0 + 0.72 * (y1 - y0))]
+
+
+def add_toy_stove(spec: mujoco.MjSpec, stove: ToyStove, top_rgba=(0.12, 0.12, 0.13, 1),
+                  ring_rgba=(0.55, 0.55, 0.57, 1), knob_rgba=(0.85, 0.1, 0.1, 1)) -> None:
+    w = spec.worldbody
+    (x0, x1), (y0, y1), h = stove.x, stove.y, stove.height
+    box(w, (x0, y0, 0.0), (x1, y1, h), name=f"{STOVE}/top", rgba=top_rgba)
+    for k, (bx, by) in enumerate(stove.burners()):
+        for radius, thickness in ((0.05, 0.004), (0.03, 0.003)):
+            w.add_geom(name=f"{STOVE}/burner_{k}_{int(radius * 1000)}", type=_CYLINDER, pos=[bx, by, h + 0.0005],
+                       size=[radius, 0.0006, 0], rgba=list(ring_rgba), **DRAWN)
+            w.add_geom(type=_CYLINDER, pos=[bx, by, h + 0.0008], size=[radius - thickness, 0.0006, 0],
+                       rgba=list(top_rgba), **DRAWN)
+    for k, y in enumerate(np.linspace(y0 + 0.03, y1 - 0.03, 4)):
+        w.add_geom(name=f"{STOVE}/knob_{k}", type=_CYLINDER, pos=[x0 + 0.018, y, h + 0.006], size=[0.009, 0.006, 0],
+                   rgba=list(knob_rgba), **DRAWN)

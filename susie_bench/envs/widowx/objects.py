@@ -312,12 +312,72 @@ def _spoon(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
     _draw(body, _ELLIPSOID, steel, size=[0.014, 0.008, 0.0026], pos=[-0.088, 0, -0.002])
 
 
+# -- objects of the bridge-like training scenes only (susie_bench.envs.widowx.training) ------------
+CORN = ObjectModel("corn", (0.07, 0.021, 0.021), mass=0.08, friction=0.7, footprint=0.073)
+LEMON = ObjectModel("lemon", (0.034, 0.026, 0.026), mass=0.06, friction=0.6, footprint=0.043)
+BLOCK = ObjectModel("block", (0.02, 0.02, 0.02), mass=0.03, friction=0.6, footprint=0.029)
+TIN = ObjectModel("tin", (0.028, 0.028, 0.035), mass=0.09, friction=0.5, footprint=0.03)
+PLASTIC_BOWL = ObjectModel("plastic_bowl", (0.07, 0.07, 0.03), mass=0.08, friction=0.45, footprint=0.072,
+                           receptacle=Receptacle((0.065, 0.065), floor=-0.025, deep=True), com=(0.0, 0.0, -0.012))
+PAN = ObjectModel("pan", (0.085, 0.085, 0.02), mass=0.25, friction=0.4, footprint=0.09,
+                  receptacle=Receptacle((0.08, 0.08), floor=-0.016, deep=True), com=(0.0, 0.0, -0.01))
+
+
+def _corn(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
+    _collide(body, m, _CAPSULE, fromto=[-0.049, 0, 0, 0.049, 0, 0], size=[0.021, 0, 0])
+    profile = [(0.0, -0.07), (0.012, -0.066), (0.019, -0.05), (0.021, -0.01), (0.018, 0.04), (0.011, 0.064),
+               (0.0, 0.07)]
+    kernels = lambda theta: 1.0 + 0.05 * np.cos(12 * theta)  # noqa: E731 - rows of kernels
+    shapes.draw_mesh(spec, body, "corn_cob", *shapes.lathe(profile, 24, kernels)[:2], rgba=(0.96, 0.8, 0.2, 1),
+                     quat=_ALONG_X)
+    for k, angle in enumerate((-0.9, 0.9)):  # two husk leaves at the thick end
+        _draw(body, _ELLIPSOID, (0.45, 0.62, 0.22, 1), size=[0.03, 0.012, 0.003],
+              pos=[-0.05, 0.008 * np.sign(angle), 0.008], quat=[np.cos(angle / 4), 0, 0, np.sin(angle / 4)])
+
+
+def _lemon(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
+    _collide(body, m, _ELLIPSOID, size=[0.034, 0.026, 0.026])
+    profile = [(0.0, -0.034), (0.006, -0.031), (0.02, -0.022), (0.026, -0.005), (0.025, 0.012), (0.018, 0.026),
+               (0.006, 0.032), (0.0, 0.034)]
+    shapes.draw_mesh(spec, body, "lemon", *shapes.lathe(profile, 20)[:2], rgba=(0.98, 0.88, 0.15, 1), quat=_ALONG_X)
+
+
+def _block(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
+    h = m.half_extents[0]
+    _collide(body, m, _BOX, size=[h, h, h])
+    _draw(body, _BOX, (0.85, 0.12, 0.12, 1), size=[h, h, h])
+
+
+def _tin(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
+    r, _, hz = m.half_extents
+    _collide(body, m, _CYLINDER, size=[r, hz, 0])
+    _draw(body, _CYLINDER, (0.72, 0.73, 0.75, 1), size=[r, hz, 0])
+    _draw(body, _CYLINDER, (0.15, 0.45, 0.2, 1), size=[r + 0.0005, hz * 0.6, 0])  # the label
+
+
+def _plastic_bowl(spec, body, m):
+    _bowl(spec, body, m, "plastic_bowl", 0.045, rgba=(0.2, 0.45, 0.85, 1))
+
+
+def _pan(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
+    """A frying pan: a low round container with a long handle along +x."""
+    hx, _, hz = m.half_extents
+    floor_top = m.receptacle.floor
+    _collide(body, m, _CYLINDER, size=[hx - 0.004, (floor_top + hz) / 2, 0], pos=[0, 0, (floor_top - hz) / 2])
+    _ring_walls(body, m, hx - 0.01, hx - 0.003, floor_top, hz, 0.004, count=12)
+    profile = shapes.container_profile(hx, 2 * hz, 0.004, hx - 0.008, floor_top + hz)
+    shapes.draw_mesh(spec, body, "pan", *shapes.lathe(profile, 32)[:2], rgba=(0.16, 0.16, 0.18, 1), pos=(0, 0, -hz))
+    _collide(body, m, _BOX, size=[0.045, 0.01, 0.005], pos=[hx + 0.043, 0, hz - 0.006])
+    _draw(body, _BOX, (0.35, 0.22, 0.1, 1), size=[0.045, 0.01, 0.005], pos=[hx + 0.043, 0, hz - 0.006])
+
+
 _BUILDERS: dict[str, tuple[ObjectModel, Callable]] = {
     model.name: (model, build) for model, build in (
         (EGGPLANT, _eggplant), (CARROT, _carrot), (PLATE, _plate), (POT, _steel_pot),
         (BELL_PEPPER, _bell_pepper), (ORANGE_POT, _orange_pot), (CERAMIC_BOWL, _ceramic_bowl),
         (SPONGE, _sponge), (CUP, _cup), (BANANA, _banana),
         (TOOTHPASTE, _toothpaste), (CRAYON, _crayon), (SPOON, _spoon), (WOODEN_BOWL, _wooden_bowl),
+        (CORN, _corn), (LEMON, _lemon), (BLOCK, _block), (TIN, _tin), (PLASTIC_BOWL, _plastic_bowl), (PAN, _pan),
     )
 }
 OBJECTS: dict[str, ObjectModel] = {name: model for name, (model, _) in _BUILDERS.items()}

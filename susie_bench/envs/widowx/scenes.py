@@ -30,6 +30,8 @@ speed; the physics is most of a step's cost.
 
 from __future__ import annotations
 
+import functools
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Literal
 
@@ -38,7 +40,7 @@ import numpy as np
 
 from susie_bench.envs.calvin.transforms import camera_xyaxes
 from susie_bench.envs.widowx import furniture, objects, robot, textures
-from susie_bench.envs.widowx.furniture import DryingRack, Tabletop, ToySink
+from susie_bench.envs.widowx.furniture import DryingRack, Tabletop, ToySink, ToyStove
 
 SceneName = Literal["A", "B", "C"]
 PHYSICS_TIMESTEP = 0.004  # 250 Hz (SimplerEnv: 500 Hz); see "Timing" above
@@ -93,15 +95,28 @@ class SceneLayout:
     sink: ToySink | None = None
     rack: DryingRack | None = None
     table: Tabletop | None = None
+    stove: ToyStove | None = None
+    # Builds the scenery into the spec (furniture, materials, lights); None: scene A, B or C's.
+    dress: Callable[[mujoco.MjSpec], None] | None = None
+    # Draws a random start, (scene, rng) -> layout; None: placement.sample_layout.
+    sample: Callable[..., dict] | None = None
+
+
+@functools.lru_cache(maxsize=64)
+def _camera_basis(camera: Camera) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The camera's eye, optical axis, image right and image up (world frame)."""
+    eye, forward = np.asarray(camera.eye, float), np.asarray(camera.forward, float)
+    forward = forward / np.linalg.norm(forward)
+    axes = np.array(camera_xyaxes(eye, eye + forward, (0.0, 0.0, 1.0)))
+    for array in (eye, forward, axes):
+        array.flags.writeable = False
+    return eye, forward, axes[:3], axes[3:]
 
 
 def project(camera: Camera, points) -> np.ndarray:
     """Pixel coordinates (column, row; (0, 0) the top-left corner of the 640 x 480 image) of
     world ``points`` (N, 3) seen by ``camera``; NaN for points behind it."""
-    eye, forward = np.asarray(camera.eye, float), np.asarray(camera.forward, float)
-    forward = forward / np.linalg.norm(forward)
-    axes = np.array(camera_xyaxes(eye, eye + forward, (0.0, 0.0, 1.0)))
-    right, up = axes[:3], axes[3:]
+    eye, forward, right, up = _camera_basis(camera)
     d = np.atleast_2d(np.asarray(points, float)) - eye
     depth = d @ forward
     depth = np.where(depth > 1e-6, depth, np.nan)
@@ -270,7 +285,7 @@ def build_spec(scene: SceneLayout) -> mujoco.MjSpec:
     _setup(spec, scene.name)
     # No skybox and no floor: the walls fill the camera's view behind the work surface, and
     # each full-screen layer costs the software renderer about a tenth of a frame.
-    _SCENERY[scene.name](spec)
+    (scene.dress or _SCENERY[scene.name])(spec)
     robot.add_widowx(spec)
     for eq in spec.equalities:  # the finger coupling: as stiff as the timestep allows
         eq.solref = [2 * PHYSICS_TIMESTEP, 1.0]
@@ -280,6 +295,27 @@ def build_spec(scene: SceneLayout) -> mujoco.MjSpec:
         objects.add_object(spec, name, pos=(2.0 + 0.3 * offset, 2.0, 0.5))
     _add_camera(spec, scene.camera)
     return spec
+
+
+def get_scene(scene: str | SceneLayout) -> SceneLayout:
+    """A scene by name: ``"A"``, ``"B"``, ``"C"`` (the paper's) or ``"bridge-<k>"`` (the
+    bridge-like training scenes, :mod:`susie_bench.envs.widowx.training`); a
+    :class:`SceneLayout` is returned as it is."""
+    if isinstance(scene, SceneLayout):
+        return scene
+    if isinstance(scene, str) and scene in SCENES:
+        return SCENES[scene]
+    if isinstance(scene, str) and scene.startswith("bridge-"):
+        from susie_bench.envs.widowx.training import training_scene
+
+        try:
+            index = int(scene.removeprefix("bridge-"))
+        except ValueError:
+            index = -1
+        if index >= 0:
+            return training_scene(index)
+    raise ValueError(f"unknown WidowX scene {scene!r}; expected one of {sorted(SCENES)} or 'bridge-<k>' "
+                     "(a bridge-like training scene)")
 
 
 class WidowXModel:

@@ -13,8 +13,8 @@ import numpy as np
 from susie_bench.envs.calvin.furniture import wood_texture
 from susie_bench.envs.calvin.layout import Wood
 
-__all__ = ["Wood", "add_material", "gingham_texture", "speckle_texture", "stripes_texture", "tile_texture",
-           "wood_texture"]
+__all__ = ["Wood", "add_material", "brick_texture", "gingham_texture", "speckle_texture", "stripes_texture",
+           "tile_texture", "wood_texture"]
 
 
 def _image(colour: np.ndarray) -> np.ndarray:
@@ -44,6 +44,28 @@ def tile_texture(colour, grout=(0.75, 0.75, 0.72), tiles: int = 4, size: int = 2
     lines = (np.arange(size) % cell) < max(2, cell // 24)
     image[lines, :] = grout
     image[:, lines] = grout
+    return _image(image)
+
+
+def brick_texture(colour, mortar=(0.78, 0.76, 0.72), rows: int = 8, size: int = 256, seed: int = 0) -> np.ndarray:
+    """Bricks of ``colour`` (each a little lighter or darker) in running bond between mortar lines."""
+    rng = np.random.default_rng(seed)
+    row_height = size // rows
+    brick_width = 2 * row_height
+    image = np.empty((size, size, 3))
+    colour, mortar = np.asarray(colour, float), np.asarray(mortar, float)
+    for r in range(rows):
+        offset = (r % 2) * brick_width // 2
+        shades = 1 + 0.07 * rng.normal(size=size // brick_width + 2)
+        cols = (np.arange(size) + offset) // brick_width
+        image[r * row_height:(r + 1) * row_height] = colour * shades[cols][:, None]
+    lines = max(2, row_height // 8)
+    for r in range(rows):
+        image[r * row_height:r * row_height + lines] = mortar
+        offset = (r % 2) * brick_width // 2
+        for c in range(-offset, size, brick_width):
+            image[r * row_height:(r + 1) * row_height, max(0, c):max(0, c + lines)] = mortar
+    image *= 1 + 0.03 * rng.normal(size=(size, size, 1))
     return _image(image)
 
 

@@ -13,7 +13,7 @@ A task suite for :mod:`susie_bench.evaluation` (``susie-bench run --env widowx-A
 There is no chained evaluation: the real-world protocol runs one instruction per trial.
 """
 
-from susie_bench.tasks.widowx.success import MovedPast, PlacedIn
+from susie_bench.tasks.widowx.success import MovedBy, MovedPast, PlacedIn
 from susie_bench.tasks.widowx.tasks import (
     SCENE_NAMES,
     TASK_NAMES,
@@ -35,7 +35,7 @@ from susie_bench.tasks.widowx.trials import (
 )
 
 __all__ = [
-    "CARROT_IN_POT_TRIALS", "MovedPast", "PlacedIn", "SCENE_NAMES", "TASKS", "TASKS_BY_NAME", "TASK_NAMES",
+    "CARROT_IN_POT_TRIALS", "MovedBy", "MovedPast", "PlacedIn", "SCENE_NAMES", "TASKS", "TASKS_BY_NAME", "TASK_NAMES",
     "TRIALS_PER_TASK", "TRIAL_STEPS", "Task", "check_trial_tasks", "get_task", "initial_obs", "instructions",
     "scene_tasks", "trial_layout", "trial_start",
 ]

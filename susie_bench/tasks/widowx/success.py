@@ -19,6 +19,10 @@ and ``grasped``; the objects' sizes and the containers' receptacles come from
 
 :class:`MovedPast` ("move the bowl to the top of the table"): a region test. The object's
 centre is past a line across the table, it stands upright on the table, and it is not grasped.
+
+:class:`MovedBy` ("push the pot to the left", the bridge-like training scenes): the object's
+centre has moved at least ``distance`` in a direction from where it started, and no more than
+that sideways; it rests upright on the table, counter or stove, and is not grasped.
 """
 
 from __future__ import annotations
@@ -107,3 +111,37 @@ class MovedPast:
         if x < self.line_x or not self.y[0] <= y <= self.y[1]:
             return False
         return TABLE in info["contacts"][self.obj] and upright(state["quat"]) and not info["grasped"][self.obj]
+
+
+DIRECTIONS = {"left": (0.0, 1.0), "right": (0.0, -1.0), "forward": (1.0, 0.0), "back": (-1.0, 0.0)}
+SURFACES = ("table", "counter", "stove")
+
+
+@dataclass(frozen=True)
+class MovedBy:
+    """``obj`` moved ``distance`` or more toward ``direction`` (a key of :data:`DIRECTIONS`,
+    seen from the robot: left is +y, forward +x) from its start, at most as far sideways,
+    upright on a flat surface, not grasped."""
+
+    obj: str
+    direction: str
+    distance: float = 0.08
+
+    def __post_init__(self) -> None:
+        if self.direction not in DIRECTIONS:
+            raise ValueError(f"unknown direction {self.direction!r}; expected one of {sorted(DIRECTIONS)}")
+
+    @property
+    def unit(self) -> np.ndarray:
+        return np.array(DIRECTIONS[self.direction])
+
+    def __call__(self, start_info: Info, info: Info) -> bool:
+        start = np.asarray(start_info["objects"][self.obj]["pos"], float)
+        state = info["objects"][self.obj]
+        moved = np.asarray(state["pos"], float)[:2] - start[:2]
+        along = float(moved @ self.unit)
+        sideways = abs(float(moved @ np.array([-self.unit[1], self.unit[0]])))
+        if along < self.distance or sideways > self.distance:
+            return False
+        on_surface = bool(set(info["contacts"][self.obj]) & set(SURFACES))
+        return on_surface and upright(state["quat"]) and not info["grasped"][self.obj]
