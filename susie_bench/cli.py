@@ -9,6 +9,8 @@
     susie-bench tasks [--instructions train]
     susie-bench collect --env calvin-D --frames 100000 --workers 2 --out data/D   # CALVIN's layout
     susie-bench collect --zero-shot --frames 300000 --out data/abc_d            # ABC -> D split
+    susie-bench collect --env bridge-like --trajectories 20 --out data/bridge    # WidowX demonstrations
+    susie-bench collect --env video --trajectories 20 --out data/video           # captioned clips, no actions
 
 Agent constructor arguments: ``--agent-kwarg key=value`` (repeatable); a value that parses as
 JSON is used as such (``steps=20``, ``ckpt=null``, ``sizes=[1,2]``, ``name='"007"'``), anything
@@ -170,10 +172,27 @@ def build_parser() -> argparse.ArgumentParser:
     tasks.add_argument("--task-suite", default=None, help=argparse.SUPPRESS)
     tasks.set_defaults(func=_tasks)
 
-    collect = commands.add_parser("collect", help="record scripted play data in CALVIN's dataset layout")
-    collect.add_argument("--env", help="calvin-A..calvin-D (not with --zero-shot)")
-    collect.add_argument("--frames", type=_positive_int, required=True,
-                         help="frames to record (with --zero-shot: training frames, split evenly over A, B, C)")
+    collect = commands.add_parser(
+        "collect", help="record scripted data in CALVIN's dataset layout: CALVIN play data, bridge-like WidowX "
+                        "demonstrations, or video-only clips",
+        description="--env calvin-A..calvin-D (or --zero-shot): CALVIN play data, --frames frames. --env bridge-like: "
+                    "WidowX demonstrations in the bridge-like training scenes, one instruction each (BridgeData's "
+                    "kind), --trajectories of them. --env video: captioned clips of a hand moving objects, no "
+                    "actions (Something-Something's kind), --trajectories clips.")
+    collect.add_argument("--env", help="calvin-A..calvin-D (not with --zero-shot), bridge-like, or video")
+    collect.add_argument("--frames", type=_positive_int, default=None,
+                         help="CALVIN: frames to record (with --zero-shot: training frames, split evenly over A, B, C)")
+    collect.add_argument("--trajectories", type=_positive_int, default=None,
+                         help="bridge-like: demonstrations to record (default 20); video: clips (default 20)")
+    collect.add_argument("--image-size", type=_positive_int, default=256,
+                         help="bridge-like, video: side of the stored square images in pixels (default 256)")
+    collect.add_argument("--max-steps", type=_positive_int, default=None,
+                         help="bridge-like: step budget per demonstration (default 120); video: steps per clip "
+                              "(default 40)")
+    collect.add_argument("--scenes", type=_positive_int, default=16,
+                         help="bridge-like: use the training scenes bridge-0 .. bridge-(N-1) (default 16)")
+    collect.add_argument("--families", type=_task_list, default=None, metavar="FAMILY,...",
+                         help="bridge-like: task families to draw from (default put_on,put_in,move)")
     collect.add_argument("--out", required=True, help="dataset root: writes OUT/training or OUT/validation")
     collect.add_argument("--split", choices=("training", "validation"), default="training")
     collect.add_argument("--zero-shot", action="store_true",
@@ -204,6 +223,12 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def _collect(args: argparse.Namespace) -> int:
+    if args.env in ("bridge-like", "video"):
+        return _collect_bridge(args)
+    if args.frames is None:
+        raise UsageError("collect: CALVIN play data needs --frames")
+    if args.trajectories is not None:
+        raise UsageError("collect: --trajectories goes with --env bridge-like or --env video")
     from susie_bench.data.collect import (
         CollectConfig,
         CollectionError,
@@ -253,6 +278,54 @@ def _collect(args: argparse.Namespace) -> int:
         return _incomplete("collection", args.out, e)
     except KeyboardInterrupt:
         return _interrupted()
+    return 0
+
+
+def _collect_bridge(args: argparse.Namespace) -> int:
+    """``collect --env bridge-like`` (WidowX demonstrations) or ``--env video`` (clips)."""
+    from susie_bench.data.bridge_collect import (
+        DEFAULT_MAX_STEPS,
+        DEFAULT_VIDEO_STEPS,
+        BridgeConfig,
+        CollectionError,
+        OutputDirError,
+        collect,
+    )
+    from susie_bench.tasks.calvin.language import require_encoder
+
+    kind = "robot" if args.env == "bridge-like" else "video"
+    calvin_only = [flag for flag, used in (
+        ("--frames", args.frames is not None), ("--zero-shot", args.zero_shot), ("--depth", args.depth),
+        ("--static-size", args.static_size is not None), ("--gripper-size", args.gripper_size is not None),
+        ("--val-frames", args.val_frames is not None), ("--backend ray", args.backend != "local"))
+        if used]
+    if calvin_only:
+        raise UsageError(f"collect --env {args.env}: {', '.join(calvin_only)} go(es) with CALVIN play data")
+    if kind == "video" and args.families is not None:
+        raise UsageError("collect --env video: --families goes with --env bridge-like")
+    try:
+        config = BridgeConfig(
+            kind=kind, split=args.split, count=args.trajectories or 20, seed=args.seed, scenes=args.scenes,
+            image_size=args.image_size,
+            max_steps=args.max_steps or (DEFAULT_MAX_STEPS if kind == "robot" else DEFAULT_VIDEO_STEPS),
+            variation=not args.no_variation, compress=args.compress,
+            **({"families": args.families} if args.families else {}))
+    except ValueError as e:
+        raise UsageError(f"collect: {e}") from e
+    try:  # before recording anything: the instructions are embedded as the index files are written
+        require_encoder()
+    except ImportError as e:
+        raise UsageError(f"collect: {e}") from e
+    try:
+        split_dir = collect(args.out, config, workers=args.workers, resume=args.resume, progress=not args.no_progress)
+    except OutputDirError as e:
+        raise UsageError(str(e)) from e
+    except CollectionError as e:
+        return _incomplete("collection", args.out, e)
+    except KeyboardInterrupt:
+        return _interrupted()
+    what = "demonstrations" if kind == "robot" else "clips"
+    print(f"{config.split}: {config.count} {what} in {split_dir}")
     return 0
 
 

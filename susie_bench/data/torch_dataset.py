@@ -14,6 +14,13 @@ One sample is built around a frame ``i`` of a recording ``[start, end]``:
   (window, frame) pair is a sample, as in CALVIN's language datasets);
 - ``robot_obs`` float32 (15,), ``frame_id``.
 
+Data without actions (video clips, :mod:`susie_bench.data.bridge_collect`): ``action_key=None``
+and ``state_key=None`` leave ``actions`` and ``robot_obs`` out of the samples (``has_actions``
+says which kind a sample is); the rest, the (frame, instruction, goal frame) triple a subgoal
+model trains on, is the same. The WidowX data stores its actions under ``"actions"`` (BridgeData's
+7-d convention): ``action_key="actions"`` (:func:`susie_bench.data.bridge_dataset.bridge_dataset`
+chooses the keys from the split's manifest).
+
 ``image_size`` resizes every image to that side (with :func:`susie_bench.data.images.resize_rgb`,
 as the collector and the agents do), for CALVIN's own 200 px files and a smaller model.
 
@@ -59,6 +66,8 @@ class CalvinTrainingDataset(Dataset):
         cache: bool = True,
         cache_dir: str | os.PathLike | None = None,
         image_size: int | None = None,
+        action_key: str | None = ACTION_KEY,
+        state_key: str | None = "robot_obs",
     ):
         low, high = goal_range
         if not 0 <= low < high:
@@ -72,7 +81,9 @@ class CalvinTrainingDataset(Dataset):
         self.image_size = image_size
         self.action_chunk, self.goal_range, self.labelled_only = action_chunk, (low, high), labelled_only
         self.image_keys, self.goal_keys = tuple(image_keys), tuple(goal_keys)
-        keys = sorted({*self.image_keys, *self.goal_keys, ACTION_KEY, "robot_obs"})
+        self.action_key, self.state_key = action_key, state_key
+        extra = [key for key in (action_key, state_key) if key is not None]
+        keys = sorted({*self.image_keys, *self.goal_keys, *extra})
         self.packed = build_packed(self.ds, keys, Path(cache_dir) if cache_dir else None) if cache else None
         self._index_samples()
 
@@ -125,13 +136,18 @@ class CalvinTrainingDataset(Dataset):
         offset = int(np.random.default_rng(seed).integers(low, high)) if seed is not None else int(torch.randint(low, high, ()))
         j = min(i + offset, clip_end)
         chunk = np.minimum(np.arange(i, i + self.action_chunk), end)  # repeat the last action
-        now = self._read(np.array([i]), (*self.image_keys, "robot_obs"))
+        state = (self.state_key,) if self.state_key is not None else ()
+        now = self._read(np.array([i]), (*self.image_keys, *state))
         goal = self._read(np.array([j]), self.goal_keys)
         sample: dict[str, object] = {key: self._image(now[key][0]) for key in self.image_keys}
         for key in self.goal_keys:
             sample[f"goal_{key}"] = self._image(goal[key][0])
-        sample["actions"] = torch.from_numpy(self._read(chunk, (ACTION_KEY,))[ACTION_KEY].astype(np.float32))
-        sample["robot_obs"] = torch.from_numpy(now["robot_obs"][0].astype(np.float32))
+        if self.action_key is not None:
+            actions = self._read(chunk, (self.action_key,))[self.action_key]
+            sample["actions"] = torch.from_numpy(actions.astype(np.float32))
+        if self.state_key is not None:
+            sample["robot_obs"] = torch.from_numpy(now[self.state_key][0].astype(np.float32))
+        sample["has_actions"] = self.action_key is not None
         ann = self.ds.annotations[a] if a >= 0 else None
         sample["instruction"] = ann.instruction if ann else ""
         sample["lang_emb"] = torch.from_numpy(ann.embedding.copy()) if ann else torch.zeros(EMBEDDING_DIM)
