@@ -163,7 +163,7 @@ def all_tasks(scene: SceneLayout) -> list[TrainingTask]:
     things = [name for name in scene.objects if name in NAMES and OBJECTS[name].receptacle is None]
     tasks = [TrainingTask("put_in" if OBJECTS[target].receptacle.deep else "put_on", obj, target)
              for obj in things for target in scene.objects
-             if OBJECTS[target].receptacle is not None and fits_in(obj, target)]
+             if target in NAMES and OBJECTS[target].receptacle is not None and fits_in(obj, target)]
     tasks += [TrainingTask("move", obj, direction=direction) for obj in scene.objects if obj in PUSHABLE
               for direction in DIRECTIONS]
     return tasks
@@ -177,7 +177,8 @@ def feasible_tasks(scene: SceneLayout, info: Mapping[str, Any]) -> list[Training
     for obj in things:
         for target in scene.objects:
             receptacle = OBJECTS[target].receptacle
-            if receptacle is None or _rests_on(info, obj, target) or not fits_in(obj, target):
+            if (target not in NAMES or receptacle is None or _rests_on(info, obj, target)
+                    or not fits_in(obj, target)):
                 continue
             tasks.append(TrainingTask("put_in" if receptacle.deep else "put_on", obj, target))
     if scene.sink is None:
