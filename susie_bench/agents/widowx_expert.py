@@ -15,17 +15,24 @@ script, a Python generator of actions that reads the state afresh at every step:
   X is longer than Y is wide, above Y's rim), open and rise. If X did not end up in Y and there
   is time, it starts again.
 * **push** ("move X to the top of the table", a
-  :class:`~susie_bench.tasks.widowx.success.MovedPast` goal): the open fingers, spread across
-  the push, come down behind X and drive it past the line, steering so that the push goes
-  through X's centre, then back off.
+  :class:`~susie_bench.tasks.widowx.success.MovedPast` goal; "push the pot to the left" in
+  the training scenes, a :class:`~susie_bench.tasks.widowx.success.MovedBy` goal): the
+  fingers, across the push (spread open on things wider than the open hand, closed on
+  smaller ones), come down behind X and drive it on, steering so that the push goes through
+  X's centre, then back off.
 
-Walls. Below the rim of a *well* (the sink's basin, or a pot or bowl the object lies in) the
+Walls and obstacles. Below the rim of a *well* (the sink's basin, or a pot X lies in) the
 gripper must fit inside it: the finger pads once they reach below the rim, the gripper's 9 cm
-bar too once it does. :meth:`WidowXExpert._plan_grasp` searches grasps near the preferred one
-(other points along the object, turned fingers, a narrower opening, a higher grip) for one
-that fits. An object lying too close along a wall for any of them (the eggplant or the carrot
-against a side of the sink) is first rolled away from it: the closed fingers press on its top
-and move out from the wall, as a teleoperator would nudge it.
+bar too once it does; its pads must not land on a taller neighbour either.
+:meth:`WidowXExpert._grasp_plans` searches grasps near the preferred one (other points along
+X or another part of it, turned fingers, a narrower opening, a grip off X's middle that pushes
+it to the middle as the fingers close, a higher grip) for ones that fit. An object that rolls
+(the eggplant, the corn) lying too close along a wall for any of them is first rolled away: the
+closed fingers press on its top and move out from the wall, as a teleoperator would nudge it.
+Tall scenery (the faucet and its spout, the drying rack's slats) and the other objects are
+boxes the hand and what it holds keep clear of: the hand travels high enough over them, turns
+a held object about the vertical to keep it off them, leans its wrist away from a spout over
+the grasp, or as a last resort slides in under it.
 
 Motion: each step the wanted pinch point and gripper orientation (pointing straight down, the
 fingers' axis at a chosen yaw, leaning outwards for targets near the edge of the arm's reach)
@@ -276,11 +283,6 @@ class Hand:
         return _rectangle(np.asarray(xy[:2], float), along, across, -BAR_HALF_LENGTH, BAR_HALF_LENGTH,
                           BAR_HALF_WIDTH)[[0, 1, 3, 2]]
 
-    @property
-    def hang(self) -> float:
-        """How far below the pinch point the hand (or what it holds) reaches."""
-        return PAD_REACH if self.held is None else max(PAD_REACH, -self.held[4])
-
 
 @dataclass(frozen=True)
 class Obstacle:
@@ -375,7 +377,7 @@ class WidowXExpert:
         self._rng = np.random.default_rng(seed)
         self._env: Any = None
         self._script: Script | None = None
-        self._goal: PlacedIn | MovedPast | None = None
+        self._goal: PlacedIn | MovedPast | MovedBy | None = None
         self._task: str | None = None
         self._gripper = OPEN
         self._done = True
@@ -399,7 +401,7 @@ class WidowXExpert:
         return self._done
 
     @property
-    def goal(self) -> PlacedIn | MovedPast | None:
+    def goal(self) -> PlacedIn | MovedPast | MovedBy | None:
         return self._goal
 
     @property
@@ -722,8 +724,8 @@ class WidowXExpert:
         clearance = self._clearance
 
         def heights(section: Section) -> np.ndarray:
-            # from the fingertips just clear of the support up to the pads' lower edge a quarter
-            # of the section's half width over its middle
+            # from the fingertips just clear of the support up to the pads' lower edge 0.6 of the
+            # section's half width over its middle
             middle = pos[2] + section.dz
             low = max(middle + grasp.height, bottom + PAD_REACH + TIP_CLEARANCE)
             return np.linspace(low, max(low, middle + 0.6 * section.half_width + PAD_REACH), 7)
@@ -929,13 +931,6 @@ class WidowXExpert:
                     continue
                 return drop, mat, hand, wells
         raise _GaveUp(f"no way to bring {obj} over {target} past the scenery")
-
-    def _fits_inside(self, obj: str, target: str) -> bool:
-        """Whether the held object's footprint, centred, lies inside the container's opening."""
-        pos, quat = self._object(obj)
-        mat = rotation(quat)
-        extents = np.abs(mat[:2, :]) @ np.asarray(OBJECTS[obj].half_extents)
-        return float(np.hypot(*extents)) <= OBJECTS[target].receptacle.half_extents[0] - 0.005
 
     def _push(self, goal: MovedPast | MovedBy) -> Script:
         try:
