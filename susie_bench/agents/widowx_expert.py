@@ -521,7 +521,7 @@ class WidowXExpert:
         return action.astype(np.float32)
 
     def _move(self, pinch, mat: np.ndarray, speed: float | None = None, tol: float = 0.004,
-              max_steps: int = 40, noise: bool = True) -> Script:
+              max_steps: int = 40, noise: bool = True, rot_tol: float = 0.05) -> Script:
         """Drive the pinch point to ``pinch`` and the gripper to ``mat``; stops when there, or
         when the hand has made no progress for STALL_STEPS steps (it is against something)."""
         pinch = np.asarray(pinch, float)
@@ -530,7 +530,7 @@ class WidowXExpert:
             robot_info = self._info["robot"]
             here = np.asarray(robot_info["pinch_pos"], float)
             rot_error = float(np.linalg.norm(rotation_error(mat, rotation(robot_info["ee_quat"]))))
-            if np.abs(here - pinch).max() < tol and rot_error < 0.05:
+            if np.abs(here - pinch).max() < tol and rot_error < rot_tol:
                 return
             if last is not None and np.linalg.norm(here - last[0]) < 0.001 and rot_error > last[1] - 0.01:
                 stalled += 1
@@ -683,12 +683,13 @@ class WidowXExpert:
         current = self._commanded_mat()
         for waypoint, kind in self._route(point, mat, approach_dz, exclude, wells, slide, hand):
             self.phase = kind
+            # on the way the hand need not have finished turning; at the end it must
             if kind in ("leave", "rise"):
-                yield from self._move(waypoint, current, tol=0.012 if kind == "rise" else 0.006)
+                yield from self._move(waypoint, current, tol=0.012 if kind == "rise" else 0.006, rot_tol=0.25)
             elif kind == "travel":
-                yield from self._move(waypoint, mat, tol=0.012)
+                yield from self._move(waypoint, mat, tol=0.012, rot_tol=0.2)
             elif kind == "approach":
-                yield from self._move(waypoint, mat, tol=0.006)
+                yield from self._move(waypoint, mat, tol=0.006, rot_tol=0.1)
             else:
                 yield from self._maybe_pause()
                 yield from self._move(waypoint, mat, speed=min(self._speed, final_speed), tol=tol, noise=False)
