@@ -3,7 +3,8 @@
 Collects ``--count`` robot trajectories and ``--count`` video clips (256 x 256 images unless
 ``--image-size``) into a temporary directory, uncompressed and with ``--compress`` (zlib),
 with ``--workers`` processes, and prints frames, wall seconds and MB per 1000 frames (the
-language encoder's start-up and the index files included).
+index files included; the language encoder's start-up and the first run's one-off work, a
+placement grid per training scene and object, done before timing).
 
     python benchmarks/widowx_data.py [--count 25] [--workers 1] [--image-size 256]
 """
@@ -40,6 +41,8 @@ def main() -> None:
     parser.add_argument("--image-size", type=int, default=256)
     args = parser.parse_args()
     embed(["warm up the encoder"])  # its one-off load is not the collection's
+    for kind in ("robot", "video"):  # nor are the one-off costs of a first run in a process (the
+        measure(kind, 2, args.workers, args.image_size, False)  # placement grids of the 16 scenes)
     print("| data | compressed | frames | wall s | s per 1000 frames | MB per 1000 frames |")
     print("|---|---|---:|---:|---:|---:|")
     for kind in ("robot", "video"):

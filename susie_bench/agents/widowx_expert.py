@@ -606,13 +606,16 @@ class WidowXExpert:
 
     @staticmethod
     def _segment_clear(a, b, z: float, obstacles, hand: Hand, wells=()) -> bool:
+        """Whether the hand moves from ``a`` to ``b`` at height ``z`` clear of ``obstacles``
+        and inside ``wells`` (not checked at ``b``: where the hand is, or the grasp planned
+        to fit)."""
         a, b = np.asarray(a[:2], float), np.asarray(b[:2], float)
         count = max(2, int(np.linalg.norm(b - a) / 0.01) + 1)
         for t in np.linspace(0.0, 1.0, count):
             xy = a + t * (b - a)
             if any(o.hits((xy[0], xy[1], z), hand) for o in obstacles):
                 return False
-            if wells and not gripper_fits(wells, (xy[0], xy[1], z), hand.yaw, robot.FINGER_OPEN):
+            if wells and t < 1.0 and not gripper_fits(wells, (xy[0], xy[1], z), hand.yaw, robot.FINGER_OPEN):
                 return False
         return True
 
