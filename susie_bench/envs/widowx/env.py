@@ -1,5 +1,6 @@
-"""``WidowXEnv``: one of the SuSIE paper's real-world WidowX scenes (A, B or C) as a gymnasium
-environment.
+"""``WidowXEnv``: one of the SuSIE paper's real-world WidowX scenes (A, B or C), or one of the
+bridge-like training scenes (``"bridge-<k>"``, :mod:`susie_bench.envs.widowx.training`), as a
+gymnasium environment.
 
 Actions, BridgeData's convention (7-d, 5 Hz control, physics at ``scenes.PHYSICS_TIMESTEP``):
 
@@ -29,14 +30,15 @@ privileged expert need:
 
 * ``objects``: name -> ``{"pos", "quat" (wxyz), "lin_vel", "ang_vel"}`` (world frame);
 * ``contacts``: name -> sorted tuple of what the object touches: another object's name,
-  ``"robot"``, or scenery (``"table"``, ``"counter"``, ``"sink"``, ``"rack"``, ``"faucet"``);
+  ``"robot"``, or scenery (``"table"``, ``"counter"``, ``"sink"``, ``"rack"``, ``"faucet"``,
+  ``"stove"``);
 * ``grasped``: name -> whether both finger pads touch it;
 * ``robot_contacts``: what the robot touches;
 * ``robot``: ``{"ee_pos", "ee_quat", "pinch_pos" (between the pads), "gripper_gap" (m between
   the pads), "joints", "gripper_command", "target_pos", "target_quat"}``.
 
 Reset: ``reset(seed=s)`` puts the objects at a random start (each uniform in its spawn region,
-apart from the others) and lets them settle. ``reset(options={"layout": {name: (x, y, z,
+apart from the others; a training scene draws it with its own sampler) and lets them settle. ``reset(options={"layout": {name: (x, y, z,
 yaw)}})`` puts every object at the given placement (all of the scene's objects, nothing else;
 positions inside the scene's box) and lets them settle for :data:`SETTLE_TIME`; a placement
 that sinks an object more than :data:`MAX_PENETRATION` into anything raises ``ValueError``.
