@@ -1,5 +1,6 @@
-"""``WidowXEnv``: one of the SuSIE paper's real-world WidowX scenes (A, B or C) as a gymnasium
-environment.
+"""``WidowXEnv``: one of the SuSIE paper's real-world WidowX scenes (A, B or C), or one of the
+bridge-like training scenes (``"bridge-<k>"``, :mod:`susie_bench.envs.widowx.training`), as a
+gymnasium environment.
 
 Actions, BridgeData's convention (7-d, 5 Hz control, physics at ``scenes.PHYSICS_TIMESTEP``):
 
@@ -29,14 +30,15 @@ privileged expert need:
 
 * ``objects``: name -> ``{"pos", "quat" (wxyz), "lin_vel", "ang_vel"}`` (world frame);
 * ``contacts``: name -> sorted tuple of what the object touches: another object's name,
-  ``"robot"``, or scenery (``"table"``, ``"counter"``, ``"sink"``, ``"rack"``, ``"faucet"``);
+  ``"robot"``, or scenery (``"table"``, ``"counter"``, ``"sink"``, ``"rack"``, ``"faucet"``,
+  ``"stove"``);
 * ``grasped``: name -> whether both finger pads touch it;
 * ``robot_contacts``: what the robot touches;
 * ``robot``: ``{"ee_pos", "ee_quat", "pinch_pos" (between the pads), "gripper_gap" (m between
   the pads), "joints", "gripper_command", "target_pos", "target_quat"}``.
 
 Reset: ``reset(seed=s)`` puts the objects at a random start (each uniform in its spawn region,
-apart from the others) and lets them settle. ``reset(options={"layout": {name: (x, y, z,
+apart from the others; a training scene draws it with its own sampler) and lets them settle. ``reset(options={"layout": {name: (x, y, z,
 yaw)}})`` puts every object at the given placement (all of the scene's objects, nothing else;
 positions inside the scene's box) and lets them settle for :data:`SETTLE_TIME`; a placement
 that sinks an object more than :data:`MAX_PENETRATION` into anything raises ``ValueError``.
@@ -83,19 +85,17 @@ class WidowXEnv(MujocoRobotEnv):
 
     def __init__(
         self,
-        scene: str = "A",
+        scene: str | scenes.SceneLayout = "A",
         obs_mode: str = "rgb",
         render_mode: str | None = None,
         image_size: int | tuple[int, int] = 256,
         render_size: int | tuple[int, int] = (480, 640),
     ):
-        if scene not in scenes.SCENES:
-            raise ValueError(f"unknown WidowX scene {scene!r}; expected one of {sorted(scenes.SCENES)}")
         if obs_mode not in OBS_MODES:
             raise ValueError(f"unknown obs_mode {obs_mode!r}; expected one of {OBS_MODES}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"unknown render_mode {render_mode!r}; expected None or 'rgb_array'")
-        self.scene = scenes.SCENES[scene]
+        self.scene = scenes.get_scene(scene)
         self.obs_mode = obs_mode
         self.render_mode = render_mode
         self._wm = WidowXModel.build(self.scene)
@@ -142,7 +142,7 @@ class WidowXEnv(MujocoRobotEnv):
             self._set_state(options["state"])
         else:
             layout = (placement.check_layout(self.scene, options["layout"]) if "layout" in options
-                      else placement.sample_layout(self.scene, self.np_random))
+                      else (self.scene.sample or placement.sample_layout)(self.scene, self.np_random))
             self._place(layout)
         return self._observation(), self._info()
 
