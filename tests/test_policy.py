@@ -61,7 +61,8 @@ def tiny_batch(conditioning: str, n: int = 5, seed: int = 0) -> dict[str, torch.
     return {"rgb_static": torch.randint(0, 256, (n, 3, SIZE, SIZE), dtype=torch.uint8, generator=g),
             "goal_rgb_static": torch.randint(0, 256, (n, 3, SIZE, SIZE), dtype=torch.uint8, generator=g),
             "lang_emb": torch.randn(n, 384, generator=g), "mask": torch.zeros(n, 1, SIZE, SIZE),
-            "actions": torch.rand(n, 4, 7, generator=g) * 2 - 1}
+            "actions": torch.rand(n, 4, 7, generator=g) * 2 - 1,
+            "robot_obs": torch.randn(n, 15, generator=g), "goal_robot_obs": torch.randn(n, 15, generator=g)}
 
 
 def train_args(data: Path, out: Path, kind: str = "lcbc", **overrides) -> trainer.TrainArgs:
@@ -89,6 +90,40 @@ def test_overfitting_a_tiny_dataset_reproduces_the_recorded_actions():
         losses = [float(model.compute_loss(batch, torch.Generator().manual_seed(k), augment=False)[0]) for k in range(10)]
     assert np.mean(losses) < 1.6
     assert float((model.sample(batch) - batch["actions"]).abs().mean()) < 0.15
+
+
+def test_state_prediction_loss_fits_the_standardised_states():
+    """The auxiliary loss regresses the standardised state of observation and goal from the
+    embedding (here each state is its image's mean brightness) and adds to the action loss."""
+    import dataclasses
+
+    torch.manual_seed(0)
+    config = dataclasses.replace(named_config("tiny", "goal"), state_prediction_weight=1.0, state_dim=2)
+    model = DiffusionPolicy(config)
+    batch = {k: v for k, v in tiny_batch("goal", n=16).items() if k != "goal_robot_obs"}
+    with pytest.raises(ValueError, match="goal_robot_obs"):
+        model.compute_loss(batch)
+
+    def brightness(images):
+        level = images.float().mean(dim=(1, 2, 3)) / 255
+        return torch.stack([level, -level], dim=1)
+
+    batch |= {"robot_obs": brightness(batch["rgb_static"]), "goal_robot_obs": brightness(batch["goal_rgb_static"])}
+    with pytest.raises(ValueError, match="state_dim 2"):
+        model.set_state_statistics(np.zeros(3), np.ones(3))
+    stacked = torch.cat([batch["robot_obs"], batch["goal_robot_obs"]])
+    model.set_state_statistics(stacked.mean(0), stacked.std(0))
+    _, info = model.compute_loss(batch, torch.Generator().manual_seed(0), augment=False)
+    assert info["loss"] == pytest.approx(info["action_loss"] + info["state_loss"], rel=1e-5)
+    assert info["state_loss"] > 0.5  # standardised targets, an untrained head
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    for step in range(150):
+        loss, info = model.compute_loss(batch, torch.Generator().manual_seed(step), augment=False)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    assert info["state_loss"] < 0.1
+    assert "state_mean" in DiffusionPolicy(config).state_dict()  # saved with the weights
 
 
 @pytest.mark.parametrize("conditioning", ["goal", "language", "language_mask"])

@@ -48,6 +48,9 @@ class MooTrainingDataset(Dataset):
         """The split being read (a CalvinDataset), as CalvinTrainingDataset.ds."""
         return self.base.ds
 
+    def state_statistics(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.base.state_statistics()
+
     def __len__(self) -> int:
         return len(self.base)
 

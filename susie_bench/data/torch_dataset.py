@@ -12,7 +12,8 @@ One sample is built around a frame ``i`` of a recording ``[start, end]``:
 - ``instruction`` (str, "" if none), ``lang_emb`` (384, float32, zeros if none),
   ``has_language``: from the language window ``i`` lies in (with ``labelled_only`` every
   (window, frame) pair is a sample, as in CALVIN's language datasets);
-- ``robot_obs`` float32 (15,), ``frame_id``.
+- ``robot_obs`` float32 (15,) at ``i``, and ``goal_robot_obs`` at ``j`` when there are goal
+  images (what the policy's state-prediction loss regresses), ``frame_id``.
 
 Data without actions (video clips, :mod:`susie_bench.data.bridge_collect`): ``action_key=None``
 and ``state_key=None`` leave ``actions`` and ``robot_obs`` out of the samples (``has_actions``
@@ -124,6 +125,13 @@ class CalvinTrainingDataset(Dataset):
             return {key: self.packed.get(key, frame_ids) for key in keys}
         return self.ds.frames(frame_ids, keys)
 
+    def state_statistics(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation of the robot state over the split's frames (every 10th)."""
+        if self.state_key is None:
+            raise DatasetError(f"{self.ds.dir}: this dataset reads no robot state (state_key=None)")
+        states = self._read(self.ds.frame_ids[::10].astype(np.int64), (self.state_key,))[self.state_key]
+        return states.mean(0).astype(np.float32), states.std(0).astype(np.float32)
+
     def _image(self, image: np.ndarray) -> torch.Tensor:
         if self.image_size is not None:
             image = resize_rgb(image, self.image_size)
@@ -138,7 +146,7 @@ class CalvinTrainingDataset(Dataset):
         chunk = np.minimum(np.arange(i, i + self.action_chunk), end)  # repeat the last action
         state = (self.state_key,) if self.state_key is not None else ()
         now = self._read(np.array([i]), (*self.image_keys, *state))
-        goal = self._read(np.array([j]), self.goal_keys)
+        goal = self._read(np.array([j]), (*self.goal_keys, *(state if self.goal_keys else ())))
         sample: dict[str, object] = {key: self._image(now[key][0]) for key in self.image_keys}
         for key in self.goal_keys:
             sample[f"goal_{key}"] = self._image(goal[key][0])
@@ -147,6 +155,8 @@ class CalvinTrainingDataset(Dataset):
             sample["actions"] = torch.from_numpy(actions.astype(np.float32))
         if self.state_key is not None:
             sample["robot_obs"] = torch.from_numpy(now[self.state_key][0].astype(np.float32))
+            if self.goal_keys:
+                sample["goal_robot_obs"] = torch.from_numpy(goal[self.state_key][0].astype(np.float32))
         sample["has_actions"] = self.action_key is not None
         ann = self.ds.annotations[a] if a >= 0 else None
         sample["instruction"] = ann.instruction if ann else ""

@@ -87,11 +87,11 @@ KINDS = {
 # The trainer's settings per named config (the architecture is in models.diffusion_policy.config).
 # paper: the spec's batch 256, Adam 3e-4, 2000 warmup steps. cpu: batch 64 and 500 warmup
 # steps; measured on 2 cores (benchmarks/policy_throughput.py, torch 2.13): 170 samples/s for
-# LCBC, 200 for the goal-conditioned policies, so 12k steps (770k samples, ~7 passes over the
-# ABC set's labelled frames) take 65-75 minutes.
+# LCBC, 200 for the goal-conditioned policies, so 20k steps (1.3M samples, ~11 passes over the
+# ABC set's labelled frames) take about 2 hours (3 with two runs side by side, a core each).
 TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     "paper": dict(batch_size=256, steps=100_000, warmup_steps=2000),
-    "cpu": dict(batch_size=64, steps=12_000, warmup_steps=500),
+    "cpu": dict(batch_size=64, steps=20_000, warmup_steps=500),
     "tiny": dict(batch_size=8, steps=200, warmup_steps=10),
 }
 LEARNING_RATE = 3e-4
@@ -185,6 +185,8 @@ def main(args: TrainArgs) -> Path:
 
     torch.manual_seed(args.seed)
     policy = DiffusionPolicy(config)  # the module itself: EMA, checkpoints and validation use it
+    if config.predicts_state:  # a resumed run loads the same statistics with its weights
+        policy.set_state_statistics(*dataset.state_statistics())
     optimizer = torch.optim.Adam(policy.parameters(), lr=LEARNING_RATE)
     lr_schedule = get_scheduler("constant_with_warmup", optimizer, num_warmup_steps=TRAIN_PRESETS[args.config]["warmup_steps"])
     ema = EMAModel(policy.parameters(), decay=EMA_DECAY)

@@ -17,6 +17,11 @@ class DiffusionPolicyConfig:
     ``conditioning``: ``"goal"`` stacks the goal image on the observation's channels (SuSIE's
     policy, Oracle GCBC); ``"language"`` injects the 384-d instruction embedding by FiLM after
     every residual block (LCBC); ``"language_mask"`` adds MOO's mask as a 4th image channel.
+
+    ``state_prediction_weight`` > 0 adds a training-only loss: a linear layer regresses the
+    robot's state (``state_dim`` values, standardised) of the observation and of the goal image
+    from the embedding. It teaches the encoder where the arm is much sooner than the diffusion
+    loss does (the ``cpu`` config's comment has the measurements); acting never uses it.
     """
 
     conditioning: str
@@ -35,6 +40,9 @@ class DiffusionPolicyConfig:
     diffusion_steps: int = 20
     beta_schedule: str = "squaredcos_cap_v2"  # diffusers' name for the cosine schedule
     clip_sample: float = 2.0
+    noise_draws: int = 1  # noisy copies of each chunk per training sample (the head is cheap, the encoder not)
+    state_prediction_weight: float = 0.0
+    state_dim: int = 15  # CALVIN's robot_obs
 
     def __post_init__(self) -> None:
         if self.conditioning not in CONDITIONINGS:
@@ -47,6 +55,11 @@ class DiffusionPolicyConfig:
             raise ValueError(f"image_size must be >= 16, got {self.image_size}")
         if self.horizon < 1 or self.diffusion_steps < 1:
             raise ValueError("horizon and diffusion_steps must be >= 1")
+        if self.noise_draws < 1:
+            raise ValueError(f"noise_draws must be >= 1, got {self.noise_draws}")
+        if self.state_prediction_weight < 0 or self.state_dim < 1:
+            raise ValueError(f"state_prediction_weight must be >= 0 and state_dim >= 1, got "
+                             f"{self.state_prediction_weight}, {self.state_dim}")
 
     @property
     def uses_goal(self) -> bool:
@@ -55,6 +68,10 @@ class DiffusionPolicyConfig:
     @property
     def uses_language(self) -> bool:
         return self.conditioning in ("language", "language_mask")
+
+    @property
+    def predicts_state(self) -> bool:
+        return self.state_prediction_weight > 0
 
     @property
     def image_channels(self) -> int:
@@ -84,10 +101,25 @@ ARCHITECTURES: dict[str, dict[str, Any]] = {
     # 96 px with ResNet's stride-4 stem keeps twice the pixels of the 64 px probe at a higher
     # rate. Whole training steps (augmentation, head, Adam) run at 170 samples/s (LCBC, FiLM)
     # and 200 (goal-conditioned) in benchmarks/policy_throughput.py: 12k steps of 64 in ~70 min.
-    "cpu": dict(image_size=96, widths=(32, 64, 128, 256), blocks=(1, 1, 1, 1)),
+    #
+    # How it learns in 2-3 CPU hours. The spec's loss alone teaches the encoder little: after
+    # 12k steps of 64 (the first shipped checkpoints) a goal-conditioned policy's deterministic
+    # chunks reached R^2 0.30 / 0.19 / 0.20 on x / y / z of its own training frames, and the
+    # embeddings hardly differed between images. Side by side, one thread each, same data, R^2
+    # of x / y / z (gripper sign accuracy) on 256 training frames:
+    #   plain regression of the chunk (not a diffusion policy), 1000 steps: 0.26 0.23 0.18 (0.75)
+    #   the same plus state prediction, 1000 steps:                          0.40 0.31 0.28 (0.80)
+    #   epsilon diffusion, 800 steps (1 or 8 noise draws):                  ~0   ~0   ~0
+    #   epsilon, 8 noise draws, state prediction, 1500 steps:                0.32 0.21 0.27 (0.60)
+    #   the same at lr 1e-3 instead of 3e-4, 1000 steps:                     0.04 0.00 0.09 (0.69)
+    # Global average pooling vs flattening vs a spatial softmax made no difference at 1000 steps.
+    # So the cpu config adds the state-prediction loss and draws 8 noisy copies per chunk
+    # (the head costs little next to the encoder: 0.53 s per step of 64 either way).
+    "cpu": dict(image_size=96, widths=(32, 64, 128, 256), blocks=(1, 1, 1, 1), noise_draws=8,
+                state_prediction_weight=1.0),
     # For tests: trains and samples in seconds.
     "tiny": dict(image_size=32, widths=(8, 16), blocks=(1, 1), obs_embedding_dim=32, head_width=64,
-                 head_blocks=1, time_dim=16),
+                 head_blocks=1, time_dim=16, noise_draws=2, state_prediction_weight=1.0),
 }
 
 

@@ -2,8 +2,12 @@
 channels, or the instruction by FiLM) and a DDPM head over chunks of future actions.
 
 Training (:meth:`DiffusionPolicy.compute_loss`): noise a chunk of ``horizon`` recorded actions
-at a random step of diffusers' ``DDPMScheduler`` (cosine schedule, ``diffusion_steps`` steps)
-and regress the noise (epsilon prediction), the squared error summed over action dimensions.
+at a random step of diffusers' ``DDPMScheduler`` (cosine schedule, ``diffusion_steps`` steps;
+``noise_draws`` independent draws per sample, all on the sample's one embedding) and regress
+the noise (epsilon prediction), the squared error summed over action dimensions.
+With ``config.state_prediction_weight`` > 0 the loss adds that weight times the mean squared
+error of a linear prediction of the standardised robot state (observation, and goal) from the
+embedding: training-only, a direct signal for the encoder.
 
 Sampling (:meth:`DiffusionPolicy.sample`): ``diffusion_steps`` reverse steps from Gaussian noise,
 each sample drawn from its own ``torch.Generator`` (so a chain's actions do not depend on
@@ -86,6 +90,12 @@ class DiffusionPolicy(nn.Module):
                                      cond_dim=config.lang_dim if config.uses_language else None)
         self.project = nn.Sequential(nn.Linear(self.encoder.out_dim, config.obs_embedding_dim), nn.LayerNorm(config.obs_embedding_dim))
         self.head = DenoisingHead(config)
+        if config.predicts_state:
+            images = 2 if config.uses_goal else 1
+            self.state_head = nn.Linear(config.obs_embedding_dim, images * config.state_dim)
+            # Set from the training data (set_state_statistics); saved with the weights.
+            self.register_buffer("state_mean", torch.zeros(config.state_dim))
+            self.register_buffer("state_std", torch.ones(config.state_dim))
         scheduler_config = dict(num_train_timesteps=config.diffusion_steps, beta_schedule=config.beta_schedule,
                                 prediction_type="epsilon", clip_sample=True, clip_sample_range=config.clip_sample)
         self.scheduler = DDPMScheduler(**scheduler_config)
@@ -115,6 +125,14 @@ class DiffusionPolicy(nn.Module):
         model.meta = meta
         return model.to(device).eval()
 
+    def set_state_statistics(self, mean: Any, std: Any) -> None:
+        """The robot state's mean and standard deviation, which standardise the state targets."""
+        mean, std = (torch.as_tensor(v, dtype=torch.float32).reshape(-1) for v in (mean, std))
+        if len(mean) != self.config.state_dim or len(std) != self.config.state_dim:
+            raise ValueError(f"state statistics of {len(mean)}/{len(std)} values for state_dim {self.config.state_dim}")
+        self.state_mean.copy_(mean)
+        self.state_std.copy_(std.clamp_min(1e-6))
+
     # -- inputs ------------------------------------------------------------------------------------
     def image_input(self, batch: Mapping[str, torch.Tensor]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
         """The batch's colour images (float, [-1, 1]) and other image channels (MOO's mask)."""
@@ -143,12 +161,24 @@ class DiffusionPolicy(nn.Module):
         if tuple(actions.shape[1:]) != (self.config.horizon, self.config.action_dim):
             raise ValueError(f"expected action chunks (B, {self.config.horizon}, {self.config.action_dim}), "
                              f"got {tuple(actions.shape)}")
-        t = torch.randint(0, self.config.diffusion_steps, (len(actions),), generator=generator, device=actions.device)
-        noise = torch.randn(actions.shape, generator=generator, device=actions.device)
-        noisy = self.scheduler.add_noise(actions, noise, t)
-        predicted = self.head(noisy, t, embedding)
-        loss = (predicted - noise).square().sum(-1).mean()
-        return loss, {"loss": float(loss.detach())}
+        draws = self.config.noise_draws  # every draw of a sample shares its one encoder pass
+        chunks, conditions = actions.repeat_interleave(draws, 0), embedding.repeat_interleave(draws, 0)
+        t = torch.randint(0, self.config.diffusion_steps, (len(chunks),), generator=generator, device=actions.device)
+        noise = torch.randn(chunks.shape, generator=generator, device=actions.device)
+        noisy = self.scheduler.add_noise(chunks, noise, t)
+        predicted = self.head(noisy, t, conditions)
+        action_loss = (predicted - noise).square().sum(-1).mean()
+        if not self.config.predicts_state:
+            return action_loss, {"loss": float(action_loss.detach())}
+        keys = ("robot_obs", "goal_robot_obs") if self.config.uses_goal else ("robot_obs",)
+        missing = [k for k in keys if k not in batch]
+        if missing:
+            raise ValueError(f"this policy's state-prediction loss needs {missing} in the batch")
+        target = torch.cat([(batch[k].float() - self.state_mean) / self.state_std for k in keys], dim=1)
+        state_loss = (self.state_head(embedding) - target).square().mean()
+        loss = action_loss + self.config.state_prediction_weight * state_loss
+        return loss, {"loss": float(loss.detach()), "action_loss": float(action_loss.detach()),
+                      "state_loss": float(state_loss.detach())}
 
     def forward(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
                 augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
