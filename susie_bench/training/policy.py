@@ -175,7 +175,8 @@ def main(args: TrainArgs) -> Path:
 
     # -- data ----------------------------------------------------------------------------------------
     dataset = make_dataset(args.data, "training", kind, config, progress=args.progress)
-    fingerprint = dataset.ds.fingerprint()
+    # What the checkpoints came from: this process's data and code (a resumed run records its own).
+    source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
     has_validation = (Path(args.data) / "validation").is_dir()
     val_dataset = make_dataset(args.data, "validation", kind, config) if has_validation else None
 
@@ -238,7 +239,7 @@ def main(args: TrainArgs) -> Path:
                 row["val_loss"] = _validation_loss(policy, ema, val_dataset, args, device)
                 append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
                 if accelerator.is_main_process:
-                    _save_checkpoint(checkpoints, step + 1, policy, optimizer, lr_schedule, ema, args, fingerprint)
+                    _save_checkpoint(checkpoints, step + 1, policy, optimizer, lr_schedule, ema, args, source)
                     plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
                 last_checkpoint = time.monotonic()
             else:
@@ -254,12 +255,12 @@ def main(args: TrainArgs) -> Path:
 
 # -- checkpoints -------------------------------------------------------------------------------------
 def _save_checkpoint(checkpoints: Path, step: int, model: DiffusionPolicy, optimizer, lr_schedule, ema, args: TrainArgs,
-                     fingerprint: str) -> None:
+                     source: dict[str, Any]) -> None:
     """``checkpoints/<step>/`` written to a temporary directory and renamed into place, then
     LATEST pointed at it and the oldest checkpoints beyond KEEP_CHECKPOINTS removed."""
-    meta = {"step": step, "data_fingerprint": fingerprint, "data": str(Path(args.data).resolve()), "kind": args.kind,
+    meta = {"step": step, **source, "data": str(Path(args.data).resolve()), "kind": args.kind,
             "config_name": args.config, "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
-            "git": git_revision(), "command": shlex.join(args.command), "torch": torch.__version__}
+            "command": shlex.join(args.command), "torch": torch.__version__}
 
     def write(tmp: Path) -> None:
         ema.store(model.parameters())

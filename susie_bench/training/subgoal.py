@@ -138,7 +138,8 @@ def main(args: TrainArgs) -> Path:
     # -- data ----------------------------------------------------------------------------------------
     k_range = (args.k_min, args.k_max)
     dataset = subgoal_pairs(args.data, "training", k_range, image_size=config.image_size)
-    fingerprint = dataset.ds.fingerprint()
+    # What the checkpoints came from: this process's data and code (a resumed run records its own).
+    source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
     has_validation = (Path(args.data) / "validation").is_dir()
     val_dataset = subgoal_pairs(args.data, "validation", k_range, image_size=config.image_size) if has_validation else None
     if not len(dataset):
@@ -203,7 +204,7 @@ def main(args: TrainArgs) -> Path:
                 row["val_loss"] = _validation_loss(model, ema, val_dataset, args, device)
                 append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
                 if accelerator.is_main_process:
-                    _save_checkpoint(checkpoints, step + 1, model, optimizer, lr_schedule, ema, args, fingerprint)
+                    _save_checkpoint(checkpoints, step + 1, model, optimizer, lr_schedule, ema, args, source)
                     plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"subgoal model ({args.config})")
                     if args.samples:
                         _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step + 1)
@@ -221,12 +222,12 @@ def main(args: TrainArgs) -> Path:
 
 # -- checkpoints -------------------------------------------------------------------------------------
 def _save_checkpoint(checkpoints: Path, step: int, model: SubgoalModel, optimizer, lr_schedule, ema, args: TrainArgs,
-                     fingerprint: str) -> None:
+                     source: dict[str, Any]) -> None:
     """``checkpoints/<step>/model`` (the EMA weights, diffusers' layout) and ``training_state``."""
-    meta = {"step": step, "data_fingerprint": fingerprint, "data": str(Path(args.data).resolve()),
+    meta = {"step": step, **source, "data": str(Path(args.data).resolve()),
             "kind": "subgoal", "config_name": args.config,
             "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
-            "git": git_revision(), "command": shlex.join(args.command), "torch": torch.__version__}
+            "command": shlex.join(args.command), "torch": torch.__version__}
 
     def write(tmp: Path) -> None:
         with _ema_weights(model, ema):
