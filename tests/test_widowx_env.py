@@ -156,6 +156,22 @@ def test_reset_to_a_state_repeats_what_followed_it_exactly(env_b):
         assert np.array_equal(first["scene_obs"], second["scene_obs"])
 
 
+def test_a_random_start_whose_objects_overlap_is_redrawn(env_b):
+    """Seed 136 of scene B first draws the cup 4.1 mm into the orange pot's handle (footprints
+    are bounding boxes; the handle overhangs): reset redraws instead of refusing its own draw."""
+    from susie_bench.envs.widowx.env import MAX_PENETRATION
+
+    rng = np.random.default_rng(136)
+    first = placement.sample_layout(env_b.scene, rng)
+    with pytest.raises(ValueError, match="cup.*deep into orange_pot"):
+        env_b.reset(options={"layout": first})
+    _, info = env_b.reset(seed=136)
+    placed = {name: tuple(obj["pos"]) for name, obj in info["objects"].items()}
+    assert placed["cup"] != pytest.approx(first["cup"][:3], abs=0.01)  # another draw
+    d = env_b.data
+    assert min(d.contact.dist[: d.ncon], default=0.0) >= -MAX_PENETRATION
+
+
 def test_reset_with_a_layout_places_and_settles_the_objects(env_b):
     layout = _layout_b((0.33, -0.05))
     obs, info = env_b.reset(options={"layout": layout})

@@ -38,10 +38,12 @@ privileged expert need:
   the pads), "joints", "gripper_command", "target_pos", "target_quat"}``.
 
 Reset: ``reset(seed=s)`` puts the objects at a random start (each uniform in its spawn region,
-apart from the others; a training scene draws it with its own sampler) and lets them settle. ``reset(options={"layout": {name: (x, y, z,
-yaw)}})`` puts every object at the given placement (all of the scene's objects, nothing else;
+apart from the others; a training scene draws it with its own sampler; a draw that sinks one
+object into another is redrawn) and lets them settle. ``reset(options={"layout": {name: (x,
+y, z, yaw)}})`` puts every object at the given placement (all of the scene's objects, nothing else;
 positions inside the scene's box) and lets them settle for :data:`SETTLE_TIME`; a placement
-that sinks an object more than :data:`MAX_PENETRATION` into anything raises ``ValueError``.
+that sinks an object more than :data:`MAX_PENETRATION` into anything raises
+:class:`OverlapError` (a ``ValueError``).
 ``reset(options={"state": s})`` restores ``s = env.get_state()`` exactly (physics and the
 commanded pose): stepping on from it repeats what followed the moment it was taken. The robot
 starts at SimplerEnv's home pose, gripper open, except under ``"state"``. Wrong-shaped or
@@ -70,6 +72,10 @@ ACTION_HIGH = np.array([0.05, 0.05, 0.05, 0.25, 0.25, 0.25, 1.0], dtype=np.float
 LEASH = (0.05, 0.5)  # metres, radians the commanded pose may lead the measured one
 SETTLE_TIME = 0.4  # s of physics after placing a layout, the robot holding still
 MAX_PENETRATION = 0.004  # m an object may sink into anything when a layout is placed
+
+
+class OverlapError(ValueError):
+    """A layout puts an object deeper than MAX_PENETRATION into something."""
 OBS_MODES = ("rgb", "rgbd", "state")
 RESET_OPTIONS = frozenset({"layout", "state"})
 ROBOT_OBS_SIZE = 14
@@ -140,11 +146,23 @@ class WidowXEnv(MujocoRobotEnv):
                              "state from get_state()), not both")
         if "state" in options:
             self._set_state(options["state"])
+        elif "layout" in options:
+            self._place(placement.check_layout(self.scene, options["layout"]))
         else:
-            layout = (placement.check_layout(self.scene, options["layout"]) if "layout" in options
-                      else (self.scene.sample or placement.sample_layout)(self.scene, self.np_random))
-            self._place(layout)
+            self._place_random()
         return self._observation(), self._info()
+
+    def _place_random(self, attempts: int = 20) -> None:
+        """A random start. The samplers keep footprints (bounding boxes) apart, and a part that
+        overhangs its box (a pot's handle) now and then sinks into a neighbour: such a draw is
+        redrawn (about 1 in 400 starts of scene B)."""
+        sample = self.scene.sample or placement.sample_layout
+        for _ in range(attempts):
+            try:
+                return self._place(sample(self.scene, self.np_random))
+            except OverlapError:
+                continue
+        raise RuntimeError(f"scene {self.scene.name}: {attempts} random starts in a row had overlapping objects")
 
     def step(self, action):
         action = np.clip(self._check_action(action), ACTION_LOW, ACTION_HIGH)
@@ -229,7 +247,7 @@ class WidowXEnv(MujocoRobotEnv):
             if a not in self._wm.object_body:
                 a, b = b, a
             if a in self._wm.object_body:
-                raise ValueError(
+                raise OverlapError(
                     f"layout[{a!r}] puts it {-dist * 1e3:.1f} mm deep into {b or 'the scenery'}; "
                     f"at most {MAX_PENETRATION * 1e3:.0f} mm is allowed"
                 )
