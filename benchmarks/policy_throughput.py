@@ -25,7 +25,8 @@ import numpy as np
 import torch
 
 from susie_bench.models.diffusion_policy import DiffusionPolicy, named_config
-from susie_bench.training.policy import KINDS, TRAIN_PRESETS, StepBatchSampler, _collate, make_dataset
+from susie_bench.training.common import StepBatchSampler, collate
+from susie_bench.training.policy import KINDS, TRAIN_PRESETS, make_dataset
 
 
 def random_batch(config, batch_size: int, device) -> dict[str, torch.Tensor]:
@@ -67,7 +68,7 @@ def time_loader(data: str, config_name: str, kind: str, batches: int) -> float:
     sampler = StepBatchSampler(len(dataset), batch_size, 0, 0, batches)
     start = time.perf_counter()
     for indices in sampler:
-        _collate([dataset[i] for i in indices])
+        collate([dataset[i] for i in indices])
     return batch_size * batches / (time.perf_counter() - start)
 
 

@@ -57,7 +57,7 @@ from typing import Any
 import numpy as np
 
 from susie_bench.data import layout
-from susie_bench.data.collect import CollectionError, OutputDirError
+from susie_bench.data.collect import CollectionError, OutputDirError, write_manifest
 from susie_bench.envs.physics import PhysicsError
 from susie_bench.processes import parent_gone, spawn_context, stream_messages
 
@@ -267,17 +267,6 @@ class Manifest:
                 "trajectories": self.records}
 
 
-def _write_manifest(split_dir: Path, manifest: Manifest) -> None:
-    path = split_dir / layout.MANIFEST_FILE
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(manifest.to_json(), f, indent=1, sort_keys=True)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
 def _open_split(split_dir: Path, config: BridgeConfig, resume: bool) -> Manifest:
     path = split_dir / layout.MANIFEST_FILE
     if resume and path.exists():
@@ -292,7 +281,7 @@ def _open_split(split_dir: Path, config: BridgeConfig, resume: bool) -> Manifest
         raise OutputDirError(f"{split_dir} is not empty; pass --resume to continue it, or choose a new --out")
     split_dir.mkdir(parents=True, exist_ok=True)
     manifest = Manifest(config.to_json())
-    _write_manifest(split_dir, manifest)
+    write_manifest(split_dir, manifest)
     return manifest
 
 
@@ -340,7 +329,7 @@ def collect(root: str | os.PathLike, config: BridgeConfig, *, workers: int | Non
         prefix = len(_done_prefix(config.count, manifest))
         for record in source:
             manifest.records[f"{record['index']:07d}"] = record
-            _write_manifest(split_dir, manifest)
+            write_manifest(split_dir, manifest)
             bar.update(1)
             done = _done_prefix(config.count, manifest)
             if len(done) != prefix:
@@ -350,7 +339,7 @@ def collect(root: str | os.PathLike, config: BridgeConfig, *, workers: int | Non
         bar.close()
     write_index_files(split_dir, _done_prefix(config.count, manifest), embed_fn)
     manifest.complete = True
-    _write_manifest(split_dir, manifest)
+    write_manifest(split_dir, manifest)
     return split_dir
 
 

@@ -428,7 +428,8 @@ class Manifest:
         }
 
 
-def _write_manifest(split_dir: Path, manifest: Manifest) -> None:
+def write_manifest(split_dir: Path, manifest) -> None:
+    """``manifest.to_json()`` as the split's manifest, atomically (temporary file, fsync, rename)."""
     path = split_dir / layout.MANIFEST_FILE
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w") as f:
@@ -455,7 +456,7 @@ def _open_split(split_dir: Path, config: CollectConfig, resume: bool) -> Manifes
         raise OutputDirError(f"{split_dir} is not empty; pass --resume to continue it, or choose a new --out")
     split_dir.mkdir(parents=True, exist_ok=True)
     manifest = Manifest(config.to_json())
-    _write_manifest(split_dir, manifest)
+    write_manifest(split_dir, manifest)
     return manifest
 
 
@@ -527,7 +528,7 @@ def collect_split(root: str | os.PathLike, config: CollectConfig, *, workers: in
         prefix = _done_prefix(jobs, manifest)
         for record in episodes:
             manifest.episodes[f"{record['episode']:07d}"] = record
-            _write_manifest(split_dir, manifest)
+            write_manifest(split_dir, manifest)
             if _done_prefix(jobs, manifest) != prefix:
                 prefix = _done_prefix(jobs, manifest)
                 write_index_files(split_dir, config, prefix, embed_fn)
@@ -537,7 +538,7 @@ def collect_split(root: str | os.PathLike, config: CollectConfig, *, workers: in
         raise CollectionError(f"{split_dir}: {len(jobs) - len(manifest.episodes)} episodes missing")
     write_index_files(split_dir, config, _done_prefix(jobs, manifest), embed_fn)
     manifest.complete = True
-    _write_manifest(split_dir, manifest)
+    write_manifest(split_dir, manifest)
     return split_dir
 
 

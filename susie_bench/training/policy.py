@@ -151,14 +151,6 @@ def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: 
     return MooTrainingDataset(dataset, build_boxes(dataset.ds, progress=progress), config.image_size, embed)
 
 
-_collate = collate  # the names benchmarks/policy_throughput.py imports
-_step_generator = step_generator
-
-
-def _accelerator(args: TrainArgs):
-    return make_accelerator(args.device, args.mixed_precision)
-
-
 def main(args: TrainArgs) -> Path:
     """Train (or, with ``resume``, continue training) and return the final model directory."""
     args = args.resolved()
@@ -166,7 +158,7 @@ def main(args: TrainArgs) -> Path:
     config = named_config(args.config, kind.conditioning)
     out = Path(args.out)
     checkpoints = out / "checkpoints"
-    accelerator = _accelerator(args)
+    accelerator = make_accelerator(args.device, args.mixed_precision)
     device = accelerator.device
 
     # -- the run directory: new, or resumed with the same settings --------------------------------
@@ -193,12 +185,12 @@ def main(args: TrainArgs) -> Path:
     ema = EMAModel(policy.parameters(), decay=EMA_DECAY)
     start_step = 0
     if latest is not None:
-        start_step = _load_training_state(checkpoints / latest / "training_state", policy, optimizer, lr_schedule, ema)
+        start_step = load_training_state(checkpoints / latest / "training_state", policy, optimizer, lr_schedule, ema)
         truncate_metrics(out / METRICS_FILE, start_step, METRIC_FIELDS)
     ema.to(device)
 
     sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
-    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=_collate,
+    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=collate,
                         persistent_workers=args.num_workers > 0)
     use_compile = args.compile == "yes" or (args.compile == "auto" and device.type == "cuda")
     # The training call goes through `model`: compiled and, with several processes, DDP-wrapped.
@@ -217,7 +209,7 @@ def main(args: TrainArgs) -> Path:
     for step, batch in enumerate(loader, start=start_step):
         rank = accelerator.process_index
         torch.manual_seed(args.seed * 1_000_003 + step + 1_000_000_007 * rank)  # dropout: a function of the step too
-        generator = _step_generator(args.seed, step, rank, device)
+        generator = step_generator(args.seed, step, rank, device)
         with accelerator.autocast():
             loss, _ = model(batch, generator)  # through the wrapper: DDP averages the gradients
         accelerator.backward(loss)
@@ -272,9 +264,6 @@ def _save_checkpoint(checkpoints: Path, step: int, model: DiffusionPolicy, optim
     write_checkpoint(checkpoints, step, write)
 
 
-_load_training_state = load_training_state
-
-
 @torch.no_grad()
 def _validation_loss(model: DiffusionPolicy, ema, dataset: CalvinTrainingDataset | None, args: TrainArgs,
                      device: torch.device) -> float | str:
@@ -287,9 +276,9 @@ def _validation_loss(model: DiffusionPolicy, ema, dataset: CalvinTrainingDataset
     sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed + 1, 0, args.val_batches)
     losses = []
     for step, indices in enumerate(sampler):
-        batch = _collate([dataset[i] for i in indices])
+        batch = collate([dataset[i] for i in indices])
         batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
-        loss, _ = model.compute_loss(batch, _step_generator(args.seed, step, 0, device), augment=False)
+        loss, _ = model.compute_loss(batch, step_generator(args.seed, step, 0, device), augment=False)
         losses.append(float(loss))
     model.train()
     ema.restore(model.parameters())
