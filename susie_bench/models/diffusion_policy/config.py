@@ -105,7 +105,8 @@ ARCHITECTURES: dict[str, dict[str, Any]] = {
     # How it learns in 2-3 CPU hours. The spec's loss alone teaches the encoder little: after
     # 12k steps of 64 (the first shipped checkpoints) a goal-conditioned policy's deterministic
     # chunks reached R^2 0.30 / 0.19 / 0.20 on x / y / z of its own training frames, and the
-    # embeddings hardly differed between images. Side by side, one thread each, same data, R^2
+    # embeddings hardly differed between images. Side by side, one thread each, same data (a
+    # gcbc policy, goals 0-24 steps ahead; the state regressed: the first 7 of robot_obs), R^2
     # of x / y / z (gripper sign accuracy) on 256 training frames:
     #   plain regression of the chunk (not a diffusion policy), 1000 steps: 0.26 0.23 0.18 (0.75)
     #   the same plus state prediction, 1000 steps:                          0.40 0.31 0.28 (0.80)
