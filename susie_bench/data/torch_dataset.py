@@ -182,3 +182,37 @@ def subgoal_pairs(root: str | os.PathLike, split: str = "training", k_range: tup
     policies'."""
     return CalvinTrainingDataset(root, split, labelled_only=True, goal_range=k_range, image_keys=("rgb_static",),
                                  goal_keys=("rgb_static",), image_size=image_size, **kwargs)
+
+
+def transition_pairs(root: str | os.PathLike, split: str = "training", image_size: int | None = None,
+                     **kwargs) -> CalvinTrainingDataset:
+    """UniPi's inverse-dynamics samples over every frame (labelled or not): ``rgb_static`` at
+    ``t``, ``goal_rgb_static`` at ``t + 1`` and ``actions`` (1, 7), the action taken at ``t``.
+    At a recording's last frame the "next" frame is the frame itself (``goal_offset`` 0)."""
+    return CalvinTrainingDataset(root, split, action_chunk=1, goal_range=(1, 2), labelled_only=False,
+                                 image_keys=("rgb_static",), goal_keys=("rgb_static",), image_size=image_size, **kwargs)
+
+
+class VideoClips(CalvinTrainingDataset):
+    """UniPi's video-model samples: for every (language window, frame ``t``) pair,
+    ``video`` uint8 (frames, 3, S, S), the static camera's frames ``t .. t + frames - 1``
+    (frame 0 the current one), padded past the window's end by repeating its last frame, beside
+    the instruction and its ``lang_emb`` (and :class:`CalvinTrainingDataset`'s other keys,
+    which the video model ignores)."""
+
+    def __init__(self, root: str | os.PathLike, split: str = "training", *, frames: int,
+                 image_size: int | None = None, **kwargs):
+        if frames < 1:
+            raise ValueError(f"frames must be >= 1, got {frames}")
+        super().__init__(root, split, labelled_only=True, action_chunk=1, goal_range=(0, 1),
+                         image_keys=("rgb_static",), goal_keys=(), image_size=image_size, **kwargs)
+        self.frames = frames
+
+    def __getitem__(self, index: int | tuple[int, int]) -> dict[str, object]:
+        sample = super().__getitem__(index)
+        row = index[0] if isinstance(index, tuple) else index
+        first, clip_end = int(self.frame[row]), int(self.clip_end[row])
+        ids = np.minimum(np.arange(first, first + self.frames), clip_end)
+        images = self._read(ids, ("rgb_static",))["rgb_static"]
+        sample["video"] = torch.stack([self._image(image) for image in images])
+        return sample

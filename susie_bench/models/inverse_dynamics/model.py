@@ -1,0 +1,111 @@
+"""UniPi's inverse dynamics model: the action that took frame s_t to frame s_t+1.
+
+A ResNet over both frames stacked on the channels (6 + 2 coordinate channels), an MLP, and a
+diagonal Gaussian over the 7-d action: :meth:`InverseDynamicsModel.compute_loss` is its negative
+log-likelihood of the recorded action (per dimension, averaged), :meth:`predict` its mean.
+Training uses the policies' augmentation, one draw shared by both frames.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+import torch
+from torch import nn
+
+from susie_bench.models.checkpoint import CheckpointError, load_model_dir, save_model_dir
+from susie_bench.models.encoders import ResNetEncoder
+from susie_bench.models.inverse_dynamics.config import InverseDynamicsConfig
+from susie_bench.models.preprocess import Augmentation, uint8_to_float
+
+
+class InverseDynamicsModel(nn.Module):
+    kind = "inverse_dynamics"  # config.json's "kind"
+
+    def __init__(self, config: InverseDynamicsConfig):
+        super().__init__()
+        self.config = config
+        self.encoder = ResNetEncoder(6, config.widths, config.blocks, config.groups)
+        layers: list[nn.Module] = []
+        width = self.encoder.out_dim
+        for _ in range(config.mlp_layers):
+            layers += [nn.Linear(width, config.mlp_width), nn.LayerNorm(config.mlp_width), nn.SiLU()]
+            width = config.mlp_width
+        self.mlp = nn.Sequential(*layers)
+        self.head = nn.Linear(width, 2 * config.action_dim)  # mean, pre-squash log std
+        self.augmentation = Augmentation()
+
+    # -- model directories -------------------------------------------------------------------
+    def save_pretrained(self, path: str | os.PathLike, meta: dict[str, Any], dtype: torch.dtype | None = None,
+                        state_dict: dict[str, torch.Tensor] | None = None) -> Path:
+        """Config and weights (or ``state_dict``, e.g. the EMA weights) as a model directory."""
+        return save_model_dir(path, self.kind, self.config.to_dict(), state_dict or self.state_dict(), meta, dtype)
+
+    @classmethod
+    def from_pretrained(cls, path: str | os.PathLike, device: torch.device | str = "cpu") -> InverseDynamicsModel:
+        """The model (in eval mode) of a model directory; its ``meta`` attribute holds meta.json."""
+        config_dict, state, meta = load_model_dir(path, cls.kind)
+        try:
+            config = InverseDynamicsConfig.from_dict(config_dict)
+        except (TypeError, ValueError) as e:
+            raise CheckpointError(f"{Path(path) / 'config.json'}: bad inverse dynamics config ({e})") from None
+        model = cls(config)
+        try:
+            model.load_state_dict(state)
+        except RuntimeError as e:
+            raise CheckpointError(f"{Path(path) / 'model.safetensors'}: does not match its config.json "
+                                  f"({str(e).splitlines()[0]})") from None
+        model.meta = meta
+        return model.to(device).eval()
+
+    # -- the distribution ----------------------------------------------------------------------
+    def _check(self, images: torch.Tensor) -> None:
+        size = self.config.image_size
+        if images.dtype != torch.uint8 or images.ndim != 4 or tuple(images.shape[1:]) != (3, size, size):
+            raise ValueError(f"expected uint8 frames (B, 3, {size}, {size}) for this inverse dynamics model, got "
+                             f"{images.dtype} {tuple(images.shape)}; resize frames to image_size={size}")
+
+    def distribution(self, now: torch.Tensor, after: torch.Tensor, augment: bool = False,
+                     generator: torch.Generator | None = None) -> tuple[torch.Tensor, torch.Tensor]:
+        """Mean and log standard deviation (B, action_dim) of the action between the uint8
+        frames ``now`` and ``after`` (B, 3, S, S)."""
+        self._check(now)
+        self._check(after)
+        frames = [uint8_to_float(now), uint8_to_float(after)]
+        if augment:
+            frames, _ = self.augmentation(frames, [], generator)
+        mean, raw = self.head(self.mlp(self.encoder(torch.cat(frames, dim=1)))).chunk(2, dim=1)
+        low, high = self.config.log_std_range
+        log_std = low + (high - low) * torch.sigmoid(raw)
+        return mean, log_std
+
+    def compute_loss(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
+                     augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
+        """Batches as :func:`~susie_bench.data.torch_dataset.transition_pairs` gives them:
+        ``rgb_static`` (s_t), ``goal_rgb_static`` (s_t+1), ``actions`` (B, 1, 7) (a_t) and
+        ``goal_offset`` (1; 0 at a recording's last frame, which has no successor and is left
+        out of the loss)."""
+        actions = batch["actions"].float()
+        if actions.ndim != 3 or tuple(actions.shape[1:]) != (1, self.config.action_dim):
+            raise ValueError(f"expected actions (B, 1, {self.config.action_dim}), got {tuple(actions.shape)}")
+        mean, log_std = self.distribution(batch["rgb_static"], batch["goal_rgb_static"], augment, generator)
+        target = actions[:, 0]
+        nll = (0.5 * ((target - mean) / log_std.exp()).square() + log_std + 0.5 * math.log(2 * math.pi)).mean(1)
+        valid = (torch.as_tensor(batch["goal_offset"], device=nll.device) == 1).to(nll.dtype)
+        loss = (nll * valid).sum() / valid.sum().clamp_min(1.0)
+        mse = (((target - mean).square().mean(1)) * valid).sum() / valid.sum().clamp_min(1.0)
+        return loss, {"loss": float(loss.detach()), "mse": float(mse.detach())}
+
+    def forward(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
+                augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
+        """:meth:`compute_loss`, called through the module so a distributed wrapper sees it."""
+        return self.compute_loss(batch, generator, augment)
+
+    @torch.no_grad()
+    def predict(self, now: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
+        """The mean action (B, action_dim) between uint8 frames ``now`` and ``after``."""
+        return self.distribution(now, after)[0]
