@@ -157,9 +157,12 @@ def build_parser() -> argparse.ArgumentParser:
     table.add_argument("--no-paper", action="store_true", help="leave out the paper's rows and columns")
     table.set_defaults(func=_table)
 
-    train = commands.add_parser("train", help="train a policy or the subgoal model on play data in CALVIN's layout",
+    train = commands.add_parser("train", help="train a policy, the subgoal model or UniPi's models on play data in "
+                                              "CALVIN's layout",
                                 description="train KIND --data DIR --out DIR ...: a policy (lcbc, gcbc, oracle-gcbc, "
-                                            "moo) or SuSIE's subgoal model (subgoal); `train KIND -h` lists its options")
+                                            "moo), SuSIE's subgoal model (subgoal) or UniPi's video and inverse "
+                                            "dynamics models (video, inverse-dynamics); `train KIND -h` lists its "
+                                            "options")
     from susie_bench.training import add_train_commands
 
     add_train_commands(train)
@@ -478,6 +481,8 @@ def _train(args: argparse.Namespace) -> int:
     try:
         if args.kind == "subgoal":
             from susie_bench.training.subgoal import args_from_namespace, main as train_main
+        elif args.kind in ("video", "inverse-dynamics"):
+            from susie_bench.training.unipi import args_from_namespace, main as train_main
         else:
             from susie_bench.training.policy import args_from_namespace, main as train_main
         from susie_bench.data.calvin_dataset import DatasetError

@@ -91,10 +91,11 @@ def export_model_dir(src: str | os.PathLike, dst: str | os.PathLike, dtype: torc
     as float32); meta.json gains where it came from."""
     src = Path(src)
     header = _read_json(src / CONFIG_FILE)
-    if header.get("kind") == "subgoal_model":  # diffusers' component directories (models.subgoal)
+    if header.get("kind") in ("subgoal_model", "video_model"):  # diffusers' component directories
         from susie_bench.models.subgoal import SubgoalModel
+        from susie_bench.models.video import VideoModel
 
-        model = SubgoalModel.from_pretrained(src)
+        model = {"subgoal_model": SubgoalModel, "video_model": VideoModel}[header["kind"]].from_pretrained(src)
         meta = {**model.meta, "exported_from": str(src.resolve()), "exported_dtype": str(dtype).removeprefix("torch.")}
         return model.save_pretrained(dst, meta, dtype)
     config, state, meta = load_model_dir(src, header.get("kind"))

@@ -13,14 +13,22 @@ POLICY_HELP = {"lcbc": "language-conditioned policy", "gcbc": "goal-conditioned 
                "SuSIE's low level)", "oracle-gcbc": "goal-conditioned policy (goals up to 70 steps ahead)",
                "moo": "language + object-mask policy"}
 SUBGOAL_CONFIG_NAMES = ("cpu", "ip2p", "tiny")
+UNIPI_KINDS = ("video", "inverse-dynamics")
+UNIPI_CONFIG_NAMES = ("cpu", "paper", "tiny")
+UNIPI_HELP = {"video": "UniPi's text-conditioned video model (language-labelled windows)",
+              "inverse-dynamics": "UniPi's inverse dynamics model (every frame, labelled or not)"}
 
 
 def add_train_commands(train: argparse.ArgumentParser) -> None:
-    """``train KIND ...``: one subcommand per policy kind, and ``train subgoal``."""
-    kinds = train.add_subparsers(dest="kind", required=True, metavar="{" + ",".join((*POLICY_KINDS, "subgoal")) + "}")
+    """``train KIND ...``: one subcommand per policy kind, ``train subgoal``, and UniPi's
+    ``train video`` and ``train inverse-dynamics``."""
+    names = (*POLICY_KINDS, "subgoal", *UNIPI_KINDS)
+    kinds = train.add_subparsers(dest="kind", required=True, metavar="{" + ",".join(names) + "}")
     for kind in POLICY_KINDS:
         add_policy_arguments(kinds.add_parser(kind, help=POLICY_HELP[kind]), with_kind=False)
     add_subgoal_arguments(kinds.add_parser("subgoal", help="SuSIE's image-editing subgoal model"))
+    for kind in UNIPI_KINDS:
+        add_unipi_arguments(kinds.add_parser(kind, help=UNIPI_HELP[kind]), with_kind=False)
 
 
 def add_policy_arguments(parser: argparse.ArgumentParser, with_kind: bool = True) -> None:
@@ -58,6 +66,27 @@ def add_subgoal_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--batch-size", type=int, default=None, help="samples per step (default: the config's)")
     parser.add_argument("--k-min", type=int, default=20, help="the target frame is k steps ahead, k >= K_MIN (default 20)")
     parser.add_argument("--k-max", type=int, default=21, help="... and k < K_MAX (default 21: CALVIN's k = 20)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+    parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    parser.add_argument("--num-workers", type=int, default=1, help="DataLoader worker processes (default 1)")
+    parser.add_argument("--checkpoint-minutes", type=float, default=10.0, help="minutes between checkpoints (default 10)")
+    parser.add_argument("--mixed-precision", default="auto", choices=("auto", "no", "bf16", "fp16"),
+                        help="auto: bf16 autocast on a GPU, none on the CPU")
+    parser.add_argument("--compile", default="auto", choices=("auto", "yes", "no"), help="torch.compile (auto: on a GPU)")
+    parser.add_argument("--no-progress", action="store_true", help="no progress bar")
+
+
+def add_unipi_arguments(parser: argparse.ArgumentParser, with_kind: bool = True) -> None:
+    if with_kind:
+        parser.add_argument("kind", choices=UNIPI_KINDS, help="video (the video model) or inverse-dynamics")
+    parser.add_argument("--data", required=True, help="dataset root in CALVIN's layout (the video model needs "
+                                                      "language annotations)")
+    parser.add_argument("--out", required=True, help="run directory (new, or the run to --resume)")
+    parser.add_argument("--config", default="cpu", choices=UNIPI_CONFIG_NAMES,
+                        help="cpu (2 cores, default), paper (the UniPi paper's sizes, for a GPU), tiny (tests)")
+    parser.add_argument("--steps", type=int, default=None, help="optimiser steps (default: the config's)")
+    parser.add_argument("--batch-size", type=int, default=None, help="samples per step (default: the config's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     parser.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")

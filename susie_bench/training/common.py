@@ -215,3 +215,39 @@ def plot_loss_curve(metrics_csv: Path, png: Path, title: str) -> None:
     fig.savefig(tmp)
     plt.close(fig)
     os.replace(tmp, png)
+
+
+# -- EMA and validation --------------------------------------------------------------------------
+class ema_weights:
+    """``with ema_weights(module, ema):`` ``module`` holds the EMA weights, in eval mode; its
+    training weights (and mode) come back on exit."""
+
+    def __init__(self, module, ema):
+        self.module, self.ema = module, ema
+
+    def __enter__(self):
+        self.ema.store(self.module.parameters())
+        self.ema.copy_to(self.module.parameters())
+        self.module.eval()
+        return self.module
+
+    def __exit__(self, *exc) -> None:
+        self.module.train()
+        self.ema.restore(self.module.parameters())
+
+
+def validation_loss(model, ema, dataset, batch_size: int, seed: int, batches: int, device) -> float | str:
+    """The EMA model's ``compute_loss`` on ``batches`` fixed batches of ``dataset`` (no
+    augmentation, fixed noise); "" (no value for metrics.csv) without validation data."""
+    import torch
+
+    if dataset is None or batches < 1 or not len(dataset):
+        return ""
+    losses = []
+    with torch.no_grad(), ema_weights(model, ema):
+        for step, indices in enumerate(StepBatchSampler(len(dataset), batch_size, seed + 1, 0, batches)):
+            batch = collate([dataset[i] for i in indices])
+            batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
+            loss, _ = model.compute_loss(batch, step_generator(seed, step, 0, device), augment=False)
+            losses.append(float(loss))
+    return float(np.mean(losses))

@@ -1,0 +1,287 @@
+"""Train UniPi's two models on play data in CALVIN's layout: the video model (on the
+language-labelled windows) and the inverse dynamics model (on every frame, labelled or not).
+
+    susie-bench train video --data data/abc_d --config cpu --out runs/video-cpu
+    susie-bench train inverse-dynamics --data data/abc_d --config cpu --out runs/inverse-dynamics-cpu
+    accelerate launch -m susie_bench.training.unipi video --data ... --config paper --out ...
+
+One loop, top to bottom, in :func:`main`, with the habits of :mod:`susie_bench.training.policy`:
+batches that are a function of (seed, step) alone, so ``--resume`` from the last checkpoint ends
+with the weights of an uninterrupted run; atomic checkpoints ``OUT/checkpoints/<step>/{model,
+training_state}`` every ``--checkpoint-minutes`` and at the end, and ``LATEST``; a refusal to
+resume with other settings; ``metrics.csv`` and ``loss.png`` with the EMA model's validation
+loss; Accelerate for one CPU, one GPU (bf16 autocast) or several processes. Each video-model
+checkpoint also draws ``OUT/samples.png``: fixed validation clips, true above generated.
+
+Optimisers: the video model as the subgoal model (AdamW, weight decay 0.01, gradient clipping
+at 1.0, EMA decay 0.999), the inverse dynamics model as the policies (Adam 3e-4, EMA 0.998);
+constant learning rate after a linear warmup. The EMA weights are saved as the model.
+"""
+
+from __future__ import annotations
+
+import argparse
+import shlex
+import sys
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch.utils.data import DataLoader
+
+from susie_bench.data.calvin_dataset import DatasetError
+from susie_bench.data.images import labelled_grid, write_png
+from susie_bench.data.torch_dataset import CalvinTrainingDataset, VideoClips, transition_pairs
+from susie_bench.models.checkpoint import CheckpointError
+from susie_bench.models.inverse_dynamics import InverseDynamicsModel
+from susie_bench.models.inverse_dynamics import named_config as inverse_dynamics_config
+from susie_bench.models.video import VideoModel
+from susie_bench.models.video import named_config as video_config
+from susie_bench.provenance import git_revision
+from susie_bench.training import UNIPI_CONFIG_NAMES, UNIPI_KINDS, add_unipi_arguments
+from susie_bench.training.common import (
+    METRICS_FILE,
+    StepBatchSampler,
+    TrainingError,
+    append_metrics,
+    collate,
+    ema_weights,
+    load_training_state,
+    make_accelerator,
+    open_run_dir,
+    plot_loss_curve,
+    save_training_state,
+    step_generator,
+    truncate_metrics,
+    validation_loss,
+    write_checkpoint,
+)
+
+# The trainer's settings per model and named config (the architectures are in
+# models.video.config and models.inverse_dynamics.config). The spec gives no UniPi training
+# recipe; paper: the subgoal model's (video) and the policies' (inverse dynamics) at GPU scale.
+# cpu, video: batch 16, 8k steps (128k clips, ~1.2 passes over the ABC set's labelled frames)
+# at ~10 clips/s on an idle 2-core machine, ~3.5 h (models/video/config.py). cpu, inverse
+# dynamics: the policies' encoder at a quarter of their pixels, 20k steps of 64 (1.3M pairs,
+# ~4 passes over the ABC set's 300k frames), well under the policies' ~2 h.
+TRAIN_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
+    "video": {
+        "paper": dict(batch_size=64, steps=100_000, warmup_steps=1000, learning_rate=1e-4),
+        "cpu": dict(batch_size=16, steps=8_000, warmup_steps=500, learning_rate=2e-4),
+        "tiny": dict(batch_size=2, steps=20, warmup_steps=2, learning_rate=1e-3),
+    },
+    "inverse-dynamics": {
+        "paper": dict(batch_size=256, steps=100_000, warmup_steps=2000, learning_rate=3e-4),
+        "cpu": dict(batch_size=64, steps=20_000, warmup_steps=500, learning_rate=3e-4),
+        "tiny": dict(batch_size=8, steps=20, warmup_steps=2, learning_rate=1e-3),
+    },
+}
+OPTIMISERS = {"video": dict(weight_decay=0.01, grad_clip=1.0, ema_decay=0.999),
+              "inverse-dynamics": dict(weight_decay=0.0, grad_clip=None, ema_decay=0.998)}
+METRIC_FIELDS = ("step", "loss", "lr", "samples_per_s", "val_loss", "elapsed_s")
+SAMPLE_PICTURE, SAMPLE_CLIPS = "samples.png", 3
+assert sorted(TRAIN_PRESETS) == sorted(UNIPI_KINDS) == sorted(OPTIMISERS)
+assert all(sorted(presets) == sorted(UNIPI_CONFIG_NAMES) for presets in TRAIN_PRESETS.values())
+
+
+@dataclass
+class TrainArgs:
+    kind: str  # video | inverse-dynamics
+    data: str
+    out: str
+    config: str = "cpu"
+    steps: int | None = None  # default: the config's
+    batch_size: int | None = None  # default: the config's
+    seed: int = 0
+    device: str = "auto"  # auto | cpu | cuda
+    resume: bool = False
+    num_workers: int = 1
+    checkpoint_minutes: float = 10.0
+    log_every: int = 50
+    val_batches: int = 4
+    mixed_precision: str = "auto"  # auto (bf16 on a GPU) | no | bf16 | fp16
+    compile: str = "auto"  # auto (on a GPU) | yes | no
+    progress: bool = True
+    samples: bool = True  # video: draw samples.png at every checkpoint
+    command: list[str] = field(default_factory=lambda: list(sys.argv))
+
+    def resolved(self) -> TrainArgs:
+        if self.kind not in TRAIN_PRESETS:
+            raise TrainingError(f"unknown UniPi model {self.kind!r}; expected one of {sorted(TRAIN_PRESETS)}")
+        if self.config not in TRAIN_PRESETS[self.kind]:
+            raise TrainingError(f"unknown config {self.config!r}; expected one of {sorted(TRAIN_PRESETS[self.kind])}")
+        preset = TRAIN_PRESETS[self.kind][self.config]
+        return TrainArgs(**{**asdict(self), "steps": self.steps or preset["steps"],
+                            "batch_size": self.batch_size or preset["batch_size"]})
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (all that change numbers)."""
+        keep = ("kind", "config", "steps", "batch_size", "seed")
+        return {k: v for k, v in asdict(self).items() if k in keep} | {"data": str(Path(self.data).resolve())}
+
+
+def make_model(kind: str, config_name: str) -> VideoModel | InverseDynamicsModel:
+    if kind == "video":
+        return VideoModel(video_config(config_name))
+    return InverseDynamicsModel(inverse_dynamics_config(config_name))
+
+
+def make_dataset(kind: str, data: str, split: str, model: VideoModel | InverseDynamicsModel) -> CalvinTrainingDataset:
+    if kind == "video":
+        return VideoClips(data, split, frames=model.config.frames, image_size=model.config.image_size)
+    return transition_pairs(data, split, image_size=model.config.image_size)
+
+
+def main(args: TrainArgs) -> Path:
+    """Train (or, with ``resume``, continue training) and return the final model directory."""
+    args = args.resolved()
+    preset, optimiser = TRAIN_PRESETS[args.kind][args.config], OPTIMISERS[args.kind]
+    out = Path(args.out)
+    checkpoints = out / "checkpoints"
+    accelerator = make_accelerator(args.device, args.mixed_precision)
+    device = accelerator.device
+
+    torch.manual_seed(args.seed)
+    model = make_model(args.kind, args.config)  # the module itself: EMA, checkpoints and validation use it
+
+    # -- the run directory: new, or resumed with the same settings --------------------------------
+    run = {"args": args.identity(), "model_config": model.config.to_dict()}
+    latest = open_run_dir(out, run, args.resume, accelerator)
+
+    # -- data ----------------------------------------------------------------------------------------
+    dataset = make_dataset(args.kind, args.data, "training", model)
+    if not len(dataset):
+        raise DatasetError(f"{dataset.ds.dir}: no frames to train on")
+    # What the checkpoints came from: this process's data and code (a resumed run records its own).
+    source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
+    has_validation = (Path(args.data) / "validation").is_dir()
+    val_dataset = make_dataset(args.kind, args.data, "validation", model) if has_validation else None
+
+    # -- optimiser, EMA ------------------------------------------------------------------------------
+    from diffusers.optimization import get_scheduler
+    from diffusers.training_utils import EMAModel
+
+    optimizer = torch.optim.AdamW(model.parameters(), lr=preset["learning_rate"], weight_decay=optimiser["weight_decay"])
+    lr_schedule = get_scheduler("constant_with_warmup", optimizer, num_warmup_steps=preset["warmup_steps"])
+    ema = EMAModel(model.parameters(), decay=optimiser["ema_decay"])
+    start_step = 0
+    if latest is not None:
+        start_step = load_training_state(checkpoints / latest / "training_state", model, optimizer, lr_schedule, ema)
+        truncate_metrics(out / METRICS_FILE, start_step, METRIC_FIELDS)
+    model.to(device)
+    ema.to(device)
+
+    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
+    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=collate,
+                        persistent_workers=args.num_workers > 0)
+    use_compile = args.compile == "yes" or (args.compile == "auto" and device.type == "cuda")
+    # The training call goes through `wrapped`: compiled and, with several processes, DDP-wrapped.
+    wrapped, optimizer, loader, lr_schedule = accelerator.prepare(torch.compile(model) if use_compile else model,
+                                                                  optimizer, loader, lr_schedule)
+
+    # -- the loop ------------------------------------------------------------------------------------
+    from tqdm import tqdm
+
+    bar = tqdm(total=args.steps, initial=start_step, unit="step", disable=not (args.progress and accelerator.is_main_process),
+               desc=f"train {args.kind} ({args.config})", dynamic_ncols=True)
+    last_checkpoint, window_start, window_samples, losses = time.monotonic(), time.monotonic(), 0, []
+    began = time.monotonic()
+    model.train()
+    step = start_step
+    for step, batch in enumerate(loader, start=start_step):
+        rank = accelerator.process_index
+        torch.manual_seed(args.seed * 1_000_003 + step + 1_000_000_007 * rank)
+        generator = step_generator(args.seed, step, rank, device)
+        with accelerator.autocast():
+            loss, _ = wrapped(batch, generator)
+        accelerator.backward(loss)
+        if optimiser["grad_clip"] is not None:
+            accelerator.clip_grad_norm_(model.parameters(), optimiser["grad_clip"])
+        optimizer.step()
+        lr_schedule.step()
+        optimizer.zero_grad(set_to_none=True)
+        ema.step(model.parameters())
+        losses.append(float(loss.detach()))
+        window_samples += len(batch["rgb_static"]) * accelerator.num_processes
+
+        done = step + 1 == args.steps
+        if (step + 1) % args.log_every == 0 or done:
+            rate = window_samples / max(time.monotonic() - window_start, 1e-9)
+            row = {"step": step + 1, "loss": float(np.mean(losses)), "lr": lr_schedule.get_last_lr()[0],
+                   "samples_per_s": rate, "val_loss": "", "elapsed_s": time.monotonic() - began}
+            bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.1f}")
+            losses, window_samples, window_start = [], 0, time.monotonic()
+            if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
+                row["val_loss"] = validation_loss(model, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
+                                                  device)
+                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
+                if accelerator.is_main_process:
+                    _save_checkpoint(checkpoints, step + 1, model, optimizer, lr_schedule, ema, args, source)
+                    plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
+                    if args.kind == "video" and args.samples:
+                        _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step + 1)
+                last_checkpoint = time.monotonic()
+            else:
+                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
+        bar.update(1)
+    bar.close()
+    accelerator.wait_for_everyone()
+    final = checkpoints / f"{args.steps:07d}" / "model"
+    if not final.is_dir():
+        raise TrainingError(f"training ended at step {step + 1} without its final checkpoint {final}")
+    return final
+
+
+# -- checkpoints -------------------------------------------------------------------------------------
+def _save_checkpoint(checkpoints: Path, step: int, model: VideoModel | InverseDynamicsModel, optimizer, lr_schedule,
+                     ema, args: TrainArgs, source: dict[str, Any]) -> None:
+    """``checkpoints/<step>/model`` (the EMA weights) and ``training_state``."""
+    meta = {"step": step, **source, "data": str(Path(args.data).resolve()), "kind": args.kind,
+            "config_name": args.config, "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
+            "command": shlex.join(args.command), "torch": torch.__version__}
+
+    def write(tmp: Path) -> None:
+        with ema_weights(model, ema):
+            model.save_pretrained(tmp / "model", meta)
+        save_training_state(tmp / "training_state", model, optimizer, lr_schedule, ema, step)
+
+    write_checkpoint(checkpoints, step, write)
+
+
+@torch.no_grad()
+def _sample_picture(model: VideoModel, ema, dataset: VideoClips, path: Path, step: int) -> None:
+    """Fixed clips spread over ``dataset``, each as two rows: the true frames, then the EMA
+    model's clip generated from the first of them."""
+    picks = np.linspace(0, len(dataset) - 1, SAMPLE_CLIPS).round().astype(int)
+    samples = [dataset[(int(i), 0)] for i in picks]
+    now = torch.stack([s["video"][0] for s in samples]).to(model.device)
+    lang_emb = torch.stack([s["lang_emb"] for s in samples])
+    with ema_weights(model, ema):
+        generated = model.sample(now, lang_emb, [torch.Generator().manual_seed(k) for k in range(len(samples))]).cpu()
+    hwc = lambda clip: [frame.permute(1, 2, 0).numpy() for frame in clip]  # noqa: E731
+    rows, labels = [], []
+    for sample, clip in zip(samples, generated):
+        rows += [hwc(sample["video"]), hwc(clip)]
+        labels += [[sample["instruction"]] + [f"true t+{k}" for k in range(1, len(clip))],
+                   ["generated"] + [f"t+{k}" for k in range(1, len(clip))]]
+    write_png(path, labelled_grid(rows, 96, labels, header=f"step {step}: true | generated, per clip"))
+
+
+# -- command line ------------------------------------------------------------------------------------
+def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
+    return TrainArgs(kind=ns.kind, data=ns.data, out=ns.out, config=ns.config, steps=ns.steps, batch_size=ns.batch_size,
+                     seed=ns.seed, device=ns.device, resume=ns.resume, num_workers=ns.num_workers,
+                     checkpoint_minutes=ns.checkpoint_minutes, mixed_precision=ns.mixed_precision,
+                     compile=ns.compile, progress=not ns.no_progress)
+
+
+if __name__ == "__main__":  # accelerate launch -m susie_bench.training.unipi KIND ...
+    parser = argparse.ArgumentParser(prog="python -m susie_bench.training.unipi")
+    add_unipi_arguments(parser)
+    try:
+        print(main(args_from_namespace(parser.parse_args())))
+    except (TrainingError, DatasetError, CheckpointError) as e:
+        sys.exit(f"error: {e}")
