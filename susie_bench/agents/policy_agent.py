@@ -32,6 +32,8 @@ TRAINING_COMMANDS = {
     "oracle-gcbc-cpu": "susie-bench train oracle-gcbc --data data/abc_d --config cpu --out runs/oracle-gcbc-cpu",
     "moo-cpu": "susie-bench train moo --data data/abc_d --config cpu --out runs/moo-cpu",
     "subgoal-cpu": "susie-bench train subgoal --data data/abc_d --config cpu --out runs/subgoal-cpu",
+    "video-cpu": "susie-bench train video --data data/abc_d --config cpu --out runs/video-cpu",
+    "inverse-dynamics-cpu": "susie-bench train inverse-dynamics --data data/abc_d --config cpu --out runs/inverse-dynamics-cpu",
 }
 
 

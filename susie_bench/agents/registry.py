@@ -18,6 +18,7 @@ BUILTIN_AGENTS: dict[str, str] = {
     "oracle-gcbc": "susie_bench.agents.oracle_gcbc:OracleGCBCAgent",
     "moo": "susie_bench.agents.moo:MOOAgent",
     "susie": "susie_bench.agents.susie:SusieAgent",
+    "unipi": "susie_bench.agents.unipi:UniPiAgent",
 }
 
 
