@@ -139,6 +139,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--subgoals", type=_non_negative_int, default=0, metavar="K",
                      help="for agents that make subgoal images (susie): draw the first K chains' subgoals, one "
                           "PNG per instruction (current | subgoal | frame 20 steps later), to OUT/subgoals")
+    run.add_argument("--plans", type=_non_negative_int, default=0, metavar="K",
+                     help="for agents that plan with generated videos (unipi): film the first K chains' plans, one "
+                          "mp4 per instruction (each generated clip beside the real frames), to OUT/plans")
     run.add_argument("--batch-size", type=_positive_int, default=None,
                      help="chains stepped in lockstep for agents with act_batch (default: the agent's)")
     run.add_argument("--out", required=True, help="output directory (must be new or empty unless --resume)")
@@ -418,7 +421,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed, workers=args.workers, backend=args.backend, address=args.address,
         agent_kwargs=dict(args.agent_kwarg), out_dir=args.out, resume=args.resume, instructions=args.instructions,
         video=args.video, batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
-        command=args.command_line, subgoals=args.subgoals,
+        command=args.command_line, subgoals=args.subgoals, plans=args.plans,
     )
     try:
         if args.protocol == "chains":

@@ -322,3 +322,26 @@ def test_missing_checkpoints_are_named_with_the_command_that_makes_them(checkpoi
         UniPiAgent(video=str(tmp_path / "nowhere"), inverse_dynamics=checkpoints["inverse_dynamics"])
     with pytest.raises(ValueError, match="horizon must be in 1 .. 3"):
         UniPiAgent(**checkpoints, horizon=4)
+
+
+def test_a_run_films_each_instructions_plans_beside_the_real_frames(checkpoints, tmp_path):
+    from susie_bench.evaluation import RunConfigError, evaluate
+
+    out = tmp_path / "run"
+    result = evaluate("unipi", "calvin-D", 2, ep_len=5, agent_kwargs=dict(checkpoints), out_dir=out, progress=False,
+                      plans=1)
+    assert [c["status"] for c in result.chains] == ["ok", "ok"]
+    task = result.chains[0]["tasks"][0]
+    assert sorted(p.name for p in (out / "plans").iterdir()) == [f"chain_0000_1_{task}.mp4"]  # chain 0 only
+    import cv2
+
+    video = cv2.VideoCapture(str(out / "plans" / f"chain_0000_1_{task}.mp4"))
+    frames = int(video.get(cv2.CAP_PROP_FRAME_COUNT))
+    width = int(video.get(cv2.CAP_PROP_FRAME_WIDTH))
+    video.release()
+    assert frames == 2 * FRAMES * 6 and width == 2 * 200 + 4  # plans at steps 0 and 3 of 5, 6 repeats per frame
+    with pytest.raises(RunConfigError, match="makes no video plans"):
+        evaluate("random", "calvin-D", 1, ep_len=2, out_dir=tmp_path / "r", progress=False, plans=1)
+    with pytest.raises(RunConfigError, match="more chains than the run has"):
+        evaluate("unipi", "calvin-D", 1, ep_len=2, agent_kwargs=dict(checkpoints), out_dir=tmp_path / "r2",
+                 progress=False, plans=2)

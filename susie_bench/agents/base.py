@@ -50,6 +50,11 @@ when the agent is given by name, so declare them as class attributes):
     every step of the chains that ``susie-bench run --subgoals K`` draws (``slot`` only for
     batching agents); the harness, not the agent, writes the pictures.
 
+``new_plan(slot=0) -> np.ndarray | None`` (agents that plan with generated videos)
+    The clip (uint8 ``(T, H, W, 3)``) the agent generated for ``slot`` during its latest
+    ``act`` / ``act_batch`` call, or None; read like ``new_subgoal`` for the chains that
+    ``susie-bench run --plans K`` films (each clip beside the real frames of its steps).
+
 Plugging in your own agent: ``susie-bench run --agent my_pkg.my_module:MyAgent`` (any importable
 ``module:Class``), with constructor arguments as ``--agent-kwarg key=value`` pairs, or register a
 name in your package's ``pyproject.toml``::

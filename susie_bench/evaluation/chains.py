@@ -31,6 +31,7 @@ from susie_bench.agents.registry import load_object
 from susie_bench.envs import is_widowx_env
 from susie_bench.envs.physics import PhysicsError
 from susie_bench.evaluation import video as video_lib
+from susie_bench.evaluation.plans import PlanClips
 from susie_bench.evaluation.subgoals import SubgoalStrips
 
 DEFAULT_TASK_SUITE = "susie_bench.tasks.calvin"
@@ -76,6 +77,7 @@ class ChainJob:
     episode: int | None = None  # for single-task runs: the episode's number within its task
     video_name: str | None = None  # the file (in the run's video directory) to film it into
     subgoal_name: str | None = None  # the name stem of its subgoal pictures (in the run's subgoal directory)
+    plan_name: str | None = None  # the name stem of its plan videos (in the run's plan directory)
 
     @property
     def seeds_from(self) -> tuple[int, ...]:
@@ -111,6 +113,7 @@ class ChainSettings:
     video_dir: str | None = None
     video_chains: int = 0  # how many jobs are filmed (those with a video_name); >0 makes envs render
     subgoal_dir: str | None = None  # where the jobs with a subgoal_name draw their agent's subgoals
+    plan_dir: str | None = None  # where the jobs with a plan_name film their agent's video plans
 
 
 class _AgentFailure(Exception):
@@ -132,6 +135,7 @@ class _Chain:
     info: dict
     video: video_lib.ChainVideo | None
     subgoals: SubgoalStrips | None = None
+    plans: PlanClips | None = None
     subtask: int = 0
     instruction: str = ""
     start_info: dict = field(default_factory=dict)
@@ -214,10 +218,11 @@ class ChainStepper:
             problem = f"shape {actions.shape}" if actions.shape != expected else "non-finite values"
             raise _AgentFailure(where, f"{where} returned {problem}; expected finite values of shape {expected}", "")
         for chain in active:
-            if chain.subgoals is not None:
-                subgoal = self._call_agent("new_subgoal", **self._slot_kwargs(chain))
-                if subgoal is not None:
-                    chain.subgoals.add(chain.obs["rgb_static"], subgoal, chain.steps)
+            for pictures, hook in ((chain.subgoals, "new_subgoal"), (chain.plans, "new_plan")):
+                if pictures is not None:
+                    made = self._call_agent(hook, **self._slot_kwargs(chain))
+                    if made is not None:
+                        pictures.add(chain.obs["rgb_static"], made, chain.steps)
         return actions if self.batched else actions[None]
 
     # -- one chain -------------------------------------------------------------------------------
@@ -234,6 +239,8 @@ class ChainStepper:
         chain = _Chain(job, slot, seeds, env, np.random.default_rng(seeds.instruction), obs, info, video)
         if job.subgoal_name is not None:
             chain.subgoals = SubgoalStrips(self.settings.subgoal_dir, job.subgoal_name)
+        if job.plan_name is not None:
+            chain.plans = PlanClips(self.settings.plan_dir, job.plan_name)
         try:
             if callable(getattr(self.agent, "attach", None)):  # privileged agents read the env
                 self._call_agent("attach", env.unwrapped, **self._slot_kwargs(chain))
@@ -253,8 +260,9 @@ class ChainStepper:
         chain.start_info = copy.deepcopy(chain.info)
         if chain.video is not None:
             chain.video.add(chain.env.render(), chain.caption, f"step 0/{self.settings.ep_len}")
-        if chain.subgoals is not None:
-            chain.subgoals.begin(chain.subtask, chain.task, chain.caption)
+        for pictures in (chain.subgoals, chain.plans):
+            if pictures is not None:
+                pictures.begin(chain.subtask, chain.task, chain.caption)
         self._call_agent("reset", chain.instruction, **self._slot_kwargs(chain))
 
     def _advance(self, chain: _Chain, action: np.ndarray) -> dict | None:
@@ -270,10 +278,11 @@ class ChainStepper:
         success = bool(self.suite.TASKS_BY_NAME[chain.task].success(chain.start_info, chain.info))
         if chain.video is not None:
             self._film_step(chain, success)
-        if chain.subgoals is not None:
-            chain.subgoals.observe(chain.obs["rgb_static"], chain.steps)
-            if success or chain.steps >= self.settings.ep_len:
-                chain.subgoals.end(f"success after {chain.steps} steps" if success else f"no success in {chain.steps} steps")
+        for pictures in (chain.subgoals, chain.plans):
+            if pictures is not None:
+                pictures.observe(chain.obs["rgb_static"], chain.steps)
+                if success or chain.steps >= self.settings.ep_len:
+                    pictures.end(f"success after {chain.steps} steps" if success else f"no success in {chain.steps} steps")
         if success:
             chain.subtasks.append(self._subtask_result(chain, success=True))
             chain.subtask += 1

@@ -38,6 +38,7 @@ from susie_bench.evaluation.protocols import (
     SingleTaskProtocol,
 )
 from susie_bench.evaluation.rundir import RunDirectory
+from susie_bench.evaluation.plans import PLANS_DIR
 from susie_bench.evaluation.subgoals import SUBGOALS_DIR
 from susie_bench.evaluation.workers import AgentRecipe
 from susie_bench.provenance import git_revision
@@ -157,9 +158,10 @@ def _plan(
     protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, backend: ChainBackend,
     agent_kwargs: Mapping[str, Any] | None, instructions: str, video: int, video_dir: Path | None,
     batch_size: int | None, task_suite: str | None, subgoals: int = 0, subgoal_dir: Path | None = None,
+    plans: int = 0, plan_dir: Path | None = None,
 ) -> _Plan:
     for name, value, minimum in (("ep_len", ep_len, 1), ("seed", seed, 0), ("video", video, 0),
-                                 ("subgoals", subgoals, 0)):
+                                 ("subgoals", subgoals, 0), ("plans", plans, 0)):
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
     protocol.check(video)
@@ -171,6 +173,10 @@ def _plan(
         raise ValueError(f"subgoals={subgoals} asks for more {protocol.unit}s than the run has ({limit})")
     if subgoals and subgoal_dir is None:
         raise ValueError("subgoal pictures need an output directory (out_dir)")
+    if plans > limit:
+        raise ValueError(f"plans={plans} asks for more {protocol.unit}s than the run has ({limit})")
+    if plans and plan_dir is None:
+        raise ValueError("plan videos need an output directory (out_dir)")
 
     if isinstance(agent, str):
         agent_cls = load_agent_class(agent)
@@ -205,6 +211,9 @@ def _plan(
     if subgoals and not callable(getattr(described, "new_subgoal", None)):
         raise ValueError(f"subgoals={subgoals}: agent {agent_meta['name']!r} makes no subgoal images "
                          "(it has no new_subgoal(slot) method)")
+    if plans and not callable(getattr(described, "new_plan", None)):
+        raise ValueError(f"plans={plans}: agent {agent_meta['name']!r} makes no video plans "
+                         "(it has no new_plan(slot) method)")
     if is_batch_agent(described):
         batch_size = batch_size if batch_size is not None else getattr(described, "batch_size", DEFAULT_BATCH_SIZE)
         if not isinstance(batch_size, int) or batch_size < 1:
@@ -221,12 +230,15 @@ def _plan(
     if subgoals:  # the first `subgoals` chains (single-task: episodes of each task), named like their videos
         jobs = [dataclasses.replace(job, subgoal_name=_job_stem(job)) if _job_number(job) < subgoals else job
                 for job in jobs]
+    if plans:
+        jobs = [dataclasses.replace(job, plan_name=_job_stem(job)) if _job_number(job) < plans else job for job in jobs]
     settings = ChainSettings(
         env_id=env_id, scene=scene, obs_mode=obs_mode, ep_len=ep_len, seed=seed, task_suite=task_suite,
         instructions=phrasings, batch_size=batch_size,
         video_dir=str(video_dir) if video_dir is not None else None,
         video_chains=sum(job.video_name is not None for job in jobs),
         subgoal_dir=str(subgoal_dir) if subgoal_dir is not None else None,
+        plan_dir=str(plan_dir) if plan_dir is not None else None,
     )
     run_settings = {
         "agent": agent_meta, "env": env_id, "scene": scene, "seed": seed, "ep_len": ep_len,
@@ -265,6 +277,7 @@ def evaluate(
     progress: bool = True,
     command: str | None = None,
     subgoals: int = 0,
+    plans: int = 0,
 ) -> EvaluationResult:
     """Run CALVIN's long-horizon evaluation: ``num_chains`` chains of 5 instructions each.
 
@@ -299,6 +312,10 @@ def evaluate(
             ``subgoals`` chains' subgoals into ``out_dir/subgoals/`` (one PNG per instruction:
             current frame | subgoal | frame reached 20 steps later; see
             :mod:`susie_bench.evaluation.subgoals`).
+        plans: for an agent with the ``new_plan`` hook (UniPi), film the first ``plans``
+            chains' video plans into ``out_dir/plans/`` (one mp4 per instruction: each
+            generated clip beside the real frames of the same steps; see
+            :mod:`susie_bench.evaluation.plans`).
 
     Returns the metrics (CALVIN's ``avg_seq_len``, ``chain_sr``, ``task_info``) with the run's
     metadata, and the chain records. Raises :class:`AgentError` when the agent fails (the run
@@ -308,6 +325,7 @@ def evaluate(
         ChainedProtocol(num_chains), agent, env_id, ep_len, seed, workers, backend=backend, address=address,
         agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions, video=video,
         batch_size=batch_size, task_suite=task_suite, progress=progress, command=command, subgoals=subgoals,
+        plans=plans,
     )
 
 
@@ -332,6 +350,7 @@ def evaluate_single_task(
     progress: bool = True,
     command: str | None = None,
     subgoals: int = 0,
+    plans: int = 0,
 ) -> EvaluationResult:
     """Run the single-task protocol: ``episodes`` episodes of each task (SuSIE's Table 3 in
     CALVIN; the real-world Tables 2-4 in the WidowX scenes).
@@ -353,6 +372,8 @@ def evaluate_single_task(
         video: film the first ``video`` episodes of every task into
             ``out_dir/videos/TASK_XXXX.mp4``.
         subgoals: draw the subgoals of every task's first ``subgoals`` episodes (see
+            :func:`evaluate`).
+        plans: film the video plans of every task's first ``plans`` episodes (see
             :func:`evaluate`).
 
     The other arguments are :func:`evaluate`'s. ``results.json`` holds ``success_rates`` and
@@ -379,7 +400,7 @@ def evaluate_single_task(
         protocol, agent, env_id, ep_len, seed, workers, backend=backend,
         address=address, agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions,
         video=video, batch_size=batch_size, task_suite=task_suite, progress=progress, command=command,
-        subgoals=subgoals,
+        subgoals=subgoals, plans=plans,
     )
 
 
@@ -396,7 +417,7 @@ def _evaluate(
     protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, workers: int | None, *,
     backend: str | ChainBackend, address: str | None, agent_kwargs: Mapping[str, Any] | None,
     out_dir: str | os.PathLike | None, resume: bool, instructions: str, video: int, batch_size: int | None,
-    task_suite: str | None, progress: bool, command: str | None, subgoals: int = 0,
+    task_suite: str | None, progress: bool, command: str | None, subgoals: int = 0, plans: int = 0,
 ) -> EvaluationResult:
     """Either protocol's run: plan its jobs, step them on the backend, write the run directory."""
     run_dir = RunDirectory(out_dir) if out_dir is not None else None
@@ -407,7 +428,8 @@ def _evaluate(
         chain_backend = make_backend(backend, workers, address)
         plan = _plan(protocol, agent, env_id, ep_len, seed, chain_backend, agent_kwargs, instructions, video,
                      run_dir.videos_path if run_dir else None, batch_size, task_suite, subgoals,
-                     run_dir.path / SUBGOALS_DIR if run_dir else None)
+                     run_dir.path / SUBGOALS_DIR if run_dir else None, plans,
+                     run_dir.path / PLANS_DIR if run_dir else None)
     except (ValueError, TypeError, ImportError, OSError, gym.error.Error) as e:
         if isinstance(e, RunConfigError):
             raise
