@@ -345,3 +345,21 @@ def test_a_run_films_each_instructions_plans_beside_the_real_frames(checkpoints,
     with pytest.raises(RunConfigError, match="more chains than the run has"):
         evaluate("unipi", "calvin-D", 1, ep_len=2, agent_kwargs=dict(checkpoints), out_dir=tmp_path / "r2",
                  progress=False, plans=2)
+
+
+def test_unipi_rows_render_beside_the_papers_two(tmp_path, capsys):
+    import json
+
+    from susie_bench.evaluation.rundir import RESULTS_FILE
+
+    results = {"agent": {"name": "unipi", "target": "susie_bench.agents.unipi:UniPiAgent",
+                         "kwargs": {"video": "/x/runs/video-cpu/checkpoints/0008000/model"}},
+               "complete": True, "instructions": {"set": "eval", "sha256": "0"}, "scene": "D", "env": "calvin-D",
+               "versions": {"mujoco": "3"}, "protocol": "chains", "num_chains": 25, "num_chains_scored": 25,
+               "avg_seq_len": 0.6, "chain_sr": {"1": 0.4, "2": 0.12, "3": 0.04, "4": 0.04, "5": 0.0}}
+    (tmp_path / "unipi").mkdir()
+    (tmp_path / "unipi" / RESULTS_FILE).write_text(json.dumps(results))
+    assert cli(["table", str(tmp_path / "unipi"), "--format", "markdown"]) == 0
+    table = capsys.readouterr().out
+    assert "| unipi | ours | calvin-D | 25 | 0.40 | 0.12 | 0.04 | 0.04 | 0.00 | 0.60 |" in table
+    assert "| UniPi (HiP) | paper | ABC→D | 25 | 0.08 |" in table and "| UniPi (Ours) | paper | ABC→D | 25 | 0.56 |" in table

@@ -65,8 +65,9 @@ from susie_bench.training.common import (
 # recipe; paper: the subgoal model's (video) and the policies' (inverse dynamics) at GPU scale.
 # cpu, video: batch 16, 8k steps (128k clips, ~1.2 passes over the ABC set's labelled frames)
 # at ~10 clips/s on an idle 2-core machine, ~3.5 h (models/video/config.py). cpu, inverse
-# dynamics: the policies' encoder at a quarter of their pixels, 20k steps of 64 (1.3M pairs,
-# ~4 passes over the ABC set's 300k frames), well under the policies' ~2 h.
+# dynamics: 20k steps of 64 (1.3M pairs, ~4 passes over the ABC set's 300k frames); its full
+# step ran at 460 samples/s on 1 thread of the 2 loaded cores (benchmarks/unipi_throughput.py),
+# so ~45 min.
 TRAIN_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "video": {
         "paper": dict(batch_size=64, steps=100_000, warmup_steps=1000, learning_rate=1e-4),
