@@ -47,7 +47,7 @@ CANDIDATES = {
     "6 frames, 64 px, 32-64-128, attention at 16 and 8 px": dict(
         image_size=64, block_out_channels=(32, 64, 128), attention_levels=(False, True, True)),
     "6 frames, 48 px, 32-32-64-128, attention at 6 and 3 px": dict(attention_levels=(False, False, True, True)),
-    "6 frames, 32 px, 32-64-128, attention at 8 px": dict(
+    "6 frames, 32 px, 32-64-128, attention at 4 px": dict(
         image_size=32, block_out_channels=(32, 64, 128), attention_levels=(False, False, True)),
     "8 frames, 48 px, 32-32-64-128, attention at 6 and 3 px": dict(frames=8, attention_levels=(False, False, True, True)),
 }

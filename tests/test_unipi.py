@@ -103,11 +103,11 @@ def test_a_few_training_steps_lower_the_video_loss():
 
     def loss_now() -> float:
         with torch.no_grad():
-            return float(model.compute_loss(batch, torch.Generator().manual_seed(123))[0])
+            return float(model.compute_loss(batch, torch.Generator().manual_seed(123), augment=False)[0])
 
     before = loss_now()
     for step in range(15):
-        loss, _ = model.compute_loss(batch, torch.Generator().manual_seed(step))
+        loss, _ = model.compute_loss(batch, torch.Generator().manual_seed(step), augment=False)
         loss.backward()
         optimizer.step()
         optimizer.zero_grad()
@@ -123,6 +123,10 @@ def test_video_round_trip_and_clear_errors(tmp_path):
     assert loaded.config == model.config and loaded.meta == {"step": 7}
     assert torch.equal(loaded.sample(batch["video"][:, 0], batch["lang_emb"], generators(2)),
                        model.sample(batch["video"][:, 0], batch["lang_emb"], generators(2)))
+    from susie_bench.models.checkpoint import export_model_dir
+
+    exported = VideoModel.from_pretrained(export_model_dir(path, tmp_path / "shipped"))  # fp16 on disk
+    assert exported.meta["exported_dtype"] == "float16" and next(exported.parameters()).dtype == torch.float32
     with pytest.raises(CheckpointError, match="no such model directory"):
         VideoModel.from_pretrained(tmp_path / "nowhere")
     dynamics = InverseDynamicsModel(dynamics_config("tiny")).save_pretrained(tmp_path / "dynamics", {})
@@ -146,17 +150,22 @@ def test_inverse_dynamics_learns_the_action_between_two_frames(tmp_path):
     assert torch.equal(model.predict(now, after), model.predict(now, after))
     assert (model.predict(now, after) - model.predict(after, now)).abs().max() > 1e-4  # the order matters
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
-    before = float(model.compute_loss(batch, augment=False)[0])
+
+    def loss_now(batch) -> float:
+        with torch.no_grad():
+            return float(model.compute_loss(batch, augment=False)[0])
+
+    before = loss_now(batch)
     for _ in range(30):
         loss, metrics = model.compute_loss(batch, augment=False)
         loss.backward()
         optimizer.step()
         optimizer.zero_grad()
-    assert float(model.compute_loss(batch, augment=False)[0]) < before - 1.0 and set(metrics) == {"loss", "mse"}
+    assert loss_now(batch) < before - 0.5 and set(metrics) == {"loss", "mse"}
     # the last sample (no successor frame) is out of the loss
     changed = {**batch, "actions": batch["actions"].clone()}
     changed["actions"][7] = 5.0
-    assert float(model.compute_loss(changed, augment=False)[0]) == float(model.compute_loss(batch, augment=False)[0])
+    assert loss_now(changed) == loss_now(batch)
     path = model.eval().save_pretrained(tmp_path / "dynamics", {})
     assert torch.equal(InverseDynamicsModel.from_pretrained(path).predict(now, after), model.predict(now, after))
 
@@ -353,7 +362,7 @@ def test_unipi_rows_render_beside_the_papers_two(tmp_path, capsys):
     from susie_bench.evaluation.rundir import RESULTS_FILE
 
     results = {"agent": {"name": "unipi", "target": "susie_bench.agents.unipi:UniPiAgent",
-                         "kwargs": {"video": "/x/runs/video-cpu/checkpoints/0008000/model"}},
+                         "kwargs": {"video": "/x/runs/video-cpu/checkpoints/0007000/model"}},
                "complete": True, "instructions": {"set": "eval", "sha256": "0"}, "scene": "D", "env": "calvin-D",
                "versions": {"mujoco": "3"}, "protocol": "chains", "num_chains": 25, "num_chains_scored": 25,
                "avg_seq_len": 0.6, "chain_sr": {"1": 0.4, "2": 0.12, "3": 0.04, "4": 0.04, "5": 0.0}}

@@ -63,15 +63,15 @@ from susie_bench.training.common import (
 # The trainer's settings per model and named config (the architectures are in
 # models.video.config and models.inverse_dynamics.config). The spec gives no UniPi training
 # recipe; paper: the subgoal model's (video) and the policies' (inverse dynamics) at GPU scale.
-# cpu, video: batch 16, 8k steps (128k clips, ~1.2 passes over the ABC set's labelled frames)
-# at ~10 clips/s on an idle 2-core machine, ~3.5 h (models/video/config.py). cpu, inverse
+# cpu, video: batch 16, 7k steps (112k clips, about one pass over the ABC set's labelled
+# frames) at 8-12 clips/s on an idle 2-core machine, ~3-4 h (models/video/config.py). cpu, inverse
 # dynamics: 20k steps of 64 (1.3M pairs, ~4 passes over the ABC set's 300k frames); its full
 # step ran at 460 samples/s on 1 thread of the 2 loaded cores (benchmarks/unipi_throughput.py),
 # so ~45 min.
 TRAIN_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "video": {
         "paper": dict(batch_size=64, steps=100_000, warmup_steps=1000, learning_rate=1e-4),
-        "cpu": dict(batch_size=16, steps=8_000, warmup_steps=500, learning_rate=2e-4),
+        "cpu": dict(batch_size=16, steps=7_000, warmup_steps=500, learning_rate=2e-4),
         "tiny": dict(batch_size=2, steps=20, warmup_steps=2, learning_rate=1e-3),
     },
     "inverse-dynamics": {

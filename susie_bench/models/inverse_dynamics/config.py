@@ -57,7 +57,7 @@ class InverseDynamicsConfig:
         return cls(**data)
 
 
-# Named configs; the trainer's matching settings are in training.inverse_dynamics.TRAIN_PRESETS.
+# Named configs; the trainer's matching settings are in training.unipi.TRAIN_PRESETS["inverse-dynamics"].
 CONFIGS: dict[str, dict[str, Any]] = {
     # The UniPi paper's ResNet-50 + 3 x 256 MLP, at the video model's 128 px: ResNet-50's stage
     # depths (3, 4, 6, 3) and widths, in basic blocks (the encoder has no bottleneck block:

@@ -37,6 +37,9 @@ class InverseDynamicsModel(nn.Module):
             width = config.mlp_width
         self.mlp = nn.Sequential(*layers)
         self.head = nn.Linear(width, 2 * config.action_dim)  # mean, pre-squash log std
+        low, high = config.log_std_range
+        with torch.no_grad():  # start at log std 0 (inside the range), not at its midpoint
+            self.head.bias[config.action_dim:] = math.log(-low / high) if low < 0 < high else 0.0
         self.augmentation = Augmentation()
 
     # -- model directories -------------------------------------------------------------------

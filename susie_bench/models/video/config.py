@@ -25,10 +25,13 @@ class VideoConfig:
         image_size: the side (px) the model works at; frames are resized to it.
         patch_size: each ``patch_size`` x ``patch_size`` pixel patch is folded into channels
             (``pixel_unshuffle``), so the UNet runs at ``image_size / patch_size``.
-        block_out_channels, layers_per_block, attention_levels, head_dim, norm_num_groups: the
-            UNet. ``attention_levels[i]``: whether level ``i`` (resolution halving each level)
-            has spatial self- and cross-attention and temporal attention (the middle block
-            always has them). ``head_dim``: channels per attention head.
+        block_out_channels, layers_per_block, attention_levels, attention_heads, norm_num_groups:
+            the UNet. ``attention_levels[i]``: whether level ``i`` (resolution halving each
+            level) has spatial self- and cross-attention and temporal attention (the middle
+            block always has them). ``attention_heads``: heads of every attention layer (one
+            count for all levels: ``UNet3DConditionModel`` takes no per-level count).
+        augment: the policies' augmentation (random resized crop, colour jitter), one draw
+            shared by every frame of a clip.
         text_dim: the sentence embedding's size (the cross-attention context dimension).
         beta_schedule, num_train_timesteps, prediction_type: the noise schedule and what the
             UNet predicts (diffusers' names).
@@ -44,8 +47,9 @@ class VideoConfig:
     block_out_channels: tuple[int, ...] = (64, 128, 256, 640)
     layers_per_block: int = 2
     attention_levels: tuple[bool, ...] = (False, True, True, True)
-    head_dim: int = 64
+    attention_heads: int = 8
     norm_num_groups: int = 32
+    augment: bool = True
     text_dim: int = 384
     beta_schedule: str = "squaredcos_cap_v2"
     num_train_timesteps: int = 1000
@@ -65,9 +69,9 @@ class VideoConfig:
         if levels < 1 or len(self.attention_levels) != levels:
             raise ValueError(f"block_out_channels {self.block_out_channels} and attention_levels "
                              f"{self.attention_levels} must be equally long and non-empty")
-        if any(c % self.norm_num_groups or c % self.head_dim for c in self.block_out_channels):
+        if any(c % self.norm_num_groups or c % self.attention_heads for c in self.block_out_channels):
             raise ValueError(f"every width of {self.block_out_channels} must divide by norm_num_groups "
-                             f"({self.norm_num_groups}) and head_dim ({self.head_dim})")
+                             f"({self.norm_num_groups}) and attention_heads ({self.attention_heads})")
         grid = self.image_size // self.patch_size
         if self.image_size % self.patch_size or grid % 2 ** (levels - 1):
             raise ValueError(f"image_size {self.image_size} / patch_size {self.patch_size} = {grid} must be a "
@@ -95,11 +99,12 @@ class VideoConfig:
 
 
 # Named configs; the trainer's matching settings (steps, batch, learning rate) are in
-# training.video.TRAIN_PRESETS.
+# training.unipi.TRAIN_PRESETS["video"].
 CONFIGS: dict[str, dict[str, Any]] = {
-    # The UniPi paper's (Du et al. 2023): H = 10 frames at 128 px in pixel space, a 4-level
-    # factorised space-time UNet of widths 64-128-256-640, v-prediction (Imagen Video's, which
-    # UniPi's model follows). For a GPU.
+    # The UniPi paper's sizes (Du et al. 2023): H = 10 frames at 128 px in pixel space, a
+    # 4-level factorised space-time UNet of widths 64-128-256-640. Ours where the paper gives
+    # nothing to copy: v-prediction (Imagen Video's, on which UniPi's model builds), attention
+    # below the 128 px level, 8 heads, DDIM 50 steps, guidance 4. For a GPU.
     "paper": dict(),
     # For 2 CPU cores: 6 frames (5 actions per plan) at 48 px, 2x2 patches folded into
     # channels (a 6x24x24x12 clip; 24 channels in with the current frame's), a 4-level UNet of
@@ -115,16 +120,20 @@ CONFIGS: dict[str, dict[str, Any]] = {
     #   6 frames, 64 px, the same:                                       0.7
     #   6 frames, 48 px, 32-32-64-128, attention at 6 and 3 px:          3.5 (7.6M)
     #   6 frames, 48 px, 32-32-64-128, attention at 3 px (this config):  5.1 (7.0M)
-    #   6 frames, 32 px, 32-64-128, attention at 8 px:                   6.4 (6.8M)
+    #   6 frames, 32 px, 32-64-128, attention at 4 px:                   6.4 (6.8M)
     #   8 frames, 48 px, 32-32-64-128, attention at 6 and 3 px:          2.5
-    # 32 px loses the objects' shapes; this config is ~0.4x the yardstick, about 10 samples/s
-    # idle: training.video.TRAIN_PRESETS["cpu"] (8k steps of 16) takes ~3.5 h.
+    # (1 attention head then; with this config's 4 heads and the augmentation, two later rounds
+    # gave 4.7 and 4.9 samples/s beside a yardstick at 18.6 and 18.4, and 5.9 at batch 16.)
+    # (benchmarks/unipi_throughput.py --candidates reruns them all.) At 32 px a block is ~2 px
+    # across. This config runs at 0.26-0.39x the yardstick, which
+    # trains at ~25 samples/s on an idle 2-core machine: 6.5-10 clips/s, a little more at batch
+    # 16, so the trainer's cpu preset (7k steps of 16) takes ~3-4 h.
     "cpu": dict(frames=6, image_size=48, patch_size=2, block_out_channels=(32, 32, 64, 128), layers_per_block=1,
-                attention_levels=(False, False, False, True), head_dim=32, norm_num_groups=16,
+                attention_levels=(False, False, False, True), attention_heads=4, norm_num_groups=16,
                 prediction_type="sample", num_inference_steps=20, text_guidance=2.0),
     # For tests: trains and samples in seconds.
     "tiny": dict(frames=4, image_size=16, patch_size=2, block_out_channels=(16, 32), layers_per_block=1,
-                 attention_levels=(False, True), head_dim=16, norm_num_groups=8, prediction_type="sample",
+                 attention_levels=(False, True), attention_heads=2, norm_num_groups=8, prediction_type="sample",
                  num_inference_steps=3, text_guidance=2.0),
 }
 

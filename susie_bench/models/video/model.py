@@ -9,7 +9,8 @@ instruction's MiniLM sentence embedding is the cross-attention context (one toke
 
 - **Training** (:meth:`VideoModel.compute_loss`): MSE between the UNet's prediction and its
   target (noise, v or the clean clip, per ``VideoConfig.prediction_type``); each sample's
-  instruction is replaced by the null text (zeros) with probability ``text_dropout``.
+  instruction is replaced by the null text (zeros) with probability ``text_dropout``; the
+  policies' augmentation, one draw for every frame of a clip.
 - **Sampling** (:meth:`VideoModel.sample`): classifier-free guidance on the text,
   ``eps(img, 0) + w * (eps(img, txt) - eps(img, 0))``, both branches in one UNet batch (only
   the conditioned one at w = 1); the weights sum to 1, so combining v or x0 predictions is the
@@ -35,7 +36,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from susie_bench.models.checkpoint import CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, write_json
-from susie_bench.models.preprocess import uint8_to_float
+from susie_bench.models.preprocess import Augmentation, uint8_to_float
 from susie_bench.models.video.config import VideoConfig
 
 KIND = "video_model"
@@ -53,8 +54,7 @@ def build_unet(config: VideoConfig):
         down_block_types=down, up_block_types=up, block_out_channels=config.block_out_channels,
         layers_per_block=config.layers_per_block, norm_num_groups=config.norm_num_groups,
         cross_attention_dim=config.text_dim,
-        # diffusers reads this as the number of heads (one count for every level)
-        attention_head_dim=config.block_out_channels[0] // config.head_dim,
+        attention_head_dim=config.attention_heads,  # diffusers reads it as the number of heads
     )
 
 
@@ -72,6 +72,7 @@ class VideoModel(nn.Module):
                                 steps_offset=1)
         self.noise_scheduler = DDPMScheduler.from_config(scheduler_config)  # each takes the keys it knows
         self.sampler = DDIMScheduler.from_config(scheduler_config)
+        self.augmentation = Augmentation()
 
     # -- model directories ---------------------------------------------------------------------
     def save_pretrained(self, path: str | os.PathLike, meta: Mapping[str, Any], dtype: torch.dtype | None = None) -> Path:
@@ -142,6 +143,13 @@ class VideoModel(nn.Module):
         """uint8 (B, 3, S, S) -> float (B, C, S/p, S/p)."""
         return F.pixel_unshuffle(uint8_to_float(frames), self.config.patch_size)
 
+    def _fold_clip(self, video: torch.Tensor, augment: bool, generator: torch.Generator | None) -> torch.Tensor:
+        """uint8 (B, T, 3, S, S) -> float (B, C, T, S/p, S/p), augmented with one draw per clip."""
+        frames = [uint8_to_float(video[:, k]) for k in range(video.shape[1])]
+        if augment:
+            frames, _ = self.augmentation(frames, [], generator)
+        return torch.stack([F.pixel_unshuffle(f, self.config.patch_size) for f in frames], dim=2)
+
     def decode(self, x: torch.Tensor) -> torch.Tensor:
         """The UNet's (B, C, T, s, s) -> uint8 (B, T, 3, image_size, image_size)."""
         b, c, t, h, w = x.shape
@@ -159,15 +167,14 @@ class VideoModel(nn.Module):
     def compute_loss(self, batch: Mapping[str, Any], generator: torch.Generator | None = None,
                      augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
         """Batches as :class:`~susie_bench.data.torch_dataset.VideoClips` gives them: ``video``
-        uint8 (B, frames, 3, S, S) (frame 0 the current one) and ``lang_emb`` (B, 384).
-        ``augment`` is accepted for the trainers' common call; the model does not augment."""
+        uint8 (B, frames, 3, S, S) (frame 0 the current one) and ``lang_emb`` (B, 384)."""
         video = batch["video"]
         self._check(video, "clips", 2)
         if video.shape[1] != self.config.frames:
             raise ValueError(f"expected clips of {self.config.frames} frames, got {video.shape[1]}")
-        b, frames, device = len(video), video.shape[1], video.device
-        condition = self._fold(video[:, 0])
-        target = self._fold(video.flatten(0, 1)).unflatten(0, (b, frames)).transpose(1, 2)  # (B, C, T, s, s)
+        b, device = len(video), video.device
+        target = self._fold_clip(video, augment and self.config.augment, generator)  # (B, C, T, s, s)
+        condition = target[:, :, 0]  # the current frame, as augmented
         text = batch["lang_emb"].float()
         if self.config.text_dropout > 0:
             keep = torch.rand(b, generator=generator, device=device) >= self.config.text_dropout
