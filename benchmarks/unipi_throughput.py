@@ -119,8 +119,9 @@ def main() -> None:
     dynamics = {name: InverseDynamicsModel(dynamics_config(name)) for name in args.configs}
     training = {f"video {name}": (model, clip_batch(model, TRAIN_PRESETS["video"][name]["batch_size"], device))
                 for name, model in videos.items()}
-    training |= {f"inverse dynamics {name}": (model, pair_batch(model, TRAIN_PRESETS["inverse-dynamics"][name]["batch_size"], device))
-                 for name, model in dynamics.items()}
+    for name, model in dynamics.items():
+        batch_size = TRAIN_PRESETS["inverse-dynamics"][name]["batch_size"]
+        training[f"inverse dynamics {name}"] = (model, pair_batch(model, batch_size, device))
     if args.candidates:
         for name, overrides in CANDIDATES.items():
             model = VideoModel(replace(named_config("cpu"), **overrides))

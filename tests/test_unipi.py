@@ -203,7 +203,8 @@ def test_training_writes_checkpoints_and_a_killed_run_resumes_to_the_same_weight
     a, b = model_class.from_pretrained(uninterrupted), model_class.from_pretrained(resumed)
     assert a.meta["step"] == b.meta["step"] == 6
     assert all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), b.state_dict().values()))
-    assert (tmp_path / "a" / "metrics.csv").read_text() .count("\n") == (tmp_path / "b" / "metrics.csv").read_text().count("\n")
+    rows = [(tmp_path / run / "metrics.csv").read_text().count("\n") for run in ("a", "b")]
+    assert rows[0] == rows[1]
     with pytest.raises(trainer.TrainingError, match="other settings"):
         trainer.main(train_args(data, tmp_path / "b", kind=kind, steps=7, resume=True))
 
@@ -371,4 +372,5 @@ def test_unipi_rows_render_beside_the_papers_two(tmp_path, capsys):
     assert cli(["table", str(tmp_path / "unipi"), "--format", "markdown"]) == 0
     table = capsys.readouterr().out
     assert "| unipi | ours | calvin-D | 25 | 0.40 | 0.12 | 0.04 | 0.04 | 0.00 | 0.60 |" in table
-    assert "| UniPi (HiP) | paper | ABC→D | 25 | 0.08 |" in table and "| UniPi (Ours) | paper | ABC→D | 25 | 0.56 |" in table
+    assert "| UniPi (HiP) | paper | ABC→D | 25 | 0.08 |" in table
+    assert "| UniPi (Ours) | paper | ABC→D | 25 | 0.56 |" in table

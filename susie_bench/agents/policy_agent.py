@@ -33,7 +33,8 @@ TRAINING_COMMANDS = {
     "moo-cpu": "susie-bench train moo --data data/abc_d --config cpu --out runs/moo-cpu",
     "subgoal-cpu": "susie-bench train subgoal --data data/abc_d --config cpu --out runs/subgoal-cpu",
     "video-cpu": "susie-bench train video --data data/abc_d --config cpu --out runs/video-cpu",
-    "inverse-dynamics-cpu": "susie-bench train inverse-dynamics --data data/abc_d --config cpu --out runs/inverse-dynamics-cpu",
+    "inverse-dynamics-cpu": ("susie-bench train inverse-dynamics --data data/abc_d --config cpu "
+                             "--out runs/inverse-dynamics-cpu"),
 }
 
 

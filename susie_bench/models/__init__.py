@@ -4,5 +4,7 @@
 - :mod:`.preprocess`: observation images <-> tensors, and the training augmentation.
 - :mod:`.diffusion_policy`: the goal- / language-conditioned diffusion policy that every
   image-based agent (SuSIE's low level, LCBC, Oracle GCBC, MOO) acts with.
+- :mod:`.subgoal`, :mod:`.video`, :mod:`.inverse_dynamics`: SuSIE's subgoal model and UniPi's
+  video and inverse dynamics models.
 - :mod:`.checkpoint`: ``save_pretrained`` / ``from_pretrained`` directories (safetensors + JSON).
 """

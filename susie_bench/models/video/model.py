@@ -200,7 +200,8 @@ class VideoModel(nn.Module):
         if guidance == 1.0:
             return self.predict(x, t, condition, text)
         t = t.repeat(2) if t.ndim else t
-        both = self.predict(torch.cat([x, x]), t, torch.cat([condition, condition]), torch.cat([text, torch.zeros_like(text)]))
+        both = self.predict(torch.cat([x, x]), t, torch.cat([condition, condition]),
+                            torch.cat([text, torch.zeros_like(text)]))
         conditioned, unconditioned = both.chunk(2)
         return unconditioned + guidance * (conditioned - unconditioned)
 
