@@ -50,8 +50,8 @@ def save_model_dir(path: str | os.PathLike, kind: str, config: dict[str, Any], s
     return path
 
 
-def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], dict[str, torch.Tensor], dict[str, Any]]:
-    """(config, float32 state dict, meta) of a model directory holding a model of ``kind``."""
+def read_model_config(path: str | os.PathLike, kind: str) -> dict[str, Any]:
+    """The ``config`` of the model directory ``path``, which must hold a model of ``kind``."""
     path = Path(path)
     if not path.is_dir():
         raise CheckpointError(f"{path}: no such model directory")
@@ -61,6 +61,21 @@ def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], 
     if header.get("format_version") != FORMAT_VERSION:
         raise CheckpointError(f"{path / CONFIG_FILE}: format version {header.get('format_version')}, "
                               f"this susie_bench reads {FORMAT_VERSION}")
+    if not isinstance(header.get("config"), dict):
+        raise CheckpointError(f"{path / CONFIG_FILE}: no config object")
+    return header["config"]
+
+
+def read_meta(path: str | os.PathLike) -> dict[str, Any]:
+    """The model directory's meta.json ({} if it has none)."""
+    meta = Path(path) / META_FILE
+    return _read_json(meta) if meta.exists() else {}
+
+
+def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], dict[str, torch.Tensor], dict[str, Any]]:
+    """(config, float32 state dict, meta) of a model directory holding a model of ``kind``."""
+    path = Path(path)
+    config = read_model_config(path, kind)
     weights = path / WEIGHTS_FILE
     if not weights.is_file():
         raise CheckpointError(f"{weights}: file not found")
@@ -69,8 +84,28 @@ def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], 
     except (SafetensorError, OSError, ValueError) as e:
         raise CheckpointError(f"{weights}: unreadable ({e})") from None
     state = {k: v.float() if v.is_floating_point() else v for k, v in state.items()}
-    meta = _read_json(path / META_FILE) if (path / META_FILE).exists() else {}
-    return header["config"], state, meta
+    return config, state, read_meta(path)
+
+
+def load_module(path: str | os.PathLike, kind: str, config_cls: Any, build: Any, device: torch.device | str,
+                what: str) -> torch.nn.Module:
+    """``build(config)`` (a torch module) with the weights of the model directory ``path``, in
+    eval mode on ``device``; its ``meta`` attribute holds meta.json. ``what`` names the model
+    in errors."""
+    path = Path(path)
+    config_dict, state, meta = load_model_dir(path, kind)
+    try:
+        config = config_cls.from_dict(config_dict)
+    except (TypeError, ValueError) as e:
+        raise CheckpointError(f"{path / CONFIG_FILE}: bad {what} config ({e})") from None
+    model = build(config)
+    try:
+        model.load_state_dict(state)
+    except RuntimeError as e:
+        raise CheckpointError(f"{path / WEIGHTS_FILE}: does not match its config.json "
+                              f"({str(e).splitlines()[0]})") from None
+    model.meta = meta
+    return model.to(device).eval()
 
 
 def _read_json(path: Path) -> dict[str, Any]:

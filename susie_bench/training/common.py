@@ -236,15 +236,17 @@ class ema_weights:
         self.ema.restore(self.module.parameters())
 
 
-def validation_loss(model, ema, dataset, batch_size: int, seed: int, batches: int, device) -> float | str:
+def validation_loss(model, ema, dataset, batch_size: int, seed: int, batches: int, device,
+                    ema_module=None) -> float | str:
     """The EMA model's ``compute_loss`` on ``batches`` fixed batches of ``dataset`` (no
-    augmentation, fixed noise); "" (no value for metrics.csv) without validation data."""
+    augmentation, fixed noise); "" (no value for metrics.csv) without validation data.
+    ``ema_module``: the part of ``model`` the EMA follows (default: all of it)."""
     import torch
 
     if dataset is None or batches < 1 or not len(dataset):
         return ""
     losses = []
-    with torch.no_grad(), ema_weights(model, ema):
+    with torch.no_grad(), ema_weights(ema_module or model, ema):
         for step, indices in enumerate(StepBatchSampler(len(dataset), batch_size, seed + 1, 0, batches)):
             batch = collate([dataset[i] for i in indices])
             batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}

@@ -26,7 +26,6 @@ One loop, top to bottom, in :func:`main`. What makes it trustworthy:
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import shlex
 import sys
@@ -55,6 +54,7 @@ from susie_bench.training.common import (
     TrainingError,
     append_metrics,
     collate,
+    ema_weights,
     load_training_state,
     make_accelerator,
     open_run_dir,
@@ -62,6 +62,7 @@ from susie_bench.training.common import (
     save_training_state,
     step_generator,
     truncate_metrics,
+    validation_loss,
     write_checkpoint,
 )
 
@@ -228,7 +229,8 @@ def main(args: TrainArgs) -> Path:
             bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.0f}")
             losses, window_samples, window_start = [], 0, time.monotonic()
             if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
-                row["val_loss"] = _validation_loss(policy, ema, val_dataset, args, device)
+                row["val_loss"] = validation_loss(policy, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
+                                                  device)
                 append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
                 if accelerator.is_main_process:
                     _save_checkpoint(checkpoints, step + 1, policy, optimizer, lr_schedule, ema, args, source)
@@ -255,34 +257,12 @@ def _save_checkpoint(checkpoints: Path, step: int, model: DiffusionPolicy, optim
             "command": shlex.join(args.command), "torch": torch.__version__}
 
     def write(tmp: Path) -> None:
-        ema.store(model.parameters())
-        ema.copy_to(model.parameters())
-        model.save_pretrained(tmp / "model", meta)
-        ema.restore(model.parameters())
+        with ema_weights(model, ema):
+            model.save_pretrained(tmp / "model", meta)
         save_training_state(tmp / "training_state", model, optimizer, lr_schedule, ema, step)
 
     write_checkpoint(checkpoints, step, write)
 
-
-@torch.no_grad()
-def _validation_loss(model: DiffusionPolicy, ema, dataset: CalvinTrainingDataset | None, args: TrainArgs,
-                     device: torch.device) -> float | str:
-    """The EMA model's loss on ``val_batches`` fixed batches (no augmentation, fixed noise)."""
-    if dataset is None or args.val_batches < 1 or not len(dataset):
-        return ""
-    ema.store(model.parameters())
-    ema.copy_to(model.parameters())
-    model.eval()
-    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed + 1, 0, args.val_batches)
-    losses = []
-    for step, indices in enumerate(sampler):
-        batch = collate([dataset[i] for i in indices])
-        batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
-        loss, _ = model.compute_loss(batch, step_generator(args.seed, step, 0, device), augment=False)
-        losses.append(float(loss))
-    model.train()
-    ema.restore(model.parameters())
-    return float(np.mean(losses))
 
 
 # -- command line ------------------------------------------------------------------------------------

@@ -49,6 +49,7 @@ from susie_bench.training.common import (
     TrainingError,
     append_metrics,
     collate,
+    ema_weights,
     load_training_state,
     make_accelerator,
     open_run_dir,
@@ -56,6 +57,7 @@ from susie_bench.training.common import (
     save_training_state,
     step_generator,
     truncate_metrics,
+    validation_loss,
     write_checkpoint,
 )
 
@@ -201,7 +203,8 @@ def main(args: TrainArgs) -> Path:
             bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.1f}")
             losses, window_samples, window_start = [], 0, time.monotonic()
             if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
-                row["val_loss"] = _validation_loss(model, ema, val_dataset, args, device)
+                row["val_loss"] = validation_loss(model, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
+                                                  device, ema_module=model.unet)
                 append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
                 if accelerator.is_main_process:
                     _save_checkpoint(checkpoints, step + 1, model, optimizer, lr_schedule, ema, args, source)
@@ -230,46 +233,14 @@ def _save_checkpoint(checkpoints: Path, step: int, model: SubgoalModel, optimize
             "command": shlex.join(args.command), "torch": torch.__version__}
 
     def write(tmp: Path) -> None:
-        with _ema_weights(model, ema):
+        with ema_weights(model.unet, ema):
             model.save_pretrained(tmp / "model", meta)
         save_training_state(tmp / "training_state", model.unet, optimizer, lr_schedule, ema, step)
 
     write_checkpoint(checkpoints, step, write)
 
 
-class _ema_weights:
-    """``with _ema_weights(model, ema):`` the UNet holds the EMA weights, in eval mode."""
 
-    def __init__(self, model: SubgoalModel, ema):
-        self.model, self.ema = model, ema
-
-    def __enter__(self) -> SubgoalModel:
-        self.ema.store(self.model.unet.parameters())
-        self.ema.copy_to(self.model.unet.parameters())
-        self.model.unet.eval()
-        return self.model
-
-    def __exit__(self, *exc) -> None:
-        self.model.unet.train()
-        self.ema.restore(self.model.unet.parameters())
-
-
-# -- validation --------------------------------------------------------------------------------------
-@torch.no_grad()
-def _validation_loss(model: SubgoalModel, ema, dataset: CalvinTrainingDataset | None, args: TrainArgs,
-                     device: torch.device) -> float | str:
-    """The EMA model's loss on ``val_batches`` fixed batches (no augmentation, fixed noise)."""
-    if dataset is None or args.val_batches < 1 or not len(dataset):
-        return ""
-    losses = []
-    with _ema_weights(model, ema):
-        sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed + 1, 0, args.val_batches)
-        for step, indices in enumerate(sampler):
-            batch = collate([dataset[i] for i in indices])
-            batch = {k: v.to(device) if isinstance(v, torch.Tensor) else v for k, v in batch.items()}
-            loss, _ = model.compute_loss(batch, step_generator(args.seed, step, 0, device), augment=False)
-            losses.append(float(loss))
-    return float(np.mean(losses))
 
 
 @torch.no_grad()
@@ -278,7 +249,7 @@ def _sample_picture(model: SubgoalModel, ema, dataset: CalvinTrainingDataset, pa
     picks = np.linspace(0, len(dataset) - 1, SAMPLE_PAIRS).round().astype(int)
     samples = [dataset[(int(i), 0)] for i in picks]
     now = torch.stack([s["rgb_static"] for s in samples])
-    with _ema_weights(model, ema):
+    with ema_weights(model.unet, ema):
         generated = model.sample(now, [s["instruction"] for s in samples],
                                  [torch.Generator().manual_seed(k) for k in range(len(samples))]).cpu()
     hwc = lambda x: x.permute(1, 2, 0).numpy()  # noqa: E731

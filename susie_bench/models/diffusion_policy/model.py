@@ -27,7 +27,7 @@ import torch
 from diffusers import DDPMScheduler
 from torch import nn
 
-from susie_bench.models.checkpoint import CheckpointError, load_model_dir, save_model_dir
+from susie_bench.models.checkpoint import load_module, save_model_dir
 from susie_bench.models.diffusion_policy.config import DiffusionPolicyConfig
 from susie_bench.models.encoders import ResNetEncoder
 from susie_bench.models.preprocess import Augmentation, uint8_to_float
@@ -111,19 +111,7 @@ class DiffusionPolicy(nn.Module):
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: torch.device | str = "cpu") -> DiffusionPolicy:
         """The policy (in eval mode) of a model directory; its ``meta`` attribute holds meta.json."""
-        config_dict, state, meta = load_model_dir(path, cls.kind)
-        try:
-            config = DiffusionPolicyConfig.from_dict(config_dict)
-        except (TypeError, ValueError) as e:
-            raise CheckpointError(f"{Path(path) / 'config.json'}: bad policy config ({e})") from None
-        model = cls(config)
-        try:
-            model.load_state_dict(state)
-        except RuntimeError as e:
-            raise CheckpointError(f"{Path(path) / 'model.safetensors'}: does not match its config.json "
-                                  f"({str(e).splitlines()[0]})") from None
-        model.meta = meta
-        return model.to(device).eval()
+        return load_module(path, cls.kind, DiffusionPolicyConfig, cls, device, "policy")
 
     def set_state_statistics(self, mean: Any, std: Any) -> None:
         """The robot state's mean and standard deviation, which standardise the state targets."""

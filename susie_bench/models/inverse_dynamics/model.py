@@ -17,7 +17,7 @@ from typing import Any
 import torch
 from torch import nn
 
-from susie_bench.models.checkpoint import CheckpointError, load_model_dir, save_model_dir
+from susie_bench.models.checkpoint import load_module, save_model_dir
 from susie_bench.models.encoders import ResNetEncoder
 from susie_bench.models.inverse_dynamics.config import InverseDynamicsConfig
 from susie_bench.models.preprocess import Augmentation, uint8_to_float
@@ -51,19 +51,7 @@ class InverseDynamicsModel(nn.Module):
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: torch.device | str = "cpu") -> InverseDynamicsModel:
         """The model (in eval mode) of a model directory; its ``meta`` attribute holds meta.json."""
-        config_dict, state, meta = load_model_dir(path, cls.kind)
-        try:
-            config = InverseDynamicsConfig.from_dict(config_dict)
-        except (TypeError, ValueError) as e:
-            raise CheckpointError(f"{Path(path) / 'config.json'}: bad inverse dynamics config ({e})") from None
-        model = cls(config)
-        try:
-            model.load_state_dict(state)
-        except RuntimeError as e:
-            raise CheckpointError(f"{Path(path) / 'model.safetensors'}: does not match its config.json "
-                                  f"({str(e).splitlines()[0]})") from None
-        model.meta = meta
-        return model.to(device).eval()
+        return load_module(path, cls.kind, InverseDynamicsConfig, cls, device, "inverse dynamics")
 
     # -- the distribution ----------------------------------------------------------------------
     def _check(self, images: torch.Tensor) -> None:

@@ -43,7 +43,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from susie_bench.models.checkpoint import CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, write_json
+from susie_bench.models.checkpoint import (CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, read_meta,
+                                          read_model_config, write_json)
 from susie_bench.models.preprocess import Augmentation, uint8_to_float
 from susie_bench.models.subgoal.config import SubgoalConfig
 from susie_bench.models.subgoal.text import ClipText, TextEncoder, TokenEmbedder, TokenText
@@ -227,29 +228,16 @@ class SubgoalModel(nn.Module):
         from diffusers import UNet2DConditionModel
 
         path = Path(path)
-        if not path.is_dir():
-            raise CheckpointError(f"{path}: no such model directory")
+        config_dict = read_model_config(path, cls.kind)
         try:
-            header = json.loads((path / CONFIG_FILE).read_text())
-        except FileNotFoundError:
-            raise CheckpointError(f"{path / CONFIG_FILE}: file not found") from None
-        except (OSError, json.JSONDecodeError) as e:
-            raise CheckpointError(f"{path / CONFIG_FILE}: unreadable ({e})") from None
-        if header.get("kind") != cls.kind:
-            raise CheckpointError(f"{path / CONFIG_FILE}: holds a {header.get('kind')!r} model, expected {cls.kind!r}")
-        if header.get("format_version") != FORMAT_VERSION:
-            raise CheckpointError(f"{path / CONFIG_FILE}: format version {header.get('format_version')}, "
-                                  f"this susie_bench reads {FORMAT_VERSION}")
-        try:
-            config = SubgoalConfig.from_dict(header["config"])
-        except (KeyError, TypeError, ValueError) as e:
+            config = SubgoalConfig.from_dict(config_dict)
+        except (TypeError, ValueError) as e:
             raise CheckpointError(f"{path / CONFIG_FILE}: bad subgoal config ({e})") from None
         if not (path / "unet" / "config.json").is_file():
             raise CheckpointError(f"{path / 'unet'}: missing (the UNet in diffusers' format)")
         unet = _load_part(UNet2DConditionModel, path / "unet", "UNet", torch_dtype=torch.float32)
         model = cls._with_parts(config, unet, path, embed_tokens)
-        meta_file = path / META_FILE
-        model.meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+        model.meta = read_meta(path)
         return model.to(device).eval()
 
     # -- encodings -------------------------------------------------------------------------

@@ -24,7 +24,6 @@ Model directories (``save_pretrained`` / ``from_pretrained``) hold diffusers' ``
 from __future__ import annotations
 
 import copy
-import json
 import os
 import shutil
 from collections.abc import Mapping, Sequence
@@ -35,7 +34,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from susie_bench.models.checkpoint import CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, write_json
+from susie_bench.models.checkpoint import (CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, read_meta,
+                                          read_model_config, write_json)
 from susie_bench.models.preprocess import Augmentation, uint8_to_float
 from susie_bench.models.video.config import VideoConfig
 
@@ -98,22 +98,10 @@ class VideoModel(nn.Module):
         from diffusers import UNet3DConditionModel
 
         path = Path(path)
-        if not path.is_dir():
-            raise CheckpointError(f"{path}: no such model directory")
+        config_dict = read_model_config(path, cls.kind)
         try:
-            header = json.loads((path / CONFIG_FILE).read_text())
-        except FileNotFoundError:
-            raise CheckpointError(f"{path / CONFIG_FILE}: file not found") from None
-        except (OSError, json.JSONDecodeError) as e:
-            raise CheckpointError(f"{path / CONFIG_FILE}: unreadable ({e})") from None
-        if header.get("kind") != cls.kind:
-            raise CheckpointError(f"{path / CONFIG_FILE}: holds a {header.get('kind')!r} model, expected {cls.kind!r}")
-        if header.get("format_version") != FORMAT_VERSION:
-            raise CheckpointError(f"{path / CONFIG_FILE}: format version {header.get('format_version')}, "
-                                  f"this susie_bench reads {FORMAT_VERSION}")
-        try:
-            config = VideoConfig.from_dict(header["config"])
-        except (KeyError, TypeError, ValueError) as e:
+            config = VideoConfig.from_dict(config_dict)
+        except (TypeError, ValueError) as e:
             raise CheckpointError(f"{path / CONFIG_FILE}: bad video config ({e})") from None
         if not (path / "unet" / "config.json").is_file():
             raise CheckpointError(f"{path / 'unet' / 'config.json'}: file not found (the UNet in diffusers' format)")
@@ -123,8 +111,7 @@ class VideoModel(nn.Module):
             message = str(e).splitlines()[0] if str(e) else type(e).__name__
             raise CheckpointError(f"{path / 'unet'}: cannot load the UNet ({message})") from None
         model = cls(config, unet)
-        meta_file = path / META_FILE
-        model.meta = json.loads(meta_file.read_text()) if meta_file.is_file() else {}
+        model.meta = read_meta(path)
         return model.to(device).eval()
 
     # -- encodings -----------------------------------------------------------------------------
