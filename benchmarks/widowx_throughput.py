@@ -6,8 +6,11 @@ For each WidowX scene (A, B, C): ``obs_mode="state"`` and the 256 x 256 BridgeDa
 (``"rgb"``); for the CALVIN env: state and both of its cameras. Actions are random within a
 third of the WidowX action box (the arm moving, the gripper opening and closing), seeded, the
 same for every configuration; each figure is the median over ``--repeats`` runs from the same
-reset. Mesa's software renderer is held to one thread (``LP_NUM_THREADS=1``, set before
-anything renders) so every figure is one core's.
+reset. The process is pinned to one core (``--core``, the first this process may use) and
+Mesa's software renderer to one thread (``LP_NUM_THREADS=1``, set before anything renders), so
+every figure is one core's. Pinning matters: unpinned on an idle 2-core machine, the Python
+thread and Mesa's rasteriser thread hop between the cores and the rgb rates fall by about a
+third (WidowX B: 90 steps/s unpinned, 147 pinned, in one session).
 
 Two rates are printed: per second of wall time, and per second of this process's CPU time.
 On a machine busy with other work the wall rate falls with the share of the core the process
@@ -60,15 +63,18 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=300)
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--calvin", default="susie_bench/CalvinD-v0")
+    parser.add_argument("--core", type=int, default=min(os.sched_getaffinity(0)),
+                        help="the CPU core to run on (default: the first this process may use)")
     args = parser.parse_args()
+    os.sched_setaffinity(0, {args.core})
 
     rows = {}
     for mode in ("state", "rgb"):
         rows[("CALVIN", mode)] = rates(args.calvin, mode, args.steps, args.repeats)
         for scene, env_id in WIDOWX_ENV_IDS.items():
             rows[(f"WidowX {scene}", mode)] = rates(env_id, mode, args.steps, args.repeats)
-    print(f"{args.steps} steps per configuration, median of {args.repeats} runs, LP_NUM_THREADS="
-          f"{os.environ['LP_NUM_THREADS']}")
+    print(f"{args.steps} steps per configuration, median of {args.repeats} runs, on core {args.core}, "
+          f"LP_NUM_THREADS={os.environ['LP_NUM_THREADS']}")
     print(f"CALVIN: {args.calvin} (rgb: 200x200 static + 84x84 gripper camera); WidowX rgb: one 256x256 camera")
     print(f"{'env':10s} {'obs':6s} {'wall steps/s':>13s} {'CPU steps/s':>12s} {'vs CALVIN (CPU)':>16s}")
     for (name, mode), (wall, cpu) in rows.items():
