@@ -26,6 +26,33 @@ def parent_gone() -> bool:
     return parent is not None and not parent.is_alive()
 
 
+def queued_jobs(jobs: Any) -> Iterator[Any]:
+    """In a worker: the jobs on the parent's queue up to a ``None``, or until the parent dies."""
+    while not parent_gone():
+        job = jobs.get()
+        if job is None:
+            return
+        yield job
+
+
+def stream_job_messages(target: Any, args: tuple, jobs: Sequence[Any], workers: int, name: str,
+                        error: type[Exception]) -> Iterator[tuple[str, Any]]:
+    """:func:`stream_messages` of ``min(workers, len(jobs))`` spawned processes running
+    ``target(*args, job_queue, results)``. The job queue holds ``jobs`` and then one ``None`` per
+    worker, so a worker takes one job at a time (:func:`queued_jobs`), which balances the load."""
+    ctx = spawn_context()
+    # Held here until the workers end: Process.start() drops its arguments, and a queue no one
+    # holds is unlinked before a spawned child has unpickled it.
+    job_queue, results = ctx.Queue(), ctx.Queue()
+    for job in jobs:
+        job_queue.put(job)
+    processes = [ctx.Process(target=target, args=(*args, job_queue, results), daemon=True, name=f"{name}-{w}")
+                 for w in range(min(workers, len(jobs)))]
+    for _ in processes:
+        job_queue.put(None)
+    yield from stream_messages(processes, results, error)
+
+
 def stream_messages(processes: Sequence[Any], results: Any, error: type[Exception]) -> Iterator[tuple[str, Any]]:
     """Start ``processes`` and yield their messages until each has sent ``"done"``.
 

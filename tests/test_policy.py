@@ -217,17 +217,17 @@ def test_training_writes_checkpoints_metrics_and_a_loss_curve(data, tmp_path):
 
 def test_a_killed_run_resumes_to_the_same_weights(data, tmp_path, monkeypatch):
     uninterrupted = trainer.main(train_args(data, tmp_path / "a", kind="gcbc"))
-    save = trainer._save_checkpoint
+    save = trainer.save_checkpoint
 
     def save_then_die(checkpoints, step, *args, **kwargs):
         save(checkpoints, step, *args, **kwargs)
         if step == 3:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(trainer, "_save_checkpoint", save_then_die)
+    monkeypatch.setattr(trainer, "save_checkpoint", save_then_die)
     with pytest.raises(KeyboardInterrupt):
         trainer.main(train_args(data, tmp_path / "b", kind="gcbc"))
-    monkeypatch.setattr(trainer, "_save_checkpoint", save)
+    monkeypatch.setattr(trainer, "save_checkpoint", save)
     resumed = trainer.main(train_args(data, tmp_path / "b", kind="gcbc", resume=True))
     from safetensors.torch import load_file
 

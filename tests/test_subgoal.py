@@ -402,17 +402,17 @@ def test_a_killed_run_resumes_to_the_same_weights(data, tmp_path, monkeypatch):
     from safetensors.torch import load_file
 
     uninterrupted = trainer.main(train_args(data, tmp_path / "a"))
-    save = trainer._save_checkpoint
+    save = trainer.save_checkpoint
 
     def save_then_die(checkpoints, step, *args, **kwargs):
         save(checkpoints, step, *args, **kwargs)
         if step == 2:
             raise KeyboardInterrupt
 
-    monkeypatch.setattr(trainer, "_save_checkpoint", save_then_die)
+    monkeypatch.setattr(trainer, "save_checkpoint", save_then_die)
     with pytest.raises(KeyboardInterrupt):
         trainer.main(train_args(data, tmp_path / "b"))
-    monkeypatch.setattr(trainer, "_save_checkpoint", save)
+    monkeypatch.setattr(trainer, "save_checkpoint", save)
     resumed = trainer.main(train_args(data, tmp_path / "b", resume=True))
     a = load_file(uninterrupted / "unet" / "diffusion_pytorch_model.safetensors")
     b = load_file(resumed / "unet" / "diffusion_pytorch_model.safetensors")

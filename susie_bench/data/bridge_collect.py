@@ -59,7 +59,7 @@ import numpy as np
 from susie_bench.data import layout
 from susie_bench.data.collect import CollectionError, OutputDirError, write_manifest
 from susie_bench.envs.physics import PhysicsError
-from susie_bench.processes import parent_gone, spawn_context, stream_messages
+from susie_bench.processes import queued_jobs, stream_job_messages
 
 MANIFEST_VERSION = 1
 KINDS = ("robot", "video")
@@ -225,14 +225,7 @@ def _here(indices: Sequence[int], config: BridgeConfig, split_dir: Path) -> Iter
 def _worker_main(config: BridgeConfig, split_dir: Path, jobs: mp.Queue, results: mp.Queue) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends workers
     try:
-        def next_jobs() -> Iterator[int]:
-            while not parent_gone():
-                index = jobs.get()
-                if index is None:
-                    return
-                yield index
-
-        for record in _here(next_jobs(), config, split_dir):
+        for record in _here(queued_jobs(jobs), config, split_dir):
             results.put(("record", record))
         results.put(("done", None))
     except BaseException:  # noqa: BLE001 - the parent gets the traceback and raises
@@ -240,15 +233,8 @@ def _worker_main(config: BridgeConfig, split_dir: Path, jobs: mp.Queue, results:
 
 
 def _in_workers(indices: Sequence[int], config: BridgeConfig, split_dir: Path, workers: int) -> Iterator[dict]:
-    ctx = spawn_context()
-    job_queue, results = ctx.Queue(), ctx.Queue()
-    for index in indices:
-        job_queue.put(index)
-    processes = [ctx.Process(target=_worker_main, args=(config, split_dir, job_queue, results), daemon=True,
-                             name=f"susie-bench-bridge-{w}") for w in range(min(workers, len(indices)))]
-    for _ in processes:
-        job_queue.put(None)
-    for _, record in stream_messages(processes, results, CollectionError):
+    for _, record in stream_job_messages(_worker_main, (config, split_dir), indices, workers, "susie-bench-bridge",
+                                         CollectionError):
         yield record
 
 

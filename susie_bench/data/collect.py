@@ -44,7 +44,7 @@ from susie_bench.envs import calvin_env_id
 from susie_bench.envs.calvin import layout as scene_layout
 from susie_bench.envs.calvin.env import CalvinEnv
 from susie_bench.envs.physics import PhysicsError
-from susie_bench.processes import parent_gone, spawn_context, stream_messages
+from susie_bench.processes import queued_jobs, stream_job_messages
 from susie_bench.ray_cluster import RayTaskFailed, connected, import_ray, run_batches
 from susie_bench.tasks.calvin import TASKS_BY_NAME, embed, get_task, instructions
 
@@ -357,14 +357,7 @@ def _episodes_here(jobs: Sequence[EpisodeJob], config: CollectConfig, split_dir:
 def _worker_main(config: CollectConfig, split_dir: Path, jobs: mp.Queue, results: mp.Queue) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # the parent handles Ctrl-C and ends workers
     try:
-        def next_jobs() -> Iterator[EpisodeJob]:
-            while not parent_gone():
-                job = jobs.get()
-                if job is None:
-                    return
-                yield job
-
-        for record in _episodes_here(next_jobs(), config, split_dir, lambda n: results.put(("frames", n))):
+        for record in _episodes_here(queued_jobs(jobs), config, split_dir, lambda n: results.put(("frames", n))):
             results.put(("episode", record))
         results.put(("done", None))
     except BaseException:  # noqa: BLE001 - the parent gets the traceback and raises
@@ -373,18 +366,9 @@ def _worker_main(config: CollectConfig, split_dir: Path, jobs: mp.Queue, results
 
 def _episodes_in_workers(jobs: Sequence[EpisodeJob], config: CollectConfig, split_dir: Path, workers: int,
                          on_frames: Callable[[int], None]) -> Iterator[dict[str, Any]]:
-    # Episodes are handed out one at a time, which balances the load and does not change any
-    # episode's bytes.
-    ctx = spawn_context()
-    job_queue, results = ctx.Queue(), ctx.Queue()
-    for job in jobs:
-        job_queue.put(job)
-    processes = [ctx.Process(target=_worker_main, args=(config, split_dir, job_queue, results),
-                             daemon=True, name=f"susie-bench-collect-{w}")
-                 for w in range(min(workers, len(jobs)))]
-    for _ in processes:
-        job_queue.put(None)
-    for kind, payload in stream_messages(processes, results, CollectionError):
+    # Episodes are handed out one at a time: which worker records one does not change its bytes.
+    for kind, payload in stream_job_messages(_worker_main, (config, split_dir), jobs, workers, "susie-bench-collect",
+                                             CollectionError):
         if kind == "frames":
             on_frames(payload)
         else:  # "episode"

@@ -13,13 +13,15 @@ import csv
 import json
 import os
 import shutil
-from collections.abc import Callable, Iterator, Mapping, Sequence
+import time
+from collections.abc import Callable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 METRICS_FILE, RUN_FILE, LATEST_FILE = "metrics.csv", "run.json", "LATEST"
+METRIC_FIELDS = ("step", "loss", "lr", "samples_per_s", "val_loss", "elapsed_s")
 KEEP_CHECKPOINTS = 2
 
 
@@ -143,6 +145,32 @@ def save_training_state(state: Path, module, optimizer, lr_schedule, ema, step: 
     (state / "state.json").write_text(json.dumps({"step": step}) + "\n")
 
 
+def save_checkpoint(checkpoints: Path, step: int, model, trained, optimizer, lr_schedule, ema,
+                    meta: Mapping[str, Any]) -> None:
+    """``checkpoints/<step>/model`` (``model.save_pretrained`` with the EMA weights of its
+    ``trained`` part swapped in, and ``meta``) and ``training_state``, written atomically."""
+
+    def write(tmp: Path) -> None:
+        with ema_weights(trained, ema):
+            model.save_pretrained(tmp / "model", meta)
+        save_training_state(tmp / "training_state", trained, optimizer, lr_schedule, ema, step)
+
+    write_checkpoint(checkpoints, step, write)
+
+
+def checkpoint_meta(step: int, kind: str, args, source: Mapping[str, Any]) -> dict[str, Any]:
+    """What a checkpoint's JSON records beside its config: the step, ``source`` (data fingerprint
+    and git revision), the data, the trainer's arguments and the command that ran it."""
+    import shlex
+    from dataclasses import asdict
+
+    import torch
+
+    return {"step": step, **source, "data": str(Path(args.data).resolve()), "kind": kind,
+            "config_name": args.config, "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
+            "command": shlex.join(args.command), "torch": torch.__version__}
+
+
 def load_training_state(state: Path, module, optimizer, lr_schedule, ema) -> int:
     """Restore what :func:`save_training_state` wrote; returns its step."""
     import torch
@@ -163,18 +191,68 @@ def load_training_state(state: Path, module, optimizer, lr_schedule, ema) -> int
 
 
 # -- metrics -------------------------------------------------------------------------------------
-def append_metrics(path: Path, row: Mapping[str, Any], fields: Sequence[str], accelerator) -> None:
-    if not accelerator.is_main_process:
-        return
-    new = not path.exists()
-    with open(path, "a", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(fields))
-        if new:
-            writer.writeheader()
-        writer.writerow(row)
+class TrainingLog:
+    """The loop's bookkeeping: the progress bar (loss, samples/s), one metrics.csv row per
+    ``log_every`` steps, and when a checkpoint is due (every ``checkpoint_minutes`` and at the
+    last step)."""
+
+    def __init__(self, out: Path, desc: str, steps: int, start_step: int, log_every: int,
+                 checkpoint_minutes: float, accelerator, progress: bool):
+        from tqdm import tqdm
+
+        self.path, self.steps, self.log_every = out / METRICS_FILE, steps, log_every
+        self.checkpoint_seconds, self.accelerator = 60 * checkpoint_minutes, accelerator
+        self.bar = tqdm(total=steps, initial=start_step, unit="step", desc=desc, dynamic_ncols=True,
+                        disable=not (progress and accelerator.is_main_process))
+        self.began = self.window_start = self.last_checkpoint = time.monotonic()
+        self.losses: list[float] = []
+        self.window_samples = 0
+
+    def record(self, step: int, loss: float, samples: int, lr: float) -> dict[str, Any] | None:
+        """Note step ``step``'s (1-based) loss and batch size; the metrics row when a logging
+        window closes there, else None."""
+        self.bar.update(1)
+        self.losses.append(loss)
+        self.window_samples += samples
+        if step % self.log_every and step != self.steps:
+            return None
+        now = time.monotonic()
+        rate = self.window_samples / max(now - self.window_start, 1e-9)
+        row = {"step": step, "loss": float(np.mean(self.losses)), "lr": lr, "samples_per_s": rate,
+               "val_loss": "", "elapsed_s": now - self.began}
+        self.bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.1f}")
+        self.losses, self.window_samples, self.window_start = [], 0, now
+        return row
+
+    def checkpoint_due(self, step: int) -> bool:
+        return step == self.steps or time.monotonic() - self.last_checkpoint >= self.checkpoint_seconds
+
+    def write(self, row: Mapping[str, Any]) -> None:
+        if not self.accelerator.is_main_process:
+            return
+        new = not self.path.exists()
+        with open(self.path, "a", newline="") as f:
+            writer = csv.DictWriter(f, fieldnames=list(METRIC_FIELDS))
+            if new:
+                writer.writeheader()
+            writer.writerow(row)
+
+    def checkpointed(self) -> None:
+        """A checkpoint was just saved: the next is due ``checkpoint_minutes`` from now."""
+        self.last_checkpoint = time.monotonic()
+
+    def final_model(self, checkpoints: Path, step: int) -> Path:
+        """Close the bar; the last checkpoint's model directory, or TrainingError if the run
+        ended (at 0-based ``step``) without writing it."""
+        self.bar.close()
+        self.accelerator.wait_for_everyone()
+        final = checkpoints / f"{self.steps:07d}" / "model"
+        if not final.is_dir():
+            raise TrainingError(f"training ended at step {step + 1} without its final checkpoint {final}")
+        return final
 
 
-def truncate_metrics(path: Path, step: int, fields: Sequence[str]) -> None:
+def truncate_metrics(path: Path, step: int) -> None:
     """Drop the rows logged after the checkpoint a run resumes from (they will be logged again)."""
     if not path.exists():
         return
@@ -182,7 +260,7 @@ def truncate_metrics(path: Path, step: int, fields: Sequence[str]) -> None:
         rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "w", newline="") as f:
-        writer = csv.DictWriter(f, fieldnames=list(fields))
+        writer = csv.DictWriter(f, fieldnames=list(METRIC_FIELDS))
         writer.writeheader()
         writer.writerows(rows)
     os.replace(tmp, path)

@@ -27,14 +27,11 @@ from __future__ import annotations
 
 import argparse
 import os
-import shlex
 import sys
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-import numpy as np
 import torch
 from torch.utils.data import DataLoader
 
@@ -52,18 +49,17 @@ from susie_bench.training.common import (
     RUN_FILE,
     StepBatchSampler,
     TrainingError,
-    append_metrics,
+    TrainingLog,
+    checkpoint_meta,
     collate,
-    ema_weights,
     load_training_state,
     make_accelerator,
     open_run_dir,
     plot_loss_curve,
-    save_training_state,
+    save_checkpoint,
     step_generator,
     truncate_metrics,
     validation_loss,
-    write_checkpoint,
 )
 
 
@@ -97,7 +93,6 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
 }
 LEARNING_RATE = 3e-4
 EMA_DECAY = 0.998  # the spec's Polyak step 0.002
-METRIC_FIELDS = ("step", "loss", "lr", "samples_per_s", "val_loss", "elapsed_s")
 assert sorted(KINDS) == sorted(POLICY_KINDS) and sorted(TRAIN_PRESETS) == sorted(CONFIG_NAMES)
 __all__ = ["KEEP_CHECKPOINTS", "LATEST_FILE", "METRICS_FILE", "RUN_FILE", "StepBatchSampler", "TrainArgs",
            "TrainingError", "main"]
@@ -187,7 +182,7 @@ def main(args: TrainArgs) -> Path:
     start_step = 0
     if latest is not None:
         start_step = load_training_state(checkpoints / latest / "training_state", policy, optimizer, lr_schedule, ema)
-        truncate_metrics(out / METRICS_FILE, start_step, METRIC_FIELDS)
+        truncate_metrics(out / METRICS_FILE, start_step)
     ema.to(device)
 
     sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
@@ -199,12 +194,8 @@ def main(args: TrainArgs) -> Path:
                                                                 optimizer, loader, lr_schedule)
 
     # -- the loop ------------------------------------------------------------------------------------
-    from tqdm import tqdm
-
-    bar = tqdm(total=args.steps, initial=start_step, unit="step", disable=not (args.progress and accelerator.is_main_process),
-               desc=f"train {args.kind} ({args.config})", dynamic_ncols=True)
-    last_checkpoint, window_start, window_samples, losses = time.monotonic(), time.monotonic(), 0, []
-    began = time.monotonic()
+    log = TrainingLog(out, f"train {args.kind} ({args.config})", args.steps, start_step, args.log_every,
+                      args.checkpoint_minutes, accelerator, args.progress)
     model.train()
     step = start_step
     for step, batch in enumerate(loader, start=start_step):
@@ -218,51 +209,21 @@ def main(args: TrainArgs) -> Path:
         lr_schedule.step()
         optimizer.zero_grad(set_to_none=True)
         ema.step(policy.parameters())
-        losses.append(float(loss.detach()))
-        window_samples += len(batch["actions"]) * accelerator.num_processes
 
-        done = step + 1 == args.steps
-        if (step + 1) % args.log_every == 0 or done:
-            rate = window_samples / max(time.monotonic() - window_start, 1e-9)
-            row = {"step": step + 1, "loss": float(np.mean(losses)), "lr": lr_schedule.get_last_lr()[0],
-                   "samples_per_s": rate, "val_loss": "", "elapsed_s": time.monotonic() - began}
-            bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.0f}")
-            losses, window_samples, window_start = [], 0, time.monotonic()
-            if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
-                row["val_loss"] = validation_loss(policy, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
-                                                  device)
-                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
-                if accelerator.is_main_process:
-                    _save_checkpoint(checkpoints, step + 1, policy, optimizer, lr_schedule, ema, args, source)
-                    plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
-                last_checkpoint = time.monotonic()
-            else:
-                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
-        bar.update(1)
-    bar.close()
-    accelerator.wait_for_everyone()
-    final = checkpoints / f"{args.steps:07d}" / "model"
-    if not final.is_dir():
-        raise TrainingError(f"training ended at step {step + 1} without its final checkpoint {final}")
-    return final
-
-
-# -- checkpoints -------------------------------------------------------------------------------------
-def _save_checkpoint(checkpoints: Path, step: int, model: DiffusionPolicy, optimizer, lr_schedule, ema, args: TrainArgs,
-                     source: dict[str, Any]) -> None:
-    """``checkpoints/<step>/`` written to a temporary directory and renamed into place, then
-    LATEST pointed at it and the oldest checkpoints beyond KEEP_CHECKPOINTS removed."""
-    meta = {"step": step, **source, "data": str(Path(args.data).resolve()), "kind": args.kind,
-            "config_name": args.config, "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
-            "command": shlex.join(args.command), "torch": torch.__version__}
-
-    def write(tmp: Path) -> None:
-        with ema_weights(model, ema):
-            model.save_pretrained(tmp / "model", meta)
-        save_training_state(tmp / "training_state", model, optimizer, lr_schedule, ema, step)
-
-    write_checkpoint(checkpoints, step, write)
-
+        row = log.record(step + 1, float(loss.detach()), len(batch["actions"]) * accelerator.num_processes,
+                         lr_schedule.get_last_lr()[0])
+        if row is not None and log.checkpoint_due(step + 1):
+            row["val_loss"] = validation_loss(policy, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
+                                              device)
+            log.write(row)  # before the checkpoint: a resumed run drops rows past its checkpoint
+            if accelerator.is_main_process:
+                meta = checkpoint_meta(step + 1, args.kind, args, source)
+                save_checkpoint(checkpoints, step + 1, policy, policy, optimizer, lr_schedule, ema, meta)
+                plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
+            log.checkpointed()
+        elif row is not None:
+            log.write(row)
+    return log.final_model(checkpoints, step)
 
 
 # -- command line ------------------------------------------------------------------------------------

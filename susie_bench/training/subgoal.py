@@ -25,9 +25,7 @@ CLIP text encoder (``ip2p``) stay frozen.
 from __future__ import annotations
 
 import argparse
-import shlex
 import sys
-import time
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -47,18 +45,18 @@ from susie_bench.training.common import (
     METRICS_FILE,
     StepBatchSampler,
     TrainingError,
-    append_metrics,
+    TrainingLog,
+    checkpoint_meta,
     collate,
     ema_weights,
     load_training_state,
     make_accelerator,
     open_run_dir,
     plot_loss_curve,
-    save_training_state,
+    save_checkpoint,
     step_generator,
     truncate_metrics,
     validation_loss,
-    write_checkpoint,
 )
 
 # The trainer's settings per named config (the architecture is in models.subgoal.config).
@@ -74,7 +72,6 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
 WEIGHT_DECAY = 0.01
 GRAD_CLIP = 1.0
 EMA_DECAY = 0.999
-METRIC_FIELDS = ("step", "loss", "lr", "samples_per_s", "val_loss", "elapsed_s")
 SAMPLE_PICTURE, SAMPLE_PAIRS = "samples.png", 6
 assert sorted(TRAIN_PRESETS) == sorted(SUBGOAL_CONFIG_NAMES)
 
@@ -159,7 +156,7 @@ def main(args: TrainArgs) -> Path:
     start_step = 0
     if latest is not None:
         start_step = load_training_state(checkpoints / latest / "training_state", unet, optimizer, lr_schedule, ema)
-        truncate_metrics(out / METRICS_FILE, start_step, METRIC_FIELDS)
+        truncate_metrics(out / METRICS_FILE, start_step)
     model.to(device)
     ema.to(device)
 
@@ -172,12 +169,8 @@ def main(args: TrainArgs) -> Path:
                                                                   optimizer, loader, lr_schedule)
 
     # -- the loop ------------------------------------------------------------------------------------
-    from tqdm import tqdm
-
-    bar = tqdm(total=args.steps, initial=start_step, unit="step", disable=not (args.progress and accelerator.is_main_process),
-               desc=f"train subgoal ({args.config})", dynamic_ncols=True)
-    last_checkpoint, window_start, window_samples, losses = time.monotonic(), time.monotonic(), 0, []
-    began = time.monotonic()
+    log = TrainingLog(out, f"train subgoal ({args.config})", args.steps, start_step, args.log_every,
+                      args.checkpoint_minutes, accelerator, args.progress)
     unet.train()
     step = start_step
     for step, batch in enumerate(loader, start=start_step):
@@ -192,55 +185,23 @@ def main(args: TrainArgs) -> Path:
         lr_schedule.step()
         optimizer.zero_grad(set_to_none=True)
         ema.step(unet.parameters())
-        losses.append(float(loss.detach()))
-        window_samples += len(batch["instruction"]) * accelerator.num_processes
 
-        done = step + 1 == args.steps
-        if (step + 1) % args.log_every == 0 or done:
-            rate = window_samples / max(time.monotonic() - window_start, 1e-9)
-            row = {"step": step + 1, "loss": float(np.mean(losses)), "lr": lr_schedule.get_last_lr()[0],
-                   "samples_per_s": rate, "val_loss": "", "elapsed_s": time.monotonic() - began}
-            bar.set_postfix(loss=f"{row['loss']:.4f}", samples_s=f"{rate:.1f}")
-            losses, window_samples, window_start = [], 0, time.monotonic()
-            if done or time.monotonic() - last_checkpoint >= 60 * args.checkpoint_minutes:
-                row["val_loss"] = validation_loss(model, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
-                                                  device, ema_module=model.unet)
-                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
-                if accelerator.is_main_process:
-                    _save_checkpoint(checkpoints, step + 1, model, optimizer, lr_schedule, ema, args, source)
-                    plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"subgoal model ({args.config})")
-                    if args.samples:
-                        _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step + 1)
-                last_checkpoint = time.monotonic()
-            else:
-                append_metrics(out / METRICS_FILE, row, METRIC_FIELDS, accelerator)
-        bar.update(1)
-    bar.close()
-    accelerator.wait_for_everyone()
-    final = checkpoints / f"{args.steps:07d}" / "model"
-    if not final.is_dir():
-        raise TrainingError(f"training ended at step {step + 1} without its final checkpoint {final}")
-    return final
-
-
-# -- checkpoints -------------------------------------------------------------------------------------
-def _save_checkpoint(checkpoints: Path, step: int, model: SubgoalModel, optimizer, lr_schedule, ema, args: TrainArgs,
-                     source: dict[str, Any]) -> None:
-    """``checkpoints/<step>/model`` (the EMA weights, diffusers' layout) and ``training_state``."""
-    meta = {"step": step, **source, "data": str(Path(args.data).resolve()),
-            "kind": "subgoal", "config_name": args.config,
-            "train_args": {k: v for k, v in asdict(args).items() if k != "command"},
-            "command": shlex.join(args.command), "torch": torch.__version__}
-
-    def write(tmp: Path) -> None:
-        with ema_weights(model.unet, ema):
-            model.save_pretrained(tmp / "model", meta)
-        save_training_state(tmp / "training_state", model.unet, optimizer, lr_schedule, ema, step)
-
-    write_checkpoint(checkpoints, step, write)
-
-
-
+        row = log.record(step + 1, float(loss.detach()), len(batch["instruction"]) * accelerator.num_processes,
+                         lr_schedule.get_last_lr()[0])
+        if row is not None and log.checkpoint_due(step + 1):
+            row["val_loss"] = validation_loss(model, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
+                                              device, ema_module=unet)
+            log.write(row)  # before the checkpoint: a resumed run drops rows past its checkpoint
+            if accelerator.is_main_process:
+                meta = checkpoint_meta(step + 1, "subgoal", args, source)
+                save_checkpoint(checkpoints, step + 1, model, unet, optimizer, lr_schedule, ema, meta)
+                plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"subgoal model ({args.config})")
+                if args.samples:
+                    _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step + 1)
+            log.checkpointed()
+        elif row is not None:
+            log.write(row)
+    return log.final_model(checkpoints, step)
 
 
 @torch.no_grad()

@@ -45,6 +45,7 @@ from torch import nn
 
 from susie_bench.models.checkpoint import (CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, read_meta,
                                           read_model_config, write_json)
+from susie_bench.models.diffusion import denoising_loss
 from susie_bench.models.preprocess import Augmentation, uint8_to_float
 from susie_bench.models.subgoal.config import SubgoalConfig
 from susie_bench.models.subgoal.text import ClipText, TextEncoder, TokenEmbedder, TokenText
@@ -320,14 +321,8 @@ class SubgoalModel(nn.Module):
             mask = torch.where(drop_text[:, None], null_mask[None], mask)
             condition = condition * (~drop_image).to(condition.dtype)[:, None, None, None]
 
-        t = torch.randint(0, self.noise_scheduler.config.num_train_timesteps, (b,), generator=generator, device=device)
-        noise = torch.randn(target.shape, generator=generator, device=device)
-        noisy = self.noise_scheduler.add_noise(target, noise, t)
-        predicted = self.predict_noise(noisy, t, condition, text, mask)
-        goal = {"epsilon": noise, "sample": target}.get(self.config.prediction_type)
-        if goal is None:  # v_prediction
-            goal = self.noise_scheduler.get_velocity(target, noise, t)
-        loss = F.mse_loss(predicted.float(), goal)
+        loss = denoising_loss(self.noise_scheduler, self.config.prediction_type, target,
+                              lambda noisy, t: self.predict_noise(noisy, t, condition, text, mask), generator)
         return loss, {"loss": float(loss.detach())}
 
     def forward(self, batch: Mapping[str, Any], generator: torch.Generator | None = None,

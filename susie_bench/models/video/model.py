@@ -36,6 +36,7 @@ from torch import nn
 
 from susie_bench.models.checkpoint import (CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, read_meta,
                                           read_model_config, write_json)
+from susie_bench.models.diffusion import denoising_loss
 from susie_bench.models.preprocess import Augmentation, uint8_to_float
 from susie_bench.models.video.config import VideoConfig
 
@@ -166,14 +167,8 @@ class VideoModel(nn.Module):
         if self.config.text_dropout > 0:
             keep = torch.rand(b, generator=generator, device=device) >= self.config.text_dropout
             text = text * keep[:, None].to(text.dtype)
-        t = torch.randint(0, self.noise_scheduler.config.num_train_timesteps, (b,), generator=generator, device=device)
-        noise = torch.randn(target.shape, generator=generator, device=device)
-        noisy = self.noise_scheduler.add_noise(target, noise, t)
-        predicted = self.predict(noisy, t, condition, text)
-        goal = {"epsilon": noise, "sample": target}.get(self.config.prediction_type)
-        if goal is None:  # v_prediction
-            goal = self.noise_scheduler.get_velocity(target, noise, t)
-        loss = F.mse_loss(predicted.float(), goal)
+        loss = denoising_loss(self.noise_scheduler, self.config.prediction_type, target,
+                              lambda noisy, t: self.predict(noisy, t, condition, text), generator)
         return loss, {"loss": float(loss.detach())}
 
     def forward(self, batch: Mapping[str, Any], generator: torch.Generator | None = None,
