@@ -26,6 +26,26 @@ def kill_when(process: subprocess.Popen, ready: Callable[[], bool], what: str, t
         process.wait()
 
 
+@pytest.fixture
+def train_killed_after_checkpoint(monkeypatch):
+    """``run(trainer, args, step)``: ``trainer.main(args)`` dies (KeyboardInterrupt) right after
+    writing the checkpoint of ``step``, as a run killed between two checkpoints would."""
+
+    def run(trainer, args, step: int) -> None:
+        save = trainer.save_checkpoint
+
+        def save_then_die(checkpoints, at, *rest, **kwargs):
+            save(checkpoints, at, *rest, **kwargs)
+            if at == step:
+                raise KeyboardInterrupt
+
+        with monkeypatch.context() as patch, pytest.raises(KeyboardInterrupt):
+            patch.setattr(trainer, "save_checkpoint", save_then_die)
+            trainer.main(args)
+
+    return run
+
+
 def drive_to(env, obs, target, gripper: float, max_steps: int = 90, tol: float = 0.004, gain: float = 0.4):
     """Move the TCP toward ``target`` with relative actions (a proportional controller on the
     measured TCP). Returns the last (obs, info)."""

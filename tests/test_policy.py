@@ -215,19 +215,9 @@ def test_training_writes_checkpoints_metrics_and_a_loss_curve(data, tmp_path):
     LCBCAgent(checkpoint=final)  # the agent loads what the trainer wrote
 
 
-def test_a_killed_run_resumes_to_the_same_weights(data, tmp_path, monkeypatch):
+def test_a_killed_run_resumes_to_the_same_weights(data, tmp_path, train_killed_after_checkpoint):
     uninterrupted = trainer.main(train_args(data, tmp_path / "a", kind="gcbc"))
-    save = trainer.save_checkpoint
-
-    def save_then_die(checkpoints, step, *args, **kwargs):
-        save(checkpoints, step, *args, **kwargs)
-        if step == 3:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(trainer, "save_checkpoint", save_then_die)
-    with pytest.raises(KeyboardInterrupt):
-        trainer.main(train_args(data, tmp_path / "b", kind="gcbc"))
-    monkeypatch.setattr(trainer, "save_checkpoint", save)
+    train_killed_after_checkpoint(trainer, train_args(data, tmp_path / "b", kind="gcbc"), step=3)
     resumed = trainer.main(train_args(data, tmp_path / "b", kind="gcbc", resume=True))
     from safetensors.torch import load_file
 

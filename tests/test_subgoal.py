@@ -398,21 +398,11 @@ def test_training_writes_checkpoints_metrics_and_pictures(data, tmp_path):
     assert model.config == named_config("tiny")
 
 
-def test_a_killed_run_resumes_to_the_same_weights(data, tmp_path, monkeypatch):
+def test_a_killed_run_resumes_to_the_same_weights(data, tmp_path, train_killed_after_checkpoint):
     from safetensors.torch import load_file
 
     uninterrupted = trainer.main(train_args(data, tmp_path / "a"))
-    save = trainer.save_checkpoint
-
-    def save_then_die(checkpoints, step, *args, **kwargs):
-        save(checkpoints, step, *args, **kwargs)
-        if step == 2:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(trainer, "save_checkpoint", save_then_die)
-    with pytest.raises(KeyboardInterrupt):
-        trainer.main(train_args(data, tmp_path / "b"))
-    monkeypatch.setattr(trainer, "save_checkpoint", save)
+    train_killed_after_checkpoint(trainer, train_args(data, tmp_path / "b"), step=2)
     resumed = trainer.main(train_args(data, tmp_path / "b", resume=True))
     a = load_file(uninterrupted / "unet" / "diffusion_pytorch_model.safetensors")
     b = load_file(resumed / "unet" / "diffusion_pytorch_model.safetensors")

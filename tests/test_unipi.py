@@ -184,20 +184,10 @@ def test_datasets_give_clips_and_transitions(data):
 
 # -- the trainer -----------------------------------------------------------------------------------
 @pytest.mark.parametrize("kind", ["video", "inverse-dynamics"])
-def test_training_writes_checkpoints_and_a_killed_run_resumes_to_the_same_weights(kind, data, tmp_path, monkeypatch):
+def test_training_writes_checkpoints_and_a_killed_run_resumes_to_the_same_weights(kind, data, tmp_path, train_killed_after_checkpoint):
     uninterrupted = trainer.main(train_args(data, tmp_path / "a", kind=kind))
     assert (tmp_path / "a" / "loss.png").is_file() and (tmp_path / "a" / "checkpoints" / "LATEST").is_file()
-    save = trainer.save_checkpoint
-
-    def save_then_die(checkpoints, step, *args, **kwargs):
-        save(checkpoints, step, *args, **kwargs)
-        if step == 3:
-            raise KeyboardInterrupt
-
-    monkeypatch.setattr(trainer, "save_checkpoint", save_then_die)
-    with pytest.raises(KeyboardInterrupt):
-        trainer.main(train_args(data, tmp_path / "b", kind=kind))
-    monkeypatch.setattr(trainer, "save_checkpoint", save)
+    train_killed_after_checkpoint(trainer, train_args(data, tmp_path / "b", kind=kind), step=3)
     resumed = trainer.main(train_args(data, tmp_path / "b", kind=kind, resume=True))
     model_class = VideoModel if kind == "video" else InverseDynamicsModel
     a, b = model_class.from_pretrained(uninterrupted), model_class.from_pretrained(resumed)
