@@ -114,7 +114,10 @@ def test_act_batch_equals_act_per_slot_and_makes_due_subgoals_in_one_call(checkp
                 assert np.abs(alone.new_subgoal().astype(int) - subgoals[s, t].astype(int)).max() <= 1
 
 
-def test_missing_shipped_checkpoints_are_named_with_the_command_that_makes_them(checkpoints):
+def test_missing_shipped_checkpoints_are_named_with_the_command_that_makes_them(checkpoints, monkeypatch):
+    from susie_bench.agents import policy_agent
+
+    monkeypatch.setattr(policy_agent, "SHIPPED_CHECKPOINTS", "no-checkpoints-here")  # as if none were shipped
     with pytest.raises(CheckpointError) as error:
         SusieAgent()
     message = str(error.value)
