@@ -317,7 +317,7 @@ def test_moo_samples_mark_the_button_and_mask_the_instruction(button_split):
     base = CalvinTrainingDataset(button_split, labelled_only=True, image_keys=("rgb_static",), goal_keys=())
     boxes = build_boxes(base.ds, progress=False)
     fake_embed = lambda texts: np.stack([np.full(384, len(t), np.float32) for t in texts])  # noqa: E731
-    exact = MooTrainingDataset(base, boxes, SIZE, fake_embed, BoxNoise(0.0, 0.0, 0.0, 0.0))
+    exact = MooTrainingDataset(base, boxes, SIZE, fake_embed, BoxNoise(0.0, 0.0, 0.0, 0.0), language_dropout=0.0)
     sample = exact[(0, 1)]
     assert "object of interest" in sample["instruction"] and "button" not in sample["instruction"]
     assert float(sample["lang_emb"][0]) == len(sample["instruction"])
@@ -332,6 +332,15 @@ def test_moo_samples_mark_the_button_and_mask_the_instruction(button_split):
     assert torch.equal(noisy[(0, 3)]["mask"], draws[3])  # a function of the seed
     misses = sum(float(d.max()) == 0.0 for d in draws)
     assert 8 <= misses <= 32
+    # Language dropout blanks instruction and embedding together, leaving the mask's draw as it was.
+    blanking = MooTrainingDataset(base, boxes, SIZE, fake_embed, BoxNoise(miss_rate=0.5), language_dropout=0.5)
+    samples = [blanking[(0, seed)] for seed in range(40)]
+    assert all(torch.equal(s["mask"], d) for s, d in zip(samples, draws))
+    blank = [s for s in samples if s["instruction"] == ""]
+    assert 8 <= len(blank) <= 32 and all(float(s["lang_emb"].abs().sum()) == 0.0 for s in blank)
+    assert all(float(s["lang_emb"][0]) == len(s["instruction"]) > 0 for s in samples if s["instruction"])
+    with pytest.raises(ValueError, match="language_dropout"):
+        MooTrainingDataset(base, boxes, SIZE, fake_embed, language_dropout=1.0)
 
 
 def test_moo_trains_and_acts(button_split, tmp_path):

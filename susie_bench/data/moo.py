@@ -9,7 +9,11 @@ Each sample of a :class:`~susie_bench.data.torch_dataset.CalvinTrainingDataset` 
   instruction arrives), with an open-vocabulary detector's errors drawn per sample: a miss, a
   box from another window's object instead ("wrong object"), and jitter of centre and size;
 - ``lang_emb``: the embedding of the masked instruction ("push the object of interest to the
-  left"), and ``instruction`` that text.
+  left"), and ``instruction`` that text; with probability ``language_dropout`` both are blanked
+  (zeros, ""). Why: trained on the masked instruction alone, a policy learns to read the task
+  from the training phrasings and ignores the mask (zeroing the mask barely changed its actions),
+  then fails on CALVIN's held-out evaluation phrasings. Samples without language can only be
+  solved from the mask, so the policy must learn to use it.
 
 Boxes come from the split's entity-boxes cache (:mod:`susie_bench.data.boxes`). The error draw
 of an index ``(index, seed)`` depends on that seed only, like the goal offset.
@@ -27,12 +31,19 @@ from susie_bench.data.torch_dataset import CalvinTrainingDataset
 from susie_bench.envs.calvin.segmentation import BoxNoise, jittered_box, mask_image
 
 
+LANGUAGE_DROPOUT = 0.3
+
+
 class MooTrainingDataset(Dataset):
     def __init__(self, base: CalvinTrainingDataset, boxes: EntityBoxes, mask_size: int,
-                 embed_fn: Callable[[Sequence[str]], np.ndarray], noise: BoxNoise = BoxNoise()):
+                 embed_fn: Callable[[Sequence[str]], np.ndarray], noise: BoxNoise = BoxNoise(),
+                 language_dropout: float = LANGUAGE_DROPOUT):
         if not base.labelled_only:
             raise ValueError("MOO trains on language-labelled windows: build the base dataset with labelled_only=True")
+        if not 0.0 <= language_dropout < 1.0:
+            raise ValueError(f"language_dropout must be in [0, 1), got {language_dropout}")
         self.base, self.boxes, self.mask_size, self.noise = base, boxes, mask_size, noise
+        self.language_dropout = language_dropout
         annotations = base.ds.annotations
         self.masked = [boxes.entities(a).masked_instruction for a in range(len(annotations))]
         unique = sorted(set(self.masked))
@@ -71,6 +82,8 @@ class MooTrainingDataset(Dataset):
         rng = np.random.default_rng(None if seed is None else [seed, 1])
         boxes = tuple(self._perturbed(box, rng) for box in self.window_boxes[a])
         sample["mask"] = torch.from_numpy(mask_image(boxes, self.mask_size, self.boxes.size))[None]
-        sample["lang_emb"] = torch.from_numpy(self.masked_emb[a].copy())
-        sample["instruction"] = self.masked[a]
+        if rng.random() < self.language_dropout:  # drawn after the boxes: their draw is unchanged
+            sample["lang_emb"], sample["instruction"] = torch.zeros(self.masked_emb.shape[1]), ""
+        else:
+            sample["lang_emb"], sample["instruction"] = torch.from_numpy(self.masked_emb[a].copy()), self.masked[a]
         return sample
