@@ -15,6 +15,11 @@ whole-image error also counts what a model spoils elsewhere. Reported for all pa
 family (CALVIN's task groups). Pairs: frames of the labelled windows whose frame 20 steps
 later lies in the same window, spread evenly over the split (``--pairs``), each sampled with
 its own seed.
+
+RMSE rewards blur: the mean frame is the best guess of a model that knows nothing, and one sharp
+draw of a model that knows where things go still pays for every detail it gets a little wrong.
+``--draws N`` (N > 1) adds, per setting, the pixel mean of N draws per pair, the model's own
+estimate of the expected frame, which is what RMSE compares fairly against the mean frame.
 """
 
 from __future__ import annotations
@@ -68,8 +73,11 @@ def main() -> None:
     parser.add_argument("--changed", type=float, default=30.0, help="levels (sum over RGB) that make a pixel 'changed'")
     parser.add_argument("--device", default="cpu")
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--draws", type=int, default=1, help="also score the mean of this many draws per pair")
     parser.add_argument("--png", default=None, help="also draw the first 8 pairs: now | each setting | truth")
     args = parser.parse_args()
+    if args.draws < 1:
+        parser.error(f"--draws must be >= 1, got {args.draws}")
     if args.threads:
         torch.set_num_threads(args.threads)
 
@@ -100,15 +108,21 @@ def main() -> None:
     timing = {}
     for steps, text_g, image_g in settings:
         name = f"model: {int(steps)} DDIM steps, text {text_g:g}, image {image_g:g}"
-        made, start = [], time.perf_counter()
-        for k in range(0, len(samples), args.batch):
-            chunk = samples[k:k + args.batch]
-            images = torch.stack([s["rgb_static"] for s in chunk])
-            gens = [torch.Generator().manual_seed(int(i)) for i in picks[k:k + args.batch]]
-            out = model.sample(images.to(model.device), [s["instruction"] for s in chunk], gens, int(steps), text_g, image_g)
-            made += [resize_rgb(x, size) for x in out.permute(0, 2, 3, 1).cpu().numpy()]
-        timing[name] = (time.perf_counter() - start) / len(samples)
-        predictions[name] = np.stack(made)
+        draws, start = [], time.perf_counter()
+        for draw in range(args.draws):
+            made = []
+            for k in range(0, len(samples), args.batch):
+                chunk = samples[k:k + args.batch]
+                images = torch.stack([s["rgb_static"] for s in chunk])
+                # draw 0 is seeded by the pair alone, as with --draws 1
+                gens = [torch.Generator().manual_seed(int(i) + 1_000_003 * draw) for i in picks[k:k + args.batch]]
+                out = model.sample(images.to(model.device), [s["instruction"] for s in chunk], gens, int(steps), text_g, image_g)
+                made += [resize_rgb(x, size) for x in out.permute(0, 2, 3, 1).cpu().numpy()]
+            draws.append(np.stack(made))
+        timing[name] = (time.perf_counter() - start) / (len(samples) * args.draws)
+        predictions[name] = draws[0]
+        if args.draws > 1:
+            predictions[f"{name}, mean of {args.draws} draws"] = np.mean(draws, axis=0).round().astype(np.uint8)
 
     print("\n| prediction | RMSE, all pixels | RMSE, changed pixels | s / subgoal |")
     print("|---|---:|---:|---:|")
@@ -118,7 +132,7 @@ def main() -> None:
         print(f"| {name} | {whole:.1f} | {moved:.1f} | {timing.get(name, float('nan')):.2f} |")
 
     if args.png:
-        shown = [n for n in predictions if n.startswith("model")]
+        shown = [n for n in predictions if n.startswith("model") and "draws" not in n]
         rows = [[now[k], *(predictions[n][k] for n in shown), truth[k]] for k in range(min(8, len(samples)))]
         labels = [[tasks[k], *(n.removeprefix("model: ") for n in shown), f"+{K} steps"] for k in range(len(rows))]
         write_png(args.png, labelled_grid(rows, 160, labels, header=args.checkpoint))
