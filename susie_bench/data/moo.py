@@ -15,8 +15,8 @@ Each sample of a :class:`~susie_bench.data.torch_dataset.CalvinTrainingDataset` 
   then fails on CALVIN's held-out evaluation phrasings. Samples without language can only be
   solved from the mask, so the policy must learn to use it. Measured offline (R^2 of the
   deterministic first actions on 128 labelled training frames): without dropout, after 20k
-  steps, shuffling the masks across frames left x at 0.64; with 0.3, after 9.8k steps, it took
-  x from 0.47 to 0.16 and yaw from 0.67 to 0.42.
+  steps, zeroing the mask moved x only from 0.64 to 0.62; with 0.3, after 9.8k steps, zeroing
+  it took x from 0.47 to 0.31, and shuffling the masks across frames to 0.16 (yaw 0.67 to 0.42).
 
 Boxes come from the split's entity-boxes cache (:mod:`susie_bench.data.boxes`). The error draw
 of an index ``(index, seed)`` depends on that seed only, like the goal offset.
