@@ -16,7 +16,7 @@ from test_subgoal import fake_tokens  # noqa: E402
 
 from susie_bench.agents.susie import SusieAgent  # noqa: E402
 from susie_bench.cli import main as cli  # noqa: E402
-from susie_bench.evaluation import RunConfigError, evaluate, evaluate_single_task  # noqa: E402
+from susie_bench.evaluation import RunConfigError, evaluate  # noqa: E402
 from susie_bench.models.checkpoint import CheckpointError  # noqa: E402
 from susie_bench.models.diffusion_policy import DiffusionPolicy  # noqa: E402
 from susie_bench.models.diffusion_policy import named_config as policy_config  # noqa: E402

@@ -53,6 +53,24 @@ def shipped_checkpoint(name: str, option: str = "checkpoint") -> Path:
     return path
 
 
+
+def resolve_checkpoints(needs: str, **options: tuple[str | os.PathLike | None, str]) -> dict[str, Path]:
+    """Each option's model directory: the path given, else the shipped checkpoint named
+    (``option=(given, shipped_name)``). Every missing shipped checkpoint is reported in one
+    CheckpointError that opens with ``needs``."""
+    paths, missing = {}, []
+    for option, (given, name) in options.items():
+        if given is not None:
+            paths[option] = Path(given)
+            continue
+        try:
+            paths[option] = shipped_checkpoint(name, option)
+        except CheckpointError as e:
+            missing.append(str(e))
+    if missing:
+        raise CheckpointError(" ".join([needs, *missing]))
+    return paths
+
 class TemporalEnsemble:
     """The last ``horizon`` chunk predictions of one chain; :meth:`add` returns the action for
     the current step."""

@@ -19,15 +19,13 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
-from pathlib import Path
 
 import numpy as np
 import torch
 
 from susie_bench.agents.base import Observation
-from susie_bench.agents.policy_agent import DiffusionPolicyAgent, shipped_checkpoint
+from susie_bench.agents.policy_agent import DiffusionPolicyAgent, resolve_checkpoints
 from susie_bench.data.images import resize_rgb
-from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.preprocess import frames_to_batch
 from susie_bench.models.subgoal import SubgoalModel
 
@@ -54,22 +52,13 @@ class SusieAgent(DiffusionPolicyAgent):
                  device: str = "cpu", steps: int | None = None, text_guidance: float | None = None,
                  image_guidance: float | None = None, subgoal_every: int = SUBGOAL_EVERY, deterministic: bool = True,
                  threads: int | None = None):
-        missing = []
-        for given, name, option in ((subgoal, self.default_subgoal, "subgoal"), (policy, self.default_checkpoint, "policy")):
-            if given is None:
-                try:
-                    shipped_checkpoint(name, option)
-                except CheckpointError as e:
-                    missing.append(str(e))
-        if missing:  # say everything that is missing at once
-            raise CheckpointError("susie needs a subgoal model and a goal-conditioned policy. " + " ".join(missing))
+        paths = resolve_checkpoints("susie needs a subgoal model and a goal-conditioned policy.",
+                                    subgoal=(subgoal, self.default_subgoal), policy=(policy, self.default_checkpoint))
         if int(subgoal_every) < 1:
             raise ValueError(f"subgoal_every must be >= 1, got {subgoal_every}")
-        policy_path = Path(policy) if policy is not None else shipped_checkpoint(self.default_checkpoint, "policy")
-        super().__init__(checkpoint=policy_path, device=device, deterministic=deterministic, threads=threads)
-        subgoal_path = Path(subgoal) if subgoal is not None else shipped_checkpoint(self.default_subgoal, "subgoal")
-        self.subgoal = str(subgoal_path)
-        self.subgoal_model = SubgoalModel.from_pretrained(subgoal_path, self.device)
+        super().__init__(checkpoint=paths["policy"], device=device, deterministic=deterministic, threads=threads)
+        self.subgoal = str(paths["subgoal"])
+        self.subgoal_model = SubgoalModel.from_pretrained(paths["subgoal"], self.device)
         config = self.subgoal_model.config
         self.steps = int(steps) if steps is not None else config.num_inference_steps
         self.text_guidance = float(text_guidance) if text_guidance is not None else config.text_guidance

@@ -22,15 +22,13 @@ from __future__ import annotations
 import os
 from collections import deque
 from collections.abc import Sequence
-from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
 from susie_bench.agents.base import Observation
-from susie_bench.agents.policy_agent import shipped_checkpoint
-from susie_bench.models.checkpoint import CheckpointError
+from susie_bench.agents.policy_agent import resolve_checkpoints
 from susie_bench.models.inverse_dynamics import InverseDynamicsModel
 from susie_bench.models.preprocess import frames_to_batch
 from susie_bench.models.video import VideoModel
@@ -56,25 +54,15 @@ class UniPiAgent:
     def __init__(self, video: str | os.PathLike | None = None, inverse_dynamics: str | os.PathLike | None = None,
                  device: str = "cpu", horizon: int | None = None, steps: int | None = None,
                  text_guidance: float | None = None, threads: int | None = None):
-        missing = []
-        for given, name, option in ((video, self.default_video, "video"),
-                                    (inverse_dynamics, self.default_inverse_dynamics, "inverse_dynamics")):
-            if given is None:
-                try:
-                    shipped_checkpoint(name, option)
-                except CheckpointError as e:
-                    missing.append(str(e))
-        if missing:  # say everything that is missing at once
-            raise CheckpointError("unipi needs a video model and an inverse dynamics model. " + " ".join(missing))
+        paths = resolve_checkpoints("unipi needs a video model and an inverse dynamics model.",
+                                    video=(video, self.default_video),
+                                    inverse_dynamics=(inverse_dynamics, self.default_inverse_dynamics))
         if threads is not None:
             torch.set_num_threads(int(threads))
         self.device = torch.device(device)
-        video_path = Path(video) if video is not None else shipped_checkpoint(self.default_video, "video")
-        dynamics_path = (Path(inverse_dynamics) if inverse_dynamics is not None
-                         else shipped_checkpoint(self.default_inverse_dynamics, "inverse_dynamics"))
-        self.video, self.inverse_dynamics = str(video_path), str(dynamics_path)
-        self.video_model = VideoModel.from_pretrained(video_path, self.device)
-        self.dynamics_model = InverseDynamicsModel.from_pretrained(dynamics_path, self.device)
+        self.video, self.inverse_dynamics = str(paths["video"]), str(paths["inverse_dynamics"])
+        self.video_model = VideoModel.from_pretrained(paths["video"], self.device)
+        self.dynamics_model = InverseDynamicsModel.from_pretrained(paths["inverse_dynamics"], self.device)
         config = self.video_model.config
         self.horizon = int(horizon) if horizon is not None else config.frames - 1
         if not 1 <= self.horizon <= config.frames - 1:
