@@ -30,6 +30,7 @@ from collections import defaultdict
 
 import numpy as np
 import torch
+from tqdm import tqdm
 
 from susie_bench.data.images import labelled_grid, resize_rgb, write_png
 from susie_bench.data.torch_dataset import subgoal_pairs
@@ -106,6 +107,7 @@ def main() -> None:
     predictions: dict[str, np.ndarray] = {"copy the current frame": now,
                                           "mean frame of the split": np.broadcast_to(mean_frame, now.shape)}
     timing = {}
+    bar = tqdm(total=len(settings) * args.draws * -(-len(samples) // args.batch), desc="subgoals", unit="batch")
     for steps, text_g, image_g in settings:
         name = f"model: {int(steps)} DDIM steps, text {text_g:g}, image {image_g:g}"
         draws, start = [], time.perf_counter()
@@ -118,18 +120,21 @@ def main() -> None:
                 gens = [torch.Generator().manual_seed(int(i) + 1_000_003 * draw) for i in picks[k:k + args.batch]]
                 out = model.sample(images.to(model.device), [s["instruction"] for s in chunk], gens, int(steps), text_g, image_g)
                 made += [resize_rgb(x, size) for x in out.permute(0, 2, 3, 1).cpu().numpy()]
+                bar.update()
             draws.append(np.stack(made))
         timing[name] = (time.perf_counter() - start) / (len(samples) * args.draws)
         predictions[name] = draws[0]
         if args.draws > 1:
             predictions[f"{name}, mean of {args.draws} draws"] = np.mean(draws, axis=0).round().astype(np.uint8)
+    bar.close()
 
     print("\n| prediction | RMSE, all pixels | RMSE, changed pixels | s / subgoal |")
     print("|---|---:|---:|---:|")
     for name, pred in predictions.items():
         whole = np.mean([rmse(p, t) for p, t in zip(pred, truth)])
         moved = np.nanmean([rmse(p, t, m) for p, t, m in zip(pred, truth, changed)])
-        print(f"| {name} | {whole:.1f} | {moved:.1f} | {timing.get(name, float('nan')):.2f} |")
+        cost = f"{timing[name]:.2f}" if name in timing else "-"
+        print(f"| {name} | {whole:.1f} | {moved:.1f} | {cost} |")
 
     if args.png:
         shown = [n for n in predictions if n.startswith("model") and "draws" not in n]
