@@ -35,6 +35,8 @@ def random_batch(config, batch_size: int, device) -> dict[str, torch.Tensor]:
             "goal_rgb_static": torch.randint(0, 256, (batch_size, 3, s, s), dtype=torch.uint8, device=device),
             "lang_emb": torch.randn(batch_size, 384, device=device),
             "mask": torch.zeros(batch_size, 1, s, s, device=device),
+            "robot_obs": torch.randn(batch_size, config.state_dim, device=device),  # the state-prediction loss's
+            "goal_robot_obs": torch.randn(batch_size, config.state_dim, device=device),
             "actions": torch.rand(batch_size, config.horizon, 7, device=device) * 2 - 1}
 
 

@@ -4,21 +4,27 @@ architecture), and generation time per subgoal with 1 image vs a batch of 8.
     python benchmarks/subgoal_throughput.py                         # tiny and cpu, on this machine
     python benchmarks/subgoal_throughput.py --candidates            # also the architectures the cpu config was chosen from
     python benchmarks/subgoal_throughput.py --configs cpu --device cuda
+    python benchmarks/subgoal_throughput.py --chains 8              # also SuSIE chains/hour (shipped models)
 
 Training is timed on random batches (the model's full step: augmentation, conditioning
 dropout, UNet forward and backward, AdamW); the cpu policy's training step is timed in the same
 rounds as a yardstick, since a shared machine's speed varies (its rate on an idle 2-core
 machine is in susie_bench/models/diffusion_policy/config.py). Rounds interleave the measures;
 each figure is the median over rounds. Generation: DDIM with the config's steps and guidance
-(three UNet branches per step), per subgoal.
+(three UNet branches per step), per subgoal. ``--chains N`` times N chains of the ``susie``
+agent with its shipped models and defaults in calvin-D (one worker, batched as the agent
+batches): chains/hour is then that model's, since a chain that fails its first instruction
+ends there.
 """
 
 from __future__ import annotations
 
 import argparse
 import statistics
+import tempfile
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import torch
@@ -68,10 +74,12 @@ def train_rate(model, batch_size: int, steps: int, device) -> float:
 
 
 def policy_rate(steps: int, device) -> float:
-    policy = DiffusionPolicy(policy_config("cpu", "goal")).to(device).train()
+    config = policy_config("cpu", "goal")
+    policy = DiffusionPolicy(config).to(device).train()
     optimizer = torch.optim.Adam(policy.parameters(), lr=3e-4)
     batch = {k: v for k, v in random_batch(96, 64, device).items() if k != "instruction"}
     batch["actions"] = torch.rand(64, 4, 7, device=device) * 2 - 1
+    batch["robot_obs"] = batch["goal_robot_obs"] = torch.randn(64, config.state_dim, device=device)
     elapsed = 0.0
     for step in range(steps + 1):
         start = time.perf_counter()
@@ -94,6 +102,15 @@ def generation_ms(model, n: int, device) -> float:
     return (time.perf_counter() - start) * 1000 / n
 
 
+def susie_chains_per_hour(chains: int) -> float:
+    from susie_bench.evaluation import evaluate
+
+    with tempfile.TemporaryDirectory() as tmp:
+        start = time.perf_counter()
+        evaluate("susie", "calvin-D", chains, out_dir=Path(tmp) / "run", progress=False)
+        return chains / (time.perf_counter() - start) * 3600
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--configs", nargs="+", default=["tiny", "cpu"])
@@ -102,6 +119,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=3, help="timed training steps per round")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--threads", type=int, default=None)
+    parser.add_argument("--chains", type=int, default=0, help="also time this many SuSIE chains (shipped models)")
     args = parser.parse_args()
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -140,6 +158,9 @@ def main() -> None:
             c = models[name][0].config
             print(f"| {name} | {c.num_inference_steps} | {c.text_guidance:g}, {c.image_guidance:g} | "
                   f"{statistics.median(gen[name, 1]):.0f} | {statistics.median(gen[name, 8]):.0f} |")
+    if args.chains:
+        rate = susie_chains_per_hour(args.chains)
+        print(f"\nsusie (shipped subgoal-cpu + gcbc-cpu), calvin-D, {args.chains} chains, 1 worker: {rate:.0f} chains/hour")
 
 
 if __name__ == "__main__":
