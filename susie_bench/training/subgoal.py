@@ -62,8 +62,9 @@ from susie_bench.training.common import (
 # The trainer's settings per named config (the architecture is in models.subgoal.config).
 # ip2p: the spec's (SuSIE's CALVIN config: batch 128, 40k steps; AdamW 1e-4, 800 warmup steps).
 # cpu: batch 32 and a higher learning rate for a small UNet trained from scratch; 10k steps
-# (320k pairs, ~3 passes over the ABC set's 105k labelled frames) take ~3.5 hours on an idle
-# 2-core machine (the measurements are in models/subgoal/config.py).
+# (320k pairs, ~3 passes over the ABC set's 105k labelled frames) take ~3 hours on an idle
+# 2-core machine (the shipped run, alone with 2 threads: 1.1 s a step, 29-36 samples/s; the
+# measurements that chose the config are in models/subgoal/config.py).
 TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     "ip2p": dict(batch_size=128, steps=40_000, warmup_steps=800, learning_rate=1e-4),
     "cpu": dict(batch_size=32, steps=10_000, warmup_steps=500, learning_rate=2e-4),

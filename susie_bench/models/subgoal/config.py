@@ -160,15 +160,19 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # Speed: the whole training step ran at 0.12-0.13x the cpu policy's in the same rounds
     # (9.1 vs 73.5 samples/s on a crowded machine, 20.4 vs 160 on a quieter one), so about 25
     # samples/s on an idle 2-core machine: the 10k steps of 32 of
-    # training.subgoal.TRAIN_PRESETS["cpu"] take ~3.5 h (the trainer itself, 1 thread, shared
-    # machine: 19-22 samples/s). Sampling defaults, from benchmarks/subgoal_prediction.py on a
-    # 1200-step probe of this config (64 held-out D pairs; RMSE on the pixels that change in
-    # 20 steps, copying the current frame: 72.3, the mean frame: 54.2): DDIM 20 steps with
+    # training.subgoal.TRAIN_PRESETS["cpu"] take ~3 h (the trainer itself, 1 thread, shared
+    # machine: 19-22 samples/s; 2 threads alone: 29-36). Sampling defaults, from
+    # benchmarks/subgoal_prediction.py on a 1200-step probe of this config (64 held-out D
+    # pairs; RMSE on the pixels that change in 20 steps, copying the current frame: 72.3, the
+    # mean frame: 54.2): DDIM 20 steps with
     # text / image guidance 1/1: 62.0, 2/1: 61.7, 2/1.5: 62.9, 4/1.5: 63.2; 10 steps 60.5,
     # 50 steps 62.5 (fewer steps blur more, which RMSE rewards). Guidance did not help that
     # early model; text 2, image 1 (two branches: the unconditional one has weight 0) is kept
     # so that the instruction is amplified, at 0.65 s per subgoal in a batch of 8 (0.95 s
-    # alone) on 1 shared core. Rerun the benchmark on the trained model to revisit them.
+    # alone) on 1 shared core. Rerun on the shipped model (10k steps, the same 64 pairs, one
+    # draw / the mean of 4 draws): 20 steps 2/1: 58.6 / 52.3; 1/1: 58.6 / 52.4; 4/1.5: 60.4 /
+    # 53.9; 10 steps 2/1: 58.9 / 53.0. Guidance still does not move RMSE, which cannot tell a
+    # frame that follows the instruction from a likely-looking one; 2/1 stays the default.
     "cpu": dict(prediction_type="sample"),
     # For tests: trains and samples in seconds.
     "tiny": dict(image_size=32, patch_size=2, prediction_type="sample", block_out_channels=(16, 32), attention_levels=(False, True), head_dim=16,
