@@ -53,7 +53,6 @@ def shipped_checkpoint(name: str, option: str = "checkpoint") -> Path:
     return path
 
 
-
 def resolve_checkpoints(needs: str, **options: tuple[str | os.PathLike | None, str]) -> dict[str, Path]:
     """Each option's model directory: the path given, else the shipped checkpoint named
     (``option=(given, shipped_name)``). Every missing shipped checkpoint is reported in one
@@ -70,6 +69,7 @@ def resolve_checkpoints(needs: str, **options: tuple[str | os.PathLike | None, s
     if missing:
         raise CheckpointError(" ".join([needs, *missing]))
     return paths
+
 
 class TemporalEnsemble:
     """The last ``horizon`` chunk predictions of one chain; :meth:`add` returns the action for
