@@ -161,13 +161,36 @@ def test_inverse_dynamics_learns_the_action_between_two_frames(tmp_path):
         loss.backward()
         optimizer.step()
         optimizer.zero_grad()
-    assert loss_now(batch) < before - 0.5 and set(metrics) == {"loss", "mse"}
+    assert loss_now(batch) < before - 0.5 and set(metrics) == {"loss", "mse", "nll"}
     # the last sample (no successor frame) is out of the loss
     changed = {**batch, "actions": batch["actions"].clone()}
     changed["actions"][7] = 5.0
     assert loss_now(changed) == loss_now(batch)
     path = model.eval().save_pretrained(tmp_path / "dynamics", {})
     assert torch.equal(InverseDynamicsModel.from_pretrained(path).predict(now, after), model.predict(now, after))
+
+
+def test_inverse_dynamics_mean_learns_by_squared_error_whatever_its_deviation():
+    """The mean's gradient is the squared error's alone: a model unsure of itself (large sigma)
+    still learns its mean at full speed, and the deviation learns from the likelihood."""
+    g = torch.Generator().manual_seed(1)
+    batch = {"rgb_static": torch.randint(0, 256, (6, 3, SIZE, SIZE), dtype=torch.uint8, generator=g),
+             "goal_rgb_static": torch.randint(0, 256, (6, 3, SIZE, SIZE), dtype=torch.uint8, generator=g),
+             "actions": torch.rand(6, 1, 7, generator=g) * 2 - 1, "goal_offset": torch.ones(6, dtype=torch.long)}
+    gradients = []
+    for log_std_bias in (-3.0, 0.5):
+        torch.manual_seed(0)
+        model = InverseDynamicsModel(dynamics_config("tiny"))
+        with torch.no_grad():
+            model.head.bias[7:] = log_std_bias
+        loss, metrics = model.compute_loss(batch, augment=False)
+        loss.backward()
+        gradients.append((model.head.weight.grad[:7].clone(), model.head.weight.grad[7:].clone()))
+        mean, _ = model.distribution(batch["rgb_static"], batch["goal_rgb_static"])
+        assert metrics["mse"] == pytest.approx(float((mean - batch["actions"][:, 0]).square().mean().detach()), rel=1e-5)
+    (mean_a, std_a), (mean_b, std_b) = gradients
+    torch.testing.assert_close(mean_a, mean_b)  # the same mean gradient under either sigma
+    assert (std_a - std_b).abs().max() > 1e-3 and std_a.abs().max() > 0  # sigma learns, from its own term
 
 
 def test_datasets_give_clips_and_transitions(data):

@@ -13,7 +13,8 @@ class InverseDynamicsConfig:
     """UniPi's inverse dynamics pi(a_t | s_t, s_t+1): a ResNet (GroupNorm,
     :class:`~susie_bench.models.encoders.ResNetEncoder`) over the two frames stacked on the
     channels, an MLP of ``mlp_layers`` x ``mlp_width``, and a Gaussian head (mean and log standard
-    deviation per action dimension, trained by negative log-likelihood; acting takes the mean).
+    deviation per action dimension: the mean trained by squared error, the deviation by the
+    negative log-likelihood; acting takes the mean).
 
     Fields:
         image_size: the side (px) of both frames; frames are resized to it.

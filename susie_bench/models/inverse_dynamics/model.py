@@ -1,9 +1,17 @@
 """UniPi's inverse dynamics model: the action that took frame s_t to frame s_t+1.
 
 A ResNet over both frames stacked on the channels (6 + 2 coordinate channels), an MLP, and a
-diagonal Gaussian over the 7-d action: :meth:`InverseDynamicsModel.compute_loss` is its negative
-log-likelihood of the recorded action (per dimension, averaged), :meth:`predict` its mean.
-Training uses the policies' augmentation, one draw shared by both frames.
+diagonal Gaussian over the 7-d action; :meth:`predict` is its mean. Training uses the policies'
+augmentation, one draw shared by both frames.
+
+The loss (:meth:`InverseDynamicsModel.compute_loss`) trains the mean by squared error and the
+standard deviation by the Gaussian's negative log-likelihood of the recorded action around the
+mean with its gradient stopped. The plain negative log-likelihood scales the mean's gradient by
+1 / sigma^2: the model first shrinks sigma where it cannot yet read the frames, and the mean then
+learns far more slowly. With the cpu config on the ABC data, 1500 steps of the plain likelihood
+left the mean's R^2 at 0.0 on every dimension (and 0.15 on z after 6300 steps of the full run),
+where 1500 steps of squared error reached 0.29 / 0.69 on x / z (Seitzer et al. 2022, "On the
+Pitfalls of Heteroscedastic Uncertainty Estimation", describe the effect).
 """
 
 from __future__ import annotations
@@ -76,7 +84,9 @@ class InverseDynamicsModel(nn.Module):
 
     def compute_loss(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
                      augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
-        """Batches as :func:`~susie_bench.data.torch_dataset.transition_pairs` gives them:
+        """``0.5 * squared error + the negative log-likelihood with the mean's gradient stopped``
+        (per dimension, averaged; the module docstring says why). Batches as
+        :func:`~susie_bench.data.torch_dataset.transition_pairs` gives them:
         ``rgb_static`` (s_t), ``goal_rgb_static`` (s_t+1), ``actions`` (B, 1, 7) (a_t) and
         ``goal_offset`` (1; 0 at a recording's last frame, which has no successor and is left
         out of the loss)."""
@@ -85,11 +95,13 @@ class InverseDynamicsModel(nn.Module):
             raise ValueError(f"expected actions (B, 1, {self.config.action_dim}), got {tuple(actions.shape)}")
         mean, log_std = self.distribution(batch["rgb_static"], batch["goal_rgb_static"], augment, generator)
         target = actions[:, 0]
-        nll = (0.5 * ((target - mean) / log_std.exp()).square() + log_std + 0.5 * math.log(2 * math.pi)).mean(1)
-        valid = (torch.as_tensor(batch["goal_offset"], device=nll.device) == 1).to(nll.dtype)
-        loss = (nll * valid).sum() / valid.sum().clamp_min(1.0)
-        mse = (((target - mean).square().mean(1)) * valid).sum() / valid.sum().clamp_min(1.0)
-        return loss, {"loss": float(loss.detach()), "mse": float(mse.detach())}
+        squared = (target - mean).square()
+        nll = 0.5 * squared.detach() / (2 * log_std).exp() + log_std + 0.5 * math.log(2 * math.pi)
+        valid = (torch.as_tensor(batch["goal_offset"], device=mean.device) == 1).to(mean.dtype)
+        per_sample = lambda x: (x.mean(1) * valid).sum() / valid.sum().clamp_min(1.0)  # noqa: E731
+        mse, nll = per_sample(squared), per_sample(nll)
+        loss = 0.5 * mse + nll
+        return loss, {"loss": float(loss.detach()), "mse": float(mse.detach()), "nll": float(nll.detach())}
 
     def forward(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
                 augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
