@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from susie_bench.data.images import labelled_grid, resize_rgb, write_png
+from susie_bench.data.images import labelled_grid, resize_rgb, rmse, write_png
 from susie_bench.data.torch_dataset import subgoal_pairs
 from susie_bench.models.subgoal import SubgoalModel
 
@@ -51,15 +51,6 @@ FAMILIES = (  # (family, predicate on the task name), the first that matches
 
 def family(task: str) -> str:
     return next((name for name, match in FAMILIES if match(task)), "other")
-
-
-def rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
-    err = (a.astype(np.float64) - b.astype(np.float64)) ** 2
-    if mask is not None:
-        if not mask.any():
-            return float("nan")
-        err = err[mask]
-    return float(np.sqrt(err.mean()))
 
 
 def main() -> None:

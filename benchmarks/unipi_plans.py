@@ -35,6 +35,7 @@ from tqdm import tqdm
 
 from susie_bench.agents.policy_agent import resolve_checkpoints
 from susie_bench.agents.unipi import UniPiAgent
+from susie_bench.data.images import rmse
 from susie_bench.data.torch_dataset import VideoClips
 from susie_bench.models.inverse_dynamics import InverseDynamicsModel
 from susie_bench.models.preprocess import frames_to_batch
@@ -45,15 +46,6 @@ DIMS = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
 
 def r2(pred: np.ndarray, truth: np.ndarray) -> np.ndarray:
     return 1.0 - ((pred - truth) ** 2).mean(0) / truth.var(0).clip(1e-12)
-
-
-def rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
-    err = (a.astype(np.float64) - b.astype(np.float64)) ** 2
-    if mask is not None:
-        if not mask.any():
-            return float("nan")
-        err = err[mask]
-    return float(np.sqrt(err.mean()))
 
 
 def main() -> None:

@@ -366,3 +366,17 @@ def test_real_expert_coverage_near_35_percent(tmp_path):
     assert 0.28 < ds.labelled_fraction() < 0.40, ds.labelled_fraction()
     tasks = {a.task for a in ds.annotations}
     assert len(tasks) > 10
+
+
+def test_image_rmse_over_all_pixels_or_a_mask():
+    from susie_bench.data.images import rmse
+
+    a = np.zeros((2, 2, 3), dtype=np.uint8)
+    b = a.copy()
+    b[0, 0] = 200  # one pixel differs by 200 in every channel
+    assert rmse(a, a) == 0.0
+    assert rmse(a, b) == pytest.approx(np.sqrt(200 ** 2 / 4))  # uint8 does not wrap
+    mask = np.zeros((2, 2), dtype=bool)
+    assert np.isnan(rmse(a, b, mask))
+    mask[0, 0] = True
+    assert rmse(a, b, mask) == pytest.approx(200.0)

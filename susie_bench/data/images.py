@@ -28,6 +28,17 @@ def resize_rgb(image: np.ndarray, size: int) -> np.ndarray:
     return cv2.resize(image, (size, size), interpolation=cv2.INTER_AREA)
 
 
+def rmse(a: np.ndarray, b: np.ndarray, mask: np.ndarray | None = None) -> float:
+    """Root mean squared difference of two images in their own units (0-255 for uint8), over
+    every value or, with a boolean ``mask`` (H, W), over the masked pixels (NaN if none)."""
+    err = (a.astype(np.float64) - b.astype(np.float64)) ** 2
+    if mask is not None:
+        if not mask.any():
+            return float("nan")
+        err = err[mask]
+    return float(np.sqrt(err.mean()))
+
+
 def labelled_grid(rows: list[list[np.ndarray]], tile: int, labels: list[list[str]] | None = None,
                   header: str | None = None, label_height: int = 16) -> np.ndarray:
     """uint8 RGB images laid out as rows of ``tile`` x ``tile`` cells (each resized with
