@@ -171,8 +171,9 @@ def test_inverse_dynamics_learns_the_action_between_two_frames(tmp_path):
 
 
 def test_inverse_dynamics_mean_learns_by_squared_error_whatever_its_deviation():
-    """The mean's gradient is the squared error's alone: a model unsure of itself (large sigma)
-    still learns its mean at full speed, and the deviation learns from the likelihood."""
+    """The mean's and the features' gradients are the squared error's alone: a model unsure of
+    itself (large sigma) still learns at full speed, and the deviation learns from the
+    likelihood without shaping the features."""
     g = torch.Generator().manual_seed(1)
     batch = {"rgb_static": torch.randint(0, 256, (6, 3, SIZE, SIZE), dtype=torch.uint8, generator=g),
              "goal_rgb_static": torch.randint(0, 256, (6, 3, SIZE, SIZE), dtype=torch.uint8, generator=g),
@@ -185,11 +186,13 @@ def test_inverse_dynamics_mean_learns_by_squared_error_whatever_its_deviation():
             model.head.bias[7:] = log_std_bias
         loss, metrics = model.compute_loss(batch, augment=False)
         loss.backward()
-        gradients.append((model.head.weight.grad[:7].clone(), model.head.weight.grad[7:].clone()))
+        gradients.append((torch.cat([model.head.weight.grad[:7].flatten(),
+                                     *(p.grad.flatten() for p in model.encoder.parameters())]),
+                          model.head.weight.grad[7:].clone()))
         mean, _ = model.distribution(batch["rgb_static"], batch["goal_rgb_static"])
         assert metrics["mse"] == pytest.approx(float((mean - batch["actions"][:, 0]).square().mean().detach()), rel=1e-5)
     (mean_a, std_a), (mean_b, std_b) = gradients
-    torch.testing.assert_close(mean_a, mean_b)  # the same mean gradient under either sigma
+    torch.testing.assert_close(mean_a, mean_b)  # the same mean and encoder gradients under either sigma
     assert (std_a - std_b).abs().max() > 1e-3 and std_a.abs().max() > 0  # sigma learns, from its own term
 
 

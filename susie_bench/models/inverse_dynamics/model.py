@@ -4,14 +4,16 @@ A ResNet over both frames stacked on the channels (6 + 2 coordinate channels), a
 diagonal Gaussian over the 7-d action; :meth:`predict` is its mean. Training uses the policies'
 augmentation, one draw shared by both frames.
 
-The loss (:meth:`InverseDynamicsModel.compute_loss`) trains the mean by squared error and the
-standard deviation by the Gaussian's negative log-likelihood of the recorded action around the
-mean with its gradient stopped. The plain negative log-likelihood scales the mean's gradient by
-1 / sigma^2: the model first shrinks sigma where it cannot yet read the frames, and the mean then
-learns far more slowly. With the cpu config on the ABC data, 1500 steps of the plain likelihood
-left the mean's R^2 at 0.0 on every dimension (and 0.15 on z after 6300 steps of the full run),
-where 1500 steps of squared error reached 0.29 / 0.69 on x / z (Seitzer et al. 2022, "On the
-Pitfalls of Heteroscedastic Uncertainty Estimation", describe the effect).
+The loss (:meth:`InverseDynamicsModel.compute_loss`) trains the mean, and through it the ResNet
+and the MLP, by squared error; the log standard deviation is a linear read-out of the features
+with their gradient stopped, trained by the Gaussian's negative log-likelihood of the recorded
+action around the stopped mean. The plain likelihood scales the mean's gradient by 1 / sigma^2,
+and its deviation term shapes the shared features: the model learns to predict its own error
+before it learns to read the frames (Seitzer et al. 2022, "On the Pitfalls of Heteroscedastic
+Uncertainty Estimation", describe the effect). With the cpu config on the ABC data, 1500 steps
+of the plain likelihood left the mean's R^2 at 0.0 on every dimension (0.15 on z after 6300
+steps of a full run), and so did 3750 steps with only the mean's gradient stopped in the
+likelihood; 1500 steps of squared error alone reached 0.29 / 0.69 on x / z.
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ from pathlib import Path
 from typing import Any
 
 import torch
+import torch.nn.functional as F
 from torch import nn
 
 from susie_bench.models.checkpoint import load_module, save_model_dir
@@ -77,7 +80,11 @@ class InverseDynamicsModel(nn.Module):
         frames = [uint8_to_float(now), uint8_to_float(after)]
         if augment:
             frames, _ = self.augmentation(frames, [], generator)
-        mean, raw = self.head(self.mlp(self.encoder(torch.cat(frames, dim=1)))).chunk(2, dim=1)
+        features = self.mlp(self.encoder(torch.cat(frames, dim=1)))
+        dim = self.config.action_dim
+        mean = F.linear(features, self.head.weight[:dim], self.head.bias[:dim])
+        # the deviation reads the features without shaping them (see the module docstring)
+        raw = F.linear(features.detach(), self.head.weight[dim:], self.head.bias[dim:])
         low, high = self.config.log_std_range
         log_std = low + (high - low) * torch.sigmoid(raw)
         return mean, log_std
