@@ -120,10 +120,10 @@ def main() -> None:
     print("|---:|---:|---:|---:|---:|---:|")
     for f in range(frames):
         now, true, gen, mask = truth[:, 0], truth[:, f], generated[:, f], changed[:, f]
-        cells = [np.mean([rmse(a, b) for a, b in zip(now, true)]), np.mean([rmse(a, b) for a, b in zip(gen, true)]),
-                 np.nanmean([rmse(a, b, m) for a, b, m in zip(now, true, mask)]),
-                 np.nanmean([rmse(a, b, m) for a, b, m in zip(gen, true, mask)])]
-        print(f"| {f} | {mask.mean():.1%} | " + " | ".join(f"{c:.1f}" for c in cells) + " |")
+        cells = [np.mean([rmse(a, b) for a, b in zip(now, true)]), np.mean([rmse(a, b) for a, b in zip(gen, true)])]
+        if mask.any():  # frame 0 has no changed pixels
+            cells += [np.nanmean([rmse(a, b, m) for a, b, m in zip(source, true, mask)]) for source in (now, gen)]
+        print(f"| {f} | {mask.mean():.1%} | " + " | ".join(f"{c:.1f}" for c in cells) + " | -" * (4 - len(cells)) + " |")
 
 if __name__ == "__main__":
     main()

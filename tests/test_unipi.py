@@ -333,7 +333,10 @@ def test_act_batch_equals_act_per_slot_and_plans_due_slots_in_one_call(checkpoin
                 assert np.abs(alone.new_plan().astype(int) - plans[s, t].astype(int)).max() <= 1
 
 
-def test_missing_checkpoints_are_named_with_the_command_that_makes_them(checkpoints, tmp_path):
+def test_missing_checkpoints_are_named_with_the_command_that_makes_them(checkpoints, tmp_path, monkeypatch):
+    from susie_bench.agents import policy_agent
+
+    monkeypatch.setattr(policy_agent, "SHIPPED_CHECKPOINTS", "no-checkpoints-here")  # as if none were shipped
     with pytest.raises(CheckpointError) as error:
         UniPiAgent()
     message = str(error.value)
