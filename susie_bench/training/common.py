@@ -278,12 +278,15 @@ def plot_loss_curve(metrics_csv: Path, png: Path, title: str) -> None:
     if not rows:
         return
     steps = [int(r["step"]) for r in rows]
+    losses = [float(r["loss"]) for r in rows]
     fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
-    ax.plot(steps, [float(r["loss"]) for r in rows], label="training loss", lw=1)
+    ax.plot(steps, losses, label="training loss", lw=1)
     val = [(int(r["step"]), float(r["val_loss"])) for r in rows if r.get("val_loss")]
     if val:
         ax.plot(*zip(*val), "o-", label="validation loss (EMA)", ms=3)
-    ax.set_yscale("log")
+    # a log axis for losses that stay positive; a likelihood's loss can go below 0
+    if min(losses + [v for _, v in val]) > 0:
+        ax.set_yscale("log")
     ax.set_xlabel("step")
     ax.set_title(title)
     ax.legend()

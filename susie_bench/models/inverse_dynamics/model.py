@@ -91,8 +91,8 @@ class InverseDynamicsModel(nn.Module):
 
     def compute_loss(self, batch: Mapping[str, torch.Tensor], generator: torch.Generator | None = None,
                      augment: bool = True) -> tuple[torch.Tensor, dict[str, float]]:
-        """``0.5 * squared error + the negative log-likelihood with the mean's gradient stopped``
-        (per dimension, averaged; the module docstring says why). Batches as
+        """``0.5 * squared error`` of the mean plus the Gaussian's negative log-likelihood around
+        the stopped mean (per dimension, averaged; the module docstring says why). Batches as
         :func:`~susie_bench.data.torch_dataset.transition_pairs` gives them:
         ``rgb_static`` (s_t), ``goal_rgb_static`` (s_t+1), ``actions`` (B, 1, 7) (a_t) and
         ``goal_offset`` (1; 0 at a recording's last frame, which has no successor and is left
@@ -105,8 +105,8 @@ class InverseDynamicsModel(nn.Module):
         squared = (target - mean).square()
         nll = 0.5 * squared.detach() / (2 * log_std).exp() + log_std + 0.5 * math.log(2 * math.pi)
         valid = (torch.as_tensor(batch["goal_offset"], device=mean.device) == 1).to(mean.dtype)
-        per_sample = lambda x: (x.mean(1) * valid).sum() / valid.sum().clamp_min(1.0)  # noqa: E731
-        mse, nll = per_sample(squared), per_sample(nll)
+        over_valid = lambda x: (x.mean(1) * valid).sum() / valid.sum().clamp_min(1.0)  # noqa: E731
+        mse, nll = over_valid(squared), over_valid(nll)
         loss = 0.5 * mse + nll
         return loss, {"loss": float(loss.detach()), "mse": float(mse.detach()), "nll": float(nll.detach())}
 
