@@ -399,3 +399,19 @@ def test_calvins_own_200px_files_are_read_at_the_models_size(tmp_path):
     expected = resize_rgb(truth[("training", int(sample["frame_id"]))]["rgb_static"], SIZE)
     np.testing.assert_array_equal(sample["rgb_static"].permute(1, 2, 0).numpy(), expected)
     assert samples[(0, 5)]["goal_offset"] == sample["goal_offset"]  # the goal draw is the seed's
+
+
+def test_loss_curve_uses_a_log_axis_only_for_positive_losses(tmp_path, monkeypatch):
+    """A likelihood's loss goes below 0 (the inverse dynamics model's), which a log axis hides."""
+    from matplotlib.axes import Axes
+
+    from susie_bench.training.common import plot_loss_curve
+
+    scales = []
+    monkeypatch.setattr(Axes, "set_yscale", lambda self, scale, **kw: scales.append(scale))
+    for name, losses in (("positive", [1.0, 0.5, 0.2]), ("likelihood", [1.0, 0.1, -0.4])):
+        csv_path = tmp_path / f"{name}.csv"
+        csv_path.write_text("step,loss,val_loss\n" + "".join(f"{k + 1},{v},\n" for k, v in enumerate(losses)))
+        plot_loss_curve(csv_path, tmp_path / f"{name}.png", title=name)
+        assert (tmp_path / f"{name}.png").stat().st_size > 1000
+    assert scales == ["log"]
