@@ -34,11 +34,10 @@ import torch
 from tqdm import tqdm
 
 from susie_bench.agents.policy_agent import resolve_checkpoints
-from susie_bench.agents.unipi import UniPiAgent
+from susie_bench.agents.unipi import UniPiAgent, clip_actions
 from susie_bench.data.images import rmse
 from susie_bench.data.torch_dataset import VideoClips
 from susie_bench.models.inverse_dynamics import InverseDynamicsModel
-from susie_bench.models.preprocess import frames_to_batch
 from susie_bench.models.video import VideoModel
 
 DIMS = ("x", "y", "z", "roll", "pitch", "yaw", "gripper")
@@ -82,15 +81,6 @@ def main() -> None:
     print(f"{len(samples)} clips of {frames} frames at {size} px from {args.data}/{args.split}; "
           f"video {paths['video']}, inverse dynamics {paths['inverse_dynamics']}")
 
-    def actions_of(clips: np.ndarray) -> np.ndarray:
-        """The agent's reading of clips (n, H, S, S, 3): (n, H - 1, 7), gripper binarised."""
-        side = dynamics.config.image_size
-        now = frames_to_batch([f for clip in clips for f in clip[:-1]], side)
-        after = frames_to_batch([f for clip in clips for f in clip[1:]], side)
-        out = dynamics.predict(now, after).numpy().astype(np.float64)
-        out[:, 6] = np.where(out[:, 6] > 0, 1.0, -1.0)
-        return np.clip(out, -1, 1).reshape(len(clips), frames - 1, -1)
-
     generated, start = [], time.perf_counter()
     for k in tqdm(range(0, len(samples), args.batch), desc="clips", unit="batch"):
         chunk = samples[k:k + args.batch]
@@ -102,10 +92,10 @@ def main() -> None:
     seconds = (time.perf_counter() - start) / len(samples)
 
     flat = recorded.reshape(-1, 7)
-    readings = {"inverse dynamics on the true frames": actions_of(truth),
-                "inverse dynamics on the generated clip": actions_of(generated),
-                "no motion, first gripper command held": np.concatenate([np.zeros_like(recorded[..., :6]),
-                                                            recorded[:, :1, 6:].repeat(frames - 1, 1)], -1)}
+    readings = {"inverse dynamics on the true frames": clip_actions(dynamics, truth, frames - 1),
+                "inverse dynamics on the generated clip": clip_actions(dynamics, generated, frames - 1),
+                "no motion, first gripper command held": np.concatenate(
+                    [np.zeros_like(recorded[..., :6]), recorded[:, :1, 6:].repeat(frames - 1, 1)], -1)}
     print(f"\n{seconds:.2f} s per generated clip\n\nR^2 against the recorded actions ({len(flat)} steps):\n")
     print("| actions from | " + " | ".join(DIMS) + " | gripper sign |")
     print("|---|" + "---:|" * (len(DIMS) + 1))
@@ -124,6 +114,7 @@ def main() -> None:
         if mask.any():  # frame 0 has no changed pixels
             cells += [np.nanmean([rmse(a, b, m) for a, b, m in zip(source, true, mask)]) for source in (now, gen)]
         print(f"| {f} | {mask.mean():.1%} | " + " | ".join(f"{c:.1f}" for c in cells) + " | -" * (4 - len(cells)) + " |")
+
 
 if __name__ == "__main__":
     main()

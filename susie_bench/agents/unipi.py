@@ -34,6 +34,18 @@ from susie_bench.models.preprocess import frames_to_batch
 from susie_bench.models.video import VideoModel
 
 
+def clip_actions(dynamics_model: InverseDynamicsModel, clips: np.ndarray, horizon: int) -> np.ndarray:
+    """The first ``horizon`` actions UniPi reads off each clip (n, H, S, S, 3), uint8: the inverse
+    dynamics model's mean between consecutive frames, gripper binarised, clipped to [-1, 1];
+    float32 (n, horizon, 7)."""
+    size, device = dynamics_model.config.image_size, next(dynamics_model.parameters()).device
+    now = frames_to_batch([frame for clip in clips for frame in clip[:horizon]], size)
+    after = frames_to_batch([frame for clip in clips for frame in clip[1:horizon + 1]], size)
+    actions = dynamics_model.predict(now.to(device), after.to(device)).cpu().numpy()
+    actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
+    return np.clip(actions, -1.0, 1.0).astype(np.float32).reshape(len(clips), horizon, -1)
+
+
 class UniPiAgent:
     """``--agent unipi``. Options (``--agent-kwarg``):
 
@@ -112,12 +124,7 @@ class UniPiAgent:
         clips = model.sample(images.to(self.device), torch.stack([states[k]["lang_emb"] for k in due]),
                              [states[k]["generator"] for k in due], self.steps, self.text_guidance)
         clips = clips.permute(0, 1, 3, 4, 2).cpu().numpy()  # (n, H, S, S, 3)
-        size, h = self.dynamics_model.config.image_size, self.horizon
-        now = frames_to_batch([frame for clip in clips for frame in clip[:h]], size)
-        after = frames_to_batch([frame for clip in clips for frame in clip[1:h + 1]], size)
-        actions = self.dynamics_model.predict(now.to(self.device), after.to(self.device)).cpu().numpy()
-        actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
-        actions = np.clip(actions, -1.0, 1.0).astype(np.float32).reshape(len(due), h, -1)
+        actions = clip_actions(self.dynamics_model, clips, self.horizon)
         for k, clip, plan in zip(due, clips, actions):
             states[k]["plan"].extend(plan)
             states[k]["new_plan"] = clip
