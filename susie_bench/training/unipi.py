@@ -62,7 +62,7 @@ from susie_bench.training.common import (
 # models.video.config and models.inverse_dynamics.config). The spec gives no UniPi training
 # recipe; paper: the subgoal model's (video) and the policies' (inverse dynamics) at GPU scale.
 # cpu, video: batch 16, 7k steps (112k clips, about one pass over the ABC set's labelled
-# frames) at 8-12 clips/s on an idle 2-core machine, ~3-4 h (models/video/config.py). cpu, inverse
+# frames) estimated at 8-12 clips/s, ran at 4.7-7.6 on 2 cores: ~4.5-6 h (models/video/config.py). cpu, inverse
 # dynamics: 20k steps of 64 (1.3M pairs, ~4 passes over the ABC set's 300k frames); its full
 # step ran at 460 samples/s on 1 thread of the 2 loaded cores (benchmarks/unipi_throughput.py),
 # so ~45 min.
