@@ -3,7 +3,7 @@ scene D for the ABC -> D set), the actions the inverse dynamics model reads off 
 model's generated clip, against the actions the expert recorded over the same frames.
 
     python benchmarks/unipi_plans.py --data data/abc_d             # the shipped models
-    python benchmarks/unipi_plans.py --data data/abc_d --video runs/video-cpu/checkpoints/0007000/model \\
+    python benchmarks/unipi_plans.py --data data/abc_d --video runs/video-cpu/checkpoints/0005000/model \\
         --inverse-dynamics runs/inverse-dynamics-cpu/checkpoints/0020000/model --clips 64
 
 Three readings of the same clips (frames ``t .. t + H - 1`` of a labelled window that lie wholly

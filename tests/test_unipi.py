@@ -382,7 +382,7 @@ def test_unipi_rows_render_beside_the_papers_two(tmp_path, capsys):
     from susie_bench.evaluation.rundir import RESULTS_FILE
 
     results = {"agent": {"name": "unipi", "target": "susie_bench.agents.unipi:UniPiAgent",
-                         "kwargs": {"video": "/x/runs/video-cpu/checkpoints/0007000/model"}},
+                         "kwargs": {"video": "/x/runs/video-cpu/checkpoints/0005000/model"}},
                "complete": True, "instructions": {"set": "eval", "sha256": "0"}, "scene": "D", "env": "calvin-D",
                "versions": {"mujoco": "3"}, "protocol": "chains", "num_chains": 25, "num_chains_scored": 25,
                "avg_seq_len": 0.6, "chain_sr": {"1": 0.4, "2": 0.12, "3": 0.04, "4": 0.04, "5": 0.0}}

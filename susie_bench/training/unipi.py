@@ -61,15 +61,16 @@ from susie_bench.training.common import (
 # The trainer's settings per model and named config (the architectures are in
 # models.video.config and models.inverse_dynamics.config). The spec gives no UniPi training
 # recipe; paper: the subgoal model's (video) and the policies' (inverse dynamics) at GPU scale.
-# cpu, video: batch 16, 7k steps (112k clips, about one pass over the ABC set's labelled
-# frames) estimated at 8-12 clips/s, ran at 4.7-7.6 on 2 cores: ~4.5-6 h (models/video/config.py). cpu, inverse
+# cpu, video: batch 16, 5k steps (80k clips, about 0.7 passes over the ABC set's labelled
+# frames): the shipped run's 2.3-3.9 s a step on 2 cores make it 3.2-5.4 h, the most that fits
+# the 4 h aim on most machines (7k was planned from an estimated 1.3-2 s a step). cpu, inverse
 # dynamics: 20k steps of 64 (1.3M pairs, ~4 passes over the ABC set's 300k frames); its full
 # step ran at 460 samples/s on 1 thread of the 2 loaded cores (benchmarks/unipi_throughput.py),
 # so ~45 min.
 TRAIN_PRESETS: dict[str, dict[str, dict[str, Any]]] = {
     "video": {
         "paper": dict(batch_size=64, steps=100_000, warmup_steps=1000, learning_rate=1e-4),
-        "cpu": dict(batch_size=16, steps=7_000, warmup_steps=500, learning_rate=2e-4),
+        "cpu": dict(batch_size=16, steps=5_000, warmup_steps=500, learning_rate=2e-4),
         "tiny": dict(batch_size=2, steps=20, warmup_steps=2, learning_rate=1e-3),
     },
     "inverse-dynamics": {
