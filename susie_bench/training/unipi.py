@@ -62,8 +62,8 @@ from susie_bench.training.common import (
 # models.video.config and models.inverse_dynamics.config). The spec gives no UniPi training
 # recipe; paper: the subgoal model's (video) and the policies' (inverse dynamics) at GPU scale.
 # cpu, video: batch 16, 5k steps (80k clips, about 0.7 passes over the ABC set's labelled
-# frames): the shipped run's 2.3-3.9 s a step on 2 cores make it 3.2-5.4 h, the most that fits
-# the 4 h aim on most machines (7k was planned from an estimated 1.3-2 s a step). cpu, inverse
+# frames): the shipped run's mean 2.3 s a step on one machine and 3.7 s on a slower one make it
+# 3.2-5.1 h on 2 cores, about the 4 h aim (7k was planned from an estimated 1.3-2 s a step). cpu, inverse
 # dynamics: 20k steps of 64 (1.3M pairs, ~4 passes over the ABC set's 300k frames); its full
 # step ran at 460 samples/s on 1 thread of the 2 loaded cores (benchmarks/unipi_throughput.py),
 # so ~45 min.

@@ -127,9 +127,9 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # (benchmarks/unipi_throughput.py --candidates reruns them all.) At 32 px a block is ~2 px
     # across. This config runs at 0.26-0.39x the yardstick, which
     # trains at ~25 samples/s on an idle 2-core machine: 6.5-10 clips/s, a little more at batch
-    # 16, so 7k steps of 16 were estimated at ~3-4 h. The shipped run trained at 4.1-8.7 clips/s
-    # (1.8-3.9 s a step; the slow end a slower machine, training alone), so the trainer's cpu
-    # preset is 5k steps: 3.2-5.4 h.
+    # 16, so 7k steps of 16 were estimated at ~3-4 h. The shipped run, training alone, averaged
+    # 2.3 s a step (7 clips/s) on one machine and 3.7 s (4.3 clips/s) on a slower one, so the
+    # trainer's cpu preset is 5k steps: 3.2-5.1 h.
     "cpu": dict(frames=6, image_size=48, patch_size=2, block_out_channels=(32, 32, 64, 128), layers_per_block=1,
                 attention_levels=(False, False, False, True), attention_heads=4, norm_num_groups=16,
                 prediction_type="sample", num_inference_steps=20, text_guidance=2.0),
