@@ -275,6 +275,15 @@ def test_packed_cache_is_reused_and_rebuilt_when_the_data_changes(small_dataset,
     assert rebuilt.meta["fingerprint"] != packed.meta["fingerprint"]
 
 
+def test_packing_bar_shows_only_when_asked(small_dataset, tmp_path, capsys):
+    from susie_bench.data.torch_dataset import CalvinTrainingDataset
+
+    CalvinTrainingDataset(small_dataset, cache_dir=tmp_path / "quiet")
+    assert "packing" not in capsys.readouterr().err
+    CalvinTrainingDataset(small_dataset, cache_dir=tmp_path / "shown", progress=True)
+    assert "packing" in capsys.readouterr().err
+
+
 # -- bad input ------------------------------------------------------------------------------------
 def test_truncated_or_missing_files_are_named(tmp_path):
     write_calvin_fixture(tmp_path)

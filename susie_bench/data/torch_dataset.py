@@ -69,6 +69,7 @@ class CalvinTrainingDataset(Dataset):
         image_size: int | None = None,
         action_key: str | None = ACTION_KEY,
         state_key: str | None = "robot_obs",
+        progress: bool = False,
     ):
         low, high = goal_range
         if not 0 <= low < high:
@@ -85,8 +86,9 @@ class CalvinTrainingDataset(Dataset):
         self.action_key, self.state_key = action_key, state_key
         extra = [key for key in (action_key, state_key) if key is not None]
         keys = sorted({*self.image_keys, *self.goal_keys, *extra})
-        # A first build reads every frame file (minutes for a 300k-frame split): show it.
-        self.packed = build_packed(self.ds, keys, Path(cache_dir) if cache_dir else None, progress=True) if cache else None
+        # A first build reads every frame file (minutes for a 300k-frame split): `progress` shows it.
+        self.packed = (build_packed(self.ds, keys, Path(cache_dir) if cache_dir else None, progress=progress)
+                       if cache else None)
         self._index_samples()
 
     def _index_samples(self) -> None:

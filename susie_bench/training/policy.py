@@ -138,7 +138,7 @@ def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: 
     dataset = CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
                                     labelled_only=kind.labelled_only, image_keys=("rgb_static",),
                                     goal_keys=("rgb_static",) if config.uses_goal else (),
-                                    image_size=config.image_size)
+                                    image_size=config.image_size, progress=progress)
     if config.conditioning != "language_mask":
         return dataset
     from susie_bench.data.boxes import build_boxes
@@ -162,11 +162,12 @@ def main(args: TrainArgs) -> Path:
     latest = open_run_dir(out, run, args.resume, accelerator)
 
     # -- data ----------------------------------------------------------------------------------------
-    dataset = make_dataset(args.data, "training", kind, config, progress=args.progress)
+    progress = args.progress and accelerator.is_main_process
+    dataset = make_dataset(args.data, "training", kind, config, progress=progress)
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
     has_validation = (Path(args.data) / "validation").is_dir()
-    val_dataset = make_dataset(args.data, "validation", kind, config) if has_validation else None
+    val_dataset = make_dataset(args.data, "validation", kind, config, progress=progress) if has_validation else None
 
     # -- model, EMA, optimiser -----------------------------------------------------------------------
     from diffusers.optimization import get_scheduler

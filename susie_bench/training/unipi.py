@@ -128,10 +128,11 @@ def make_model(kind: str, config_name: str) -> VideoModel | InverseDynamicsModel
     return InverseDynamicsModel(inverse_dynamics_config(config_name))
 
 
-def make_dataset(kind: str, data: str, split: str, model: VideoModel | InverseDynamicsModel) -> CalvinTrainingDataset:
+def make_dataset(kind: str, data: str, split: str, model: VideoModel | InverseDynamicsModel,
+                 progress: bool = False) -> CalvinTrainingDataset:
     if kind == "video":
-        return VideoClips(data, split, frames=model.config.frames, image_size=model.config.image_size)
-    return transition_pairs(data, split, image_size=model.config.image_size)
+        return VideoClips(data, split, frames=model.config.frames, image_size=model.config.image_size, progress=progress)
+    return transition_pairs(data, split, image_size=model.config.image_size, progress=progress)
 
 
 def main(args: TrainArgs) -> Path:
@@ -151,13 +152,14 @@ def main(args: TrainArgs) -> Path:
     latest = open_run_dir(out, run, args.resume, accelerator)
 
     # -- data ----------------------------------------------------------------------------------------
-    dataset = make_dataset(args.kind, args.data, "training", model)
+    progress = args.progress and accelerator.is_main_process
+    dataset = make_dataset(args.kind, args.data, "training", model, progress)
     if not len(dataset):
         raise DatasetError(f"{dataset.ds.dir}: no frames to train on")
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
     has_validation = (Path(args.data) / "validation").is_dir()
-    val_dataset = make_dataset(args.kind, args.data, "validation", model) if has_validation else None
+    val_dataset = make_dataset(args.kind, args.data, "validation", model, progress) if has_validation else None
 
     # -- optimiser, EMA ------------------------------------------------------------------------------
     from diffusers.optimization import get_scheduler
