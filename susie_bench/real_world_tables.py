@@ -22,7 +22,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from susie_bench.evaluation.chains import WIDOWX_TASK_SUITE
-from susie_bench.tables import PAPER_SOURCE, PROTOCOL_SINGLE_TASK, _latex_escape, read_results, results_protocol
+from susie_bench.tables import PAPER_SOURCE, PROTOCOL_SINGLE_TASK, _latex_escape, method_label, read_results
+from susie_bench.tables import results_protocol
 from susie_bench.tables import simulator_note
 from susie_bench.tasks.widowx.tasks import SCENE_NAMES, TASKS, TASKS_BY_NAME, scene_tasks
 
@@ -115,12 +116,6 @@ def split_real_world(paths: Sequence[str | os.PathLike]) -> tuple[list, list]:
     return real, other
 
 
-def _label(results: Mapping) -> str:
-    agent = results["agent"]
-    kwargs = agent.get("kwargs") or {}
-    return agent["name"] + (" " + " ".join(f"{k}={v}" for k, v in sorted(kwargs.items())) if kwargs else "")
-
-
 def our_columns(paths: Sequence[str | os.PathLike]) -> list[OurColumn]:
     """One column per agent (and agent arguments) over the given WidowX runs; ValueError if two
     runs of the same agent hold the same task."""
@@ -131,7 +126,7 @@ def our_columns(paths: Sequence[str | os.PathLike]) -> list[OurColumn]:
             raise ValueError(f"{path} is not a run of the WidowX scenes (susie-bench run --env widowx-A ...)")
         if not results["num_episodes_scored"]:
             raise ValueError(f"{path} has no finished episodes yet")
-        label = _label(results)
+        label = method_label(results)
         column = columns.setdefault(label, OurColumn(label))
         for task in results["tasks"]:
             if task not in TASKS_BY_NAME:

@@ -5,9 +5,10 @@ row and the average length (expected number of instructions completed in a row, 
 Table 3 (single-task runs, CALVIN part): rows are methods, columns the success rate per task
 (slider, lightbulb, drawer, LED) and their average.
 
-A row of ours is labelled by its agent's name; the options it was run with (``--agent-kwarg``:
-for ``susie`` its subgoal model, policy and sampler settings, which together make the method)
-are listed under the table.
+A row of ours is labelled by its agent's name and the options it was run with
+(``--agent-kwarg``: for ``susie`` its subgoal model, policy and sampler settings, which together
+make the method), so two runs of one agent with other settings get two labels. Options that
+only say where it runs (``threads``, ``device``) are listed under the table instead.
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ class TableRow:
     avg_len_derived: bool = False
     mujoco: str | None = None  # the simulator version a results.json was made with
     path: str | None = None  # the results.json it came from
-    options: str | None = None  # the agent's constructor arguments, "key=value, ..."
+    options: str | None = None  # the agent's runtime options (RUNTIME_OPTIONS), "key=value, ..."
 
 
 def paper_rows() -> list[TableRow]:
@@ -122,11 +123,19 @@ def results_protocol(results: Mapping) -> str:
     return results.get("protocol", PROTOCOL_CHAINS)
 
 
-def agent_options(results: Mapping) -> str | None:
-    """``"key=value, ..."`` of the agent's constructor arguments in a results.json (None: none);
-    paths shortened to their last four parts."""
+# Agent options that choose where a run executes, not what it computes: not part of a row's label.
+RUNTIME_OPTIONS = ("threads", "device")
+
+
+def agent_options(results: Mapping, runtime: bool) -> str | None:
+    """``"key=value, ..."`` of the agent's constructor arguments in a results.json, the runtime
+    ones (:data:`RUNTIME_OPTIONS`) or the others (None: none); paths shortened to their last
+    four parts."""
     kwargs = results.get("agent", {}).get("kwargs") or {}
-    if not isinstance(kwargs, Mapping) or not kwargs:
+    if not isinstance(kwargs, Mapping):
+        return None
+    kwargs = {key: value for key, value in kwargs.items() if (key in RUNTIME_OPTIONS) == runtime}
+    if not kwargs:
         return None
 
     def short(value) -> str:
@@ -135,6 +144,12 @@ def agent_options(results: Mapping) -> str | None:
         return str(Path(*parts[-4:])) if "/" in text and len(parts) > 4 else text
 
     return ", ".join(f"{key}={short(value)}" for key, value in sorted(kwargs.items()))
+
+
+def method_label(results: Mapping) -> str:
+    """A row's label: the agent's name and the options that make its method."""
+    options = agent_options(results, runtime=False)
+    return results["agent"]["name"] + (f" ({options})" if options else "")
 
 
 def _options_notes(rows: Sequence) -> list[str]:
@@ -153,13 +168,13 @@ def results_row(path: str | os.PathLike) -> TableRow:
         raise ValueError(f"{path} is a {results_protocol(results)} run: its row belongs in Table 3")
     if results.get("avg_seq_len") is None:
         raise ValueError(f"{path} has no finished chains yet")
-    method = results["agent"]["name"]
+    method = method_label(results)
     if not results["complete"]:
         method += f" (partial: {results['num_chains_scored']}/{results['num_chains']} chains)"
     evaluation = _evaluation(results)
     rates = tuple(results["chain_sr"][str(i)] for i in range(1, len(results["chain_sr"]) + 1))
     return TableRow(method, "ours", evaluation, results["num_chains_scored"], rates, results["avg_seq_len"],
-                    mujoco=_mujoco_version(results), path=str(path), options=agent_options(results))
+                    mujoco=_mujoco_version(results), path=str(path), options=agent_options(results, runtime=True))
 
 
 def _evaluation(results: Mapping) -> str:
@@ -279,13 +294,13 @@ def single_task_row(path: str | os.PathLike) -> SingleTaskRow:
         raise ValueError(f"{path} is a {results_protocol(results)} run: its row belongs in Table 1")
     if not results["num_episodes_scored"]:
         raise ValueError(f"{path} has no finished episodes yet")
-    method = results["agent"]["name"]
+    method = method_label(results)
     if not results["complete"]:
         method += f" (partial: {results['num_episodes_scored']}/{results['num_episodes']} episodes)"
     rates = {task: results["success_rates"].get(task) for task in results["tasks"]}
     return SingleTaskRow(method, "ours", _evaluation(results), results["episodes_per_task"], results["ep_len"],
                          rates, results["average_success_rate"], mujoco=_mujoco_version(results), path=str(path),
-                         options=agent_options(results))
+                         options=agent_options(results, runtime=True))
 
 
 def table_3_columns(rows: Sequence[SingleTaskRow]) -> list[str]:

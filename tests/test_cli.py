@@ -33,7 +33,7 @@ def test_run_then_table(tmp_path, capsys):
     out = tmp_path / "random"
     assert main(run_args(out, "--video", "1", "--agent-kwarg", "action_dim=7")) == 0
     printed = capsys.readouterr().out
-    assert "| random | ours |" in printed and str(out) in printed
+    assert "| random (action_dim=7) | ours |" in printed and str(out) in printed
     results = load_results(out)
     assert results["complete"] and results["agent"]["kwargs"] == {"action_dim": 7}
     assert (out / "videos" / "chain_0000.mp4").exists()
@@ -41,7 +41,7 @@ def test_run_then_table(tmp_path, capsys):
     assert main(["table", str(out), str(out / RESULTS_FILE)]) == 0
     table = capsys.readouterr().out
     rates = " | ".join(f"{results['chain_sr'][str(i)]:.2f}" for i in range(1, 6))
-    assert f"| random | ours | calvin-D | 6 | {rates} | {results['avg_seq_len']:.2f} |" in table
+    assert f"| random (action_dim=7) | ours | calvin-D | 6 | {rates} | {results['avg_seq_len']:.2f} |" in table
     assert "| SuSIE | paper | ABC→D | 100 | 0.87 | 0.69 | 0.49 | 0.38 | 0.26 | 2.69† |" in table
     assert "| UniPi (HiP) | paper | ABC→D | 25 |" in table
     assert r"\begin{tabular}" in table and r"SuSIE & paper & ABC$\rightarrow$D & 100 & 0.87" in table
@@ -49,6 +49,22 @@ def test_run_then_table(tmp_path, capsys):
     assert main(["table", "--no-paper", "--format", "markdown", str(out)]) == 0
     table = capsys.readouterr().out
     assert "SuSIE" not in table and "tabular" not in table
+
+
+def test_table_labels_rows_by_method_options_and_notes_runtime_ones(tmp_path, capsys):
+    runs = []
+    for name, kwargs in (("default", {"threads": 1}), ("sampled", {"deterministic": False, "threads": 1})):
+        out = tmp_path / name
+        assert main(run_args(out)) == 0
+        results = load_results(out)
+        results["agent"]["kwargs"] = kwargs
+        (out / RESULTS_FILE).write_text(json.dumps(results))
+        runs.append(str(out))
+    capsys.readouterr()
+    assert main(["table", "--no-paper", "--format", "markdown", *runs]) == 0
+    table = capsys.readouterr().out
+    assert "| random | ours |" in table and "| random (deterministic=False) | ours |" in table
+    assert "random: threads=1." in table and "random (deterministic=False): threads=1." in table
 
 
 def test_table_marks_partial_runs(tmp_path, capsys):

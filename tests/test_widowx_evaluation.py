@@ -126,7 +126,7 @@ def test_tables_put_our_columns_beside_the_papers(tmp_path):
         our_columns([a, twice])
     # agents with different arguments get their own columns
     other = _fake_results(tmp_path / "a3", "lcbc", "A", [0.5, 0.5, 0.5], kwargs={"checkpoint": "x"})
-    assert [col.method for col in our_columns([a, other])] == ["susie", "lcbc checkpoint=x"]
+    assert [col.method for col in our_columns([a, other])] == ["susie", "lcbc (checkpoint=x)"]
 
 
 def test_table_command_renders_widowx_runs(tmp_path, capsys):
