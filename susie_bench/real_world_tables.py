@@ -22,9 +22,8 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from susie_bench.evaluation.chains import WIDOWX_TASK_SUITE
-from susie_bench.tables import PAPER_SOURCE, PROTOCOL_SINGLE_TASK, _latex_escape, method_label, read_results
-from susie_bench.tables import results_protocol
-from susie_bench.tables import simulator_note
+from susie_bench.tables import (PAPER_SOURCE, PROTOCOL_SINGLE_TASK, _latex_escape, method_label, read_results,
+                                results_protocol, simulator_note)
 from susie_bench.tasks.widowx.tasks import SCENE_NAMES, TASKS, TASKS_BY_NAME, scene_tasks
 
 _TASK_ORDER = tuple(task.name for task in TASKS)
