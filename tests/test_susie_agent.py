@@ -159,10 +159,11 @@ def test_susie_rows_in_tables_1_and_3(checkpoints, tmp_path, capsys):
     capsys.readouterr()
     assert cli(["table", str(tmp_path / "chains"), str(tmp_path / "t3")]) == 0
     table = capsys.readouterr().out
-    assert "| susie | ours | calvin-D | 1 |" in table and "| SuSIE | paper | ABC→D | 100 |" in table
-    assert "| susie | ours | calvin-D | 1 | 3 |" in table and "| Oracle GCBC | paper |" in table
-    assert "susie: policy=" in table and "subgoal=" in table
-    assert r"susie & ours & calvin-D" in table
+    label = next(line.split(" | ")[0].lstrip("| ") for line in table.splitlines() if line.startswith("| susie"))
+    assert label.startswith("susie (policy=") and ", subgoal=" in label  # the run's models name its method
+    assert f"| {label} | ours | calvin-D | 1 |" in table and "| SuSIE | paper | ABC→D | 100 |" in table
+    assert f"| {label} | ours | calvin-D | 1 | 3 |" in table and "| Oracle GCBC | paper |" in table
+    assert r" & ours & calvin-D" in table
 
 
 def test_susie_results_render_in_both_tables(tmp_path, capsys):
@@ -184,12 +185,12 @@ def test_susie_results_render_in_both_tables(tmp_path, capsys):
         (tmp_path / name / RESULTS_FILE).write_text(json.dumps(results))
     assert cli(["table", str(tmp_path / "chains"), str(tmp_path / "t3")]) == 0
     table = capsys.readouterr().out
-    assert "| susie | ours | calvin-D | 100 | 0.80 | 0.40 | 0.20 | 0.10 | 0.00 | 1.50 |" in table
+    label = "susie (steps=20, subgoal=subgoal-cpu/checkpoints/0016000/model)"
+    assert f"| {label} | ours | calvin-D | 100 | 0.80 | 0.40 | 0.20 | 0.10 | 0.00 | 1.50 |" in table
     assert "| SuSIE | paper | ABC→D | 100 | 0.87 |" in table
-    assert "| susie | ours | calvin-D | 25 | 144 | 0.20 | 0.40 | 0.60 | 0.80 | 0.50 |" in table
+    assert f"| {label} | ours | calvin-D | 25 | 144 | 0.20 | 0.40 | 0.60 | 0.80 | 0.50 |" in table
     assert "| Oracle GCBC | paper | CALVIN | – | 144 | 0.52 |" in table
-    assert "susie: steps=20, subgoal=subgoal-cpu/checkpoints/0016000/model." in table
-    assert r"susie & ours & calvin-D & 100 & 0.80" in table and r"susie & ours & calvin-D & 25 & 144 & 0.20" in table
+    assert rf"{label} & ours & calvin-D & 100 & 0.80" in table and rf"{label} & ours & calvin-D & 25 & 144 & 0.20" in table
 
 
 def test_the_subgoals_command_draws_all_34_tasks(checkpoints, tmp_path, capsys):

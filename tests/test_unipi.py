@@ -390,6 +390,7 @@ def test_unipi_rows_render_beside_the_papers_two(tmp_path, capsys):
     (tmp_path / "unipi" / RESULTS_FILE).write_text(json.dumps(results))
     assert cli(["table", str(tmp_path / "unipi"), "--format", "markdown"]) == 0
     table = capsys.readouterr().out
-    assert "| unipi | ours | calvin-D | 25 | 0.40 | 0.12 | 0.04 | 0.04 | 0.00 | 0.60 |" in table
+    label = "unipi (video=video-cpu/checkpoints/0005000/model)"
+    assert f"| {label} | ours | calvin-D | 25 | 0.40 | 0.12 | 0.04 | 0.04 | 0.00 | 0.60 |" in table
     assert "| UniPi (HiP) | paper | ABC→D | 25 | 0.08 |" in table
     assert "| UniPi (Ours) | paper | ABC→D | 25 | 0.56 |" in table
