@@ -194,7 +194,8 @@ def load_training_state(state: Path, module, optimizer, lr_schedule, ema) -> int
 class TrainingLog:
     """The loop's bookkeeping: the progress bar (loss, samples/s), one metrics.csv row per
     ``log_every`` steps, and when a checkpoint is due (every ``checkpoint_minutes`` and at the
-    last step)."""
+    last step). ``progress``: show the bar in this process (the trainers pass it for the main
+    process only)."""
 
     def __init__(self, out: Path, desc: str, steps: int, start_step: int, log_every: int,
                  checkpoint_minutes: float, accelerator, progress: bool):
@@ -203,7 +204,7 @@ class TrainingLog:
         self.path, self.steps, self.log_every = out / METRICS_FILE, steps, log_every
         self.checkpoint_seconds, self.accelerator = 60 * checkpoint_minutes, accelerator
         self.bar = tqdm(total=steps, initial=start_step, unit="step", desc=desc, dynamic_ncols=True,
-                        disable=not (progress and accelerator.is_main_process))
+                        disable=not progress)
         self.began = self.window_start = self.last_checkpoint = time.monotonic()
         self.losses: list[float] = []
         self.window_samples = 0

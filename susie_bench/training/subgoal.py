@@ -173,7 +173,7 @@ def main(args: TrainArgs) -> Path:
 
     # -- the loop ------------------------------------------------------------------------------------
     log = TrainingLog(out, f"train subgoal ({args.config})", args.steps, start_step, args.log_every,
-                      args.checkpoint_minutes, accelerator, args.progress)
+                      args.checkpoint_minutes, accelerator, progress)
     unet.train()
     step = start_step
     for step, batch in enumerate(loader, start=start_step):

@@ -185,7 +185,7 @@ def main(args: TrainArgs) -> Path:
 
     # -- the loop ------------------------------------------------------------------------------------
     log = TrainingLog(out, f"train {args.kind} ({args.config})", args.steps, start_step, args.log_every,
-                      args.checkpoint_minutes, accelerator, args.progress)
+                      args.checkpoint_minutes, accelerator, progress)
     model.train()
     step = start_step
     for step, batch in enumerate(loader, start=start_step):
