@@ -415,3 +415,81 @@ def test_loss_curve_uses_a_log_axis_only_for_positive_losses(tmp_path, monkeypat
         plot_loss_curve(csv_path, tmp_path / f"{name}.png", title=name)
         assert (tmp_path / f"{name}.png").stat().st_size > 1000
     assert scales == ["log"]
+
+
+# -- fine-tuning options --------------------------------------------------------------------------
+def test_paraphrases_draw_every_sentence_of_the_windows_task(tmp_path):
+    """With ``paraphrases`` a window's samples carry any sentence the split has for its task
+    (and its embedding), drawn from the sample's seed; without, only the window's own."""
+    from susie_bench.data.torch_dataset import CalvinTrainingDataset
+
+    root = write_dataset(tmp_path / "data")
+    split = root / "training"
+    sentences = ["open the drawer", "turn on the led light", "pull the drawer open"]
+    embeddings = np.random.default_rng(1).normal(size=(3, 384)).astype(np.float32)
+    lang = layout.language_annotations([(101, 111), (113, 123), (103, 109)], sentences,
+                                       ["open_drawer", "turn_on_led", "open_drawer"], embeddings)
+    layout.save_npy(split / layout.LANG_DIR / layout.LANG_FILE, lang)
+    kwargs = dict(labelled_only=True, image_keys=("rgb_static",), goal_keys=(), cache=False)
+    plain = CalvinTrainingDataset(root, **kwargs)
+    drawn = CalvinTrainingDataset(root, paraphrases=True, **kwargs)
+    first_window, led_window = 0, 11  # sample 0 lies in window 0, sample 11 in window 1
+    assert {plain[(first_window, s)]["instruction"] for s in range(30)} == {"open the drawer"}
+    seen = {}
+    for s in range(30):
+        sample = drawn[(first_window, s)]
+        seen[sample["instruction"]] = sample["lang_emb"]
+        assert drawn[(first_window, s)]["instruction"] == sample["instruction"]  # a function of the seed
+    assert set(seen) == {"open the drawer", "pull the drawer open"}
+    for sentence, emb in seen.items():
+        assert torch.equal(emb, torch.from_numpy(embeddings[sentences.index(sentence)]))
+    assert {drawn[(led_window, s)]["instruction"] for s in range(30)} == {"turn on the led light"}
+    # The goal offsets are drawn first from the same seed, so they do not change.
+    assert all(drawn[(5, s)]["goal_offset"] == plain[(5, s)]["goal_offset"] for s in range(10))
+
+
+def test_paraphrases_are_refused_for_goal_conditioned_policies(data, tmp_path):
+    with pytest.raises(trainer.TrainingError, match="--paraphrases"):
+        trainer.main(train_args(data, tmp_path / "run", kind="gcbc", paraphrases=True))
+
+
+def test_init_from_starts_from_the_given_weights_and_records_them(data, tmp_path):
+    from safetensors.torch import load_file
+
+    first = trainer.main(train_args(data, tmp_path / "first"))
+    # One step at the warmup's learning rate 0: the weights (and EMA) stay the loaded ones.
+    tuned = trainer.main(train_args(data, tmp_path / "tuned", steps=1, init_from=str(first), paraphrases=True))
+    a, b = load_file(first / "model.safetensors"), load_file(tuned / "model.safetensors")
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    scratch = trainer.main(train_args(data, tmp_path / "scratch", steps=1))
+    c = load_file(scratch / "model.safetensors")
+    assert not all(torch.equal(a[k], c[k]) for k in a)  # the check above can fail
+    recorded = json.loads((tuned / "meta.json").read_text())["init_from"]
+    assert recorded["path"] == str(first.resolve()) and recorded["step"] == 6 and recorded["command"] == "test"
+    with pytest.raises(trainer.TrainingError, match="other settings.*init_from"):
+        trainer.main(train_args(data, tmp_path / "tuned", steps=1, init_from=str(scratch), paraphrases=True,
+                                resume=True))
+    goal_policy = DiffusionPolicy(named_config("tiny", "goal")).save_pretrained(tmp_path / "goal", {})
+    with pytest.raises(trainer.TrainingError, match=r"goal/config.json: --init-from .* differs in conditioning 'goal'"):
+        trainer.main(train_args(data, tmp_path / "wrong", init_from=str(goal_policy)))
+    with pytest.raises(CheckpointError, match="missing: no such model directory"):
+        trainer.main(train_args(data, tmp_path / "none", init_from=str(tmp_path / "missing")))
+
+
+def test_cosine_schedule_decays_to_zero_after_the_warmup(data, tmp_path):
+    def learning_rates(run: Path) -> list[float]:
+        rows = (run / "metrics.csv").read_text().splitlines()[1:]
+        return [float(row.split(",")[2]) for row in rows]
+
+    warmup = trainer.TRAIN_PRESETS["tiny"]["warmup_steps"]
+    steps = warmup + 6
+    constant = learning_rates(trainer.main(train_args(data, tmp_path / "constant", steps=steps)).parents[2])
+    cosine = learning_rates(trainer.main(train_args(data, tmp_path / "cosine", steps=steps,
+                                                    lr_schedule="cosine")).parents[2])
+    assert cosine[:warmup] == pytest.approx(constant[:warmup])  # the same warmup
+    assert constant[-1] == pytest.approx(trainer.LEARNING_RATE)
+    assert cosine[warmup - 1] == pytest.approx(trainer.LEARNING_RATE)
+    assert all(later < earlier for earlier, later in zip(cosine[warmup - 1:], cosine[warmup:]))
+    assert cosine[-1] == pytest.approx(0.0, abs=1e-12)
+    with pytest.raises(trainer.TrainingError, match="learning-rate schedule 'step'"):
+        trainer.main(train_args(data, tmp_path / "bad", lr_schedule="step"))

@@ -11,7 +11,10 @@ One sample is built around a frame ``i`` of a recording ``[start, end]``:
   when ``labelled_only`` (SuSIE's pairs come from labelled clips); ``goal_offset = j - i``;
 - ``instruction`` (str, "" if none), ``lang_emb`` (384, float32, zeros if none),
   ``has_language``: from the language window ``i`` lies in (with ``labelled_only`` every
-  (window, frame) pair is a sample, as in CALVIN's language datasets);
+  (window, frame) pair is a sample, as in CALVIN's language datasets). With ``paraphrases``
+  the sentence is drawn afresh for every sample among all the distinct sentences the split's
+  windows give that window's task, so each window is seen with every phrasing of its task,
+  not only the one it was labelled with;
 - ``robot_obs`` float32 (15,) at ``i``, and ``goal_robot_obs`` at ``j`` when there are goal
   images (what the policy's state-prediction loss regresses), ``frame_id``.
 
@@ -25,13 +28,14 @@ chooses the keys from the split's manifest).
 ``image_size`` resizes every image to that side (with :func:`susie_bench.data.images.resize_rgb`,
 as the collector and the agents do), for CALVIN's own 200 px files and a smaller model.
 
-An index may be ``(index, seed)``: the goal offset is then drawn from that seed instead of
-torch's generator, which makes a batch a function of its indices and seeds alone (the
-trainer's exact resume).
+An index may be ``(index, seed)``: the goal offset (and the paraphrase) is then drawn from that
+seed instead of torch's generator, which makes a batch a function of its indices and seeds
+alone (the trainer's exact resume).
 
 Frames come from a packed cache (:mod:`susie_bench.data.packed`, built on first use) unless
 ``cache=False``; per-frame npz reads are several times slower (``benchmarks/data_throughput.py``).
-Random goal offsets come from torch's generator, which ``DataLoader`` seeds per worker.
+Random goal offsets and paraphrases come from torch's generator, which ``DataLoader`` seeds per
+worker.
 """
 
 from __future__ import annotations
@@ -69,6 +73,7 @@ class CalvinTrainingDataset(Dataset):
         image_size: int | None = None,
         action_key: str | None = ACTION_KEY,
         state_key: str | None = "robot_obs",
+        paraphrases: bool = False,
         progress: bool = False,
     ):
         low, high = goal_range
@@ -84,6 +89,7 @@ class CalvinTrainingDataset(Dataset):
         self.action_chunk, self.goal_range, self.labelled_only = action_chunk, (low, high), labelled_only
         self.image_keys, self.goal_keys = tuple(image_keys), tuple(goal_keys)
         self.action_key, self.state_key = action_key, state_key
+        self.paraphrases = self._task_sentences() if paraphrases else None
         extra = [key for key in (action_key, state_key) if key is not None]
         keys = sorted({*self.image_keys, *self.goal_keys, *extra})
         # A first build reads every frame file (minutes for a 300k-frame split): `progress` shows it.
@@ -119,6 +125,19 @@ class CalvinTrainingDataset(Dataset):
                 free = [r for r in rows if self.annotation[r] < 0]
                 self.annotation[free] = a
 
+    def _task_sentences(self) -> dict[str, list[int]]:
+        """Per task, one annotation index per distinct sentence (the first that has it)."""
+        if not self.ds.annotations:
+            raise DatasetError(f"{self.ds.dir / LANG_DIR / LANG_FILE}: no language annotations to draw "
+                               "paraphrases from")
+        first: dict[tuple[str, str], int] = {}
+        for a, ann in enumerate(self.ds.annotations):
+            first.setdefault((ann.task, ann.instruction), a)
+        sentences: dict[str, list[int]] = {}
+        for (task, _), a in first.items():
+            sentences.setdefault(task, []).append(a)
+        return sentences
+
     def __len__(self) -> int:
         return len(self.frame)
 
@@ -144,7 +163,8 @@ class CalvinTrainingDataset(Dataset):
         index, seed = index if isinstance(index, tuple) else (index, None)
         i, end, clip_end, a = (int(v[index]) for v in (self.frame, self.episode_end, self.clip_end, self.annotation))
         low, high = self.goal_range
-        offset = int(np.random.default_rng(seed).integers(low, high)) if seed is not None else int(torch.randint(low, high, ()))
+        rng = np.random.default_rng(seed) if seed is not None else None
+        offset = int(rng.integers(low, high)) if rng is not None else int(torch.randint(low, high, ()))
         j = min(i + offset, clip_end)
         chunk = np.minimum(np.arange(i, i + self.action_chunk), end)  # repeat the last action
         state = (self.state_key,) if self.state_key is not None else ()
@@ -161,6 +181,10 @@ class CalvinTrainingDataset(Dataset):
             if self.goal_keys:
                 sample["goal_robot_obs"] = torch.from_numpy(goal[self.state_key][0].astype(np.float32))
         sample["has_actions"] = self.action_key is not None
+        if a >= 0 and self.paraphrases is not None:
+            choices = self.paraphrases[self.ds.annotations[a].task]
+            pick = int(rng.integers(len(choices))) if rng is not None else int(torch.randint(len(choices), ()))
+            a = choices[pick]
         ann = self.ds.annotations[a] if a >= 0 else None
         sample["instruction"] = ann.instruction if ann else ""
         sample["lang_emb"] = torch.from_numpy(ann.embedding.copy()) if ann else torch.zeros(EMBEDDING_DIM)

@@ -9,12 +9,14 @@ import argparse
 
 POLICY_KINDS = ("gcbc", "lcbc", "moo", "oracle-gcbc")
 CONFIG_NAMES = ("cpu", "paper", "tiny")
+LR_SCHEDULE_NAMES = ("constant", "cosine")
 POLICY_HELP = {"lcbc": "language-conditioned policy", "gcbc": "goal-conditioned policy (goals 0-24 steps ahead, "
                "SuSIE's low level)", "oracle-gcbc": "goal-conditioned policy (goals up to 70 steps ahead)",
                "moo": "language + object-mask policy"}
 SUBGOAL_CONFIG_NAMES = ("cpu", "ip2p", "tiny")
 UNIPI_KINDS = ("video", "inverse-dynamics")
 UNIPI_CONFIG_NAMES = ("cpu", "paper", "tiny")
+LR_SCHEDULE_NAMES = ("constant", "cosine")
 UNIPI_HELP = {"video": "UniPi's text-conditioned video model (language-labelled windows)",
               "inverse-dynamics": "UniPi's inverse dynamics model (every frame, labelled or not)"}
 
@@ -62,6 +64,14 @@ def add_policy_arguments(parser: argparse.ArgumentParser, with_kind: bool = True
                                  "oracle-gcbc (goals up to 70 steps ahead), moo (language + object mask)")
     _add_run_arguments(parser, "dataset root in CALVIN's layout (DATA/training, DATA/validation)", CONFIG_NAMES,
                        "named config: cpu (2 cores, about 2 hours, default), paper (the spec's, for a GPU), tiny (tests)")
+    parser.add_argument("--paraphrases", action="store_true",
+                        help="lcbc, moo: draw each sample's instruction among every sentence the data has for its "
+                             "task, not only its window's own")
+    parser.add_argument("--init-from", default=None, metavar="DIR",
+                        help="start from this trained policy's weights (a model directory of the same config), "
+                             "e.g. a shipped checkpoint, to fine-tune it")
+    parser.add_argument("--lr-schedule", default="constant", choices=LR_SCHEDULE_NAMES,
+                        help="learning rate after the warmup: constant (default) or cosine decay to zero at --steps")
     _add_loop_arguments(parser, checkpoint_minutes=5.0)
 
 

@@ -41,7 +41,7 @@ from susie_bench.data.torch_dataset import CalvinTrainingDataset
 from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.diffusion_policy import DiffusionPolicy, DiffusionPolicyConfig, named_config
 from susie_bench.provenance import git_revision
-from susie_bench.training import CONFIG_NAMES, POLICY_KINDS, add_policy_arguments
+from susie_bench.training import CONFIG_NAMES, LR_SCHEDULE_NAMES, POLICY_KINDS, add_policy_arguments
 from susie_bench.training.common import (
     KEEP_CHECKPOINTS,
     LATEST_FILE,
@@ -92,8 +92,11 @@ TRAIN_PRESETS: dict[str, dict[str, Any]] = {
     "tiny": dict(batch_size=8, steps=200, warmup_steps=10),
 }
 LEARNING_RATE = 3e-4
+# --lr-schedule -> diffusers' get_scheduler name (both with the config's warmup).
+LR_SCHEDULES = {"constant": "constant_with_warmup", "cosine": "cosine"}
 EMA_DECAY = 0.998  # the spec's Polyak step 0.002
 assert sorted(KINDS) == sorted(POLICY_KINDS) and sorted(TRAIN_PRESETS) == sorted(CONFIG_NAMES)
+assert sorted(LR_SCHEDULES) == sorted(LR_SCHEDULE_NAMES)
 __all__ = ["KEEP_CHECKPOINTS", "LATEST_FILE", "METRICS_FILE", "RUN_FILE", "StepBatchSampler", "TrainArgs",
            "TrainingError", "main"]
 
@@ -115,6 +118,9 @@ class TrainArgs:
     val_batches: int = 4
     mixed_precision: str = "auto"  # auto (bf16 on a GPU) | no | bf16 | fp16
     compile: str = "auto"  # auto (on a GPU) | yes | no
+    paraphrases: bool = False  # draw each labelled sample's sentence among its task's phrasings
+    init_from: str | None = None  # a trained policy's model directory to start from (fine-tuning)
+    lr_schedule: str = "constant"  # constant | cosine (to zero at --steps), both after the warmup
     progress: bool = True
     command: list[str] = field(default_factory=lambda: list(sys.argv))
 
@@ -123,6 +129,9 @@ class TrainArgs:
             raise TrainingError(f"unknown policy kind {self.kind!r}; expected one of {sorted(KINDS)}")
         if self.config not in TRAIN_PRESETS:
             raise TrainingError(f"unknown config {self.config!r}; expected one of {sorted(TRAIN_PRESETS)}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise TrainingError(f"unknown learning-rate schedule {self.lr_schedule!r}; "
+                                f"expected one of {sorted(LR_SCHEDULES)}")
         preset = TRAIN_PRESETS[self.config]
         return TrainArgs(**{**asdict(self), "steps": self.steps or preset["steps"],
                             "batch_size": self.batch_size or preset["batch_size"]})
@@ -130,15 +139,22 @@ class TrainArgs:
     def identity(self) -> dict[str, Any]:
         """The settings a resumed run must share with the original (all that change numbers)."""
         keep = ("kind", "config", "steps", "batch_size", "seed")
-        return {k: v for k, v in asdict(self).items() if k in keep} | {"data": str(Path(self.data).resolve())}
+        identity = {k: v for k, v in asdict(self).items() if k in keep} | {"data": str(Path(self.data).resolve())}
+        # The options added later join only when set, so runs started before them still resume.
+        optional = {"paraphrases": self.paraphrases, "lr_schedule": self.lr_schedule != "constant" and self.lr_schedule,
+                    "init_from": self.init_from and str(Path(self.init_from).resolve())}
+        return identity | {k: v for k, v in optional.items() if v}
 
 
 def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig,
-                 progress: bool = False) -> CalvinTrainingDataset | MooTrainingDataset:
+                 paraphrases: bool = False, progress: bool = False) -> CalvinTrainingDataset | MooTrainingDataset:
+    if paraphrases and not config.uses_language:
+        raise TrainingError("--paraphrases draws instructions: only the language-conditioned policies (lcbc, moo) "
+                            "read them")
     dataset = CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
                                     labelled_only=kind.labelled_only, image_keys=("rgb_static",),
                                     goal_keys=("rgb_static",) if config.uses_goal else (),
-                                    image_size=config.image_size, progress=progress)
+                                    image_size=config.image_size, paraphrases=paraphrases, progress=progress)
     if config.conditioning != "language_mask":
         return dataset
     from susie_bench.data.boxes import build_boxes
@@ -163,11 +179,12 @@ def main(args: TrainArgs) -> Path:
 
     # -- data ----------------------------------------------------------------------------------------
     progress = args.progress and accelerator.is_main_process
-    dataset = make_dataset(args.data, "training", kind, config, progress=progress)
+    dataset = make_dataset(args.data, "training", kind, config, args.paraphrases, progress=progress)
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
     has_validation = (Path(args.data) / "validation").is_dir()
-    val_dataset = make_dataset(args.data, "validation", kind, config, progress=progress) if has_validation else None
+    val_dataset = (make_dataset(args.data, "validation", kind, config, args.paraphrases, progress=progress)
+                   if has_validation else None)
 
     # -- model, EMA, optimiser -----------------------------------------------------------------------
     from diffusers.optimization import get_scheduler
@@ -175,10 +192,13 @@ def main(args: TrainArgs) -> Path:
 
     torch.manual_seed(args.seed)
     policy = DiffusionPolicy(config)  # the module itself: EMA, checkpoints and validation use it
-    if config.predicts_state:  # a resumed run loads the same statistics with its weights
+    if args.init_from:  # its weights, state statistics included (the weights learned them)
+        source["init_from"] = init_weights(policy, args.init_from)
+    elif config.predicts_state:  # a resumed run loads the same statistics with its weights
         policy.set_state_statistics(*dataset.state_statistics())
     optimizer = torch.optim.Adam(policy.parameters(), lr=LEARNING_RATE)
-    lr_schedule = get_scheduler("constant_with_warmup", optimizer, num_warmup_steps=TRAIN_PRESETS[args.config]["warmup_steps"])
+    lr_schedule = get_scheduler(LR_SCHEDULES[args.lr_schedule], optimizer, num_training_steps=args.steps,
+                                num_warmup_steps=TRAIN_PRESETS[args.config]["warmup_steps"])
     ema = EMAModel(policy.parameters(), decay=EMA_DECAY)
     start_step = 0
     if latest is not None:
@@ -227,12 +247,27 @@ def main(args: TrainArgs) -> Path:
     return log.final_model(checkpoints, step)
 
 
+def init_weights(policy: DiffusionPolicy, path: str | os.PathLike) -> dict[str, Any]:
+    """Load the model directory ``path`` (same config) into ``policy``; returns what the new
+    checkpoints record of it: its path, step, data fingerprint, git revision and command."""
+    trained = DiffusionPolicy.from_pretrained(path)
+    if trained.config != policy.config:
+        ours, theirs = policy.config.to_dict(), trained.config.to_dict()
+        differ = ", ".join(f"{k} {theirs[k]!r} (this run: {ours[k]!r})" for k in ours if ours[k] != theirs[k])
+        raise TrainingError(f"{Path(path) / 'config.json'}: --init-from needs a policy of this run's config; "
+                            f"this one differs in {differ}")
+    policy.load_state_dict(trained.state_dict())
+    keep = ("step", "data_fingerprint", "git", "command")
+    return {"path": str(Path(path).resolve())} | {k: trained.meta[k] for k in keep if k in trained.meta}
+
+
 # -- command line ------------------------------------------------------------------------------------
 def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
     return TrainArgs(kind=ns.kind, data=ns.data, out=ns.out, config=ns.config, steps=ns.steps, batch_size=ns.batch_size,
                      seed=ns.seed, device=ns.device, resume=ns.resume, num_workers=ns.num_workers,
                      checkpoint_minutes=ns.checkpoint_minutes, mixed_precision=ns.mixed_precision,
-                     compile=ns.compile, progress=not ns.no_progress)
+                     compile=ns.compile, paraphrases=ns.paraphrases, init_from=ns.init_from,
+                     lr_schedule=ns.lr_schedule, progress=not ns.no_progress)
 
 
 if __name__ == "__main__":  # accelerate launch -m susie_bench.training.policy ...
