@@ -487,6 +487,10 @@ def test_lockstep_batch_agent_equals_sequential():
     assert agent.largest_batch == 3
     assert lockstep.chains == sequential.chains
     assert lockstep.results["batch_size"] == 3
+    # The harness tells the agent the run's lockstep size (policy agents pad their calls to it).
+    agent = BatchRandomAgent()
+    assert fake_evaluate(agent, num_chains=7, batch_size=2).chains == sequential.chains
+    assert agent.batch_size == 2 and agent.largest_batch == 2
 
 
 def test_videos_of_the_first_chains(tmp_path):

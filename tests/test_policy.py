@@ -263,20 +263,27 @@ def fake_obs(seed: int) -> dict[str, np.ndarray]:
     return {"rgb_static": rng.integers(0, 256, (200, 200, 3), dtype=np.uint8)}
 
 
-def test_act_batch_equals_act_per_slot(lcbc_checkpoint):
-    instructions = ["open the drawer", "push the sliding door to the left", "turn on the led light"]
-    batched = LCBCAgent(checkpoint=lcbc_checkpoint, deterministic=False)
+@pytest.mark.parametrize("deterministic", [True, False])
+def test_act_batch_equals_act_per_slot_to_the_bit(lcbc_checkpoint, deterministic):
+    """A slot's actions do not depend on which or how many other chains share the call (the
+    worker count decides that), not even in the last bit: a deterministic policy would
+    otherwise follow another trajectory."""
+    instructions = ["open the drawer", "push the sliding door to the left", "turn on the led light",
+                    *[f"lift the block {k}" for k in range(5)]]
+    batched = LCBCAgent(checkpoint=lcbc_checkpoint, deterministic=deterministic)
     for slot, text in enumerate(instructions):
         batched.seed(10 + slot, slot=slot)
         batched.reset(text, slot=slot)
-    together = [batched.act_batch([fake_obs(t * 10 + s) for s in range(3)], [0, 1, 2]) for t in range(5)]
-    for slot, text in enumerate(instructions):
-        alone = LCBCAgent(checkpoint=lcbc_checkpoint, deterministic=False)
+    # 3 chains in the first calls, then all 8 (a row count that rounds differently unpadded)
+    together = [batched.act_batch([fake_obs(t * 10 + s) for s in range(n)], list(range(n)))
+                for t, n in enumerate([3, 3, 8, 8, 3])]
+    for slot, text in enumerate(instructions[:3]):
+        alone = LCBCAgent(checkpoint=lcbc_checkpoint, deterministic=deterministic)
         alone.seed(10 + slot)
         alone.reset(text)
-        for t in range(5):  # the same noise; a batched convolution may round differently (~1e-7)
-            np.testing.assert_allclose(alone.act(fake_obs(t * 10 + slot)), together[t][slot], atol=1e-5)
-    assert set(np.unique(np.stack(together)[:, :, 6])) <= {-1.0, 1.0}  # binarised gripper
+        for t in range(5):
+            np.testing.assert_array_equal(alone.act(fake_obs(t * 10 + slot)), together[t][slot])
+    assert set(np.unique(np.concatenate(together)[:, 6])) <= {-1.0, 1.0}  # binarised gripper
 
 
 def test_policy_agents_run_a_chain_through_the_harness(lcbc_checkpoint, tmp_path):

@@ -83,7 +83,7 @@ def test_subgoals_come_at_every_instruction_and_every_20_steps(checkpoints, monk
     assert [t for t in range(15) if every.act(fake_obs(t)) is not None and every.new_subgoal() is not None] == [0, 7, 14]
 
 
-def test_act_batch_equals_act_per_slot_and_makes_due_subgoals_in_one_call(checkpoints, monkeypatch):
+def test_act_batch_equals_act_per_slot_to_the_bit_with_one_sampler_call_per_subgoal(checkpoints, monkeypatch):
     instructions = ["open the drawer", "push the block left", "turn on the led"]
     starts = [0, 0, 5]  # slot 2's instruction starts later, so its subgoals come at other steps
     batched = SusieAgent(**checkpoints, deterministic=False)
@@ -101,17 +101,17 @@ def test_act_batch_equals_act_per_slot_and_makes_due_subgoals_in_one_call(checkp
             together[s, t] = action
             if batched.new_subgoal(s) is not None:
                 subgoals[s, t] = batched.new_subgoal(s)
-    # one sampler call per step that needs subgoals, with every slot due then
-    assert spy.sizes == [2, 1, 2, 1] and sorted(subgoals) == [(0, 0), (0, 20), (1, 0), (1, 20), (2, 5), (2, 25)]
+    # one sampler call per subgoal: its rounding must not depend on how many are due at once
+    assert spy.sizes == [1] * 6 and sorted(subgoals) == [(0, 0), (0, 20), (1, 0), (1, 20), (2, 5), (2, 25)]
     for s in range(3):
         alone = SusieAgent(**checkpoints, deterministic=False)
         alone.seed(10 + s)
         alone.reset(instructions[s])
         for t in range(starts[s], 26):
-            # the same noise per slot; a batched convolution may round a pixel differently
-            np.testing.assert_allclose(alone.act(fake_obs(100 * s + t)), together[s, t], atol=1e-3)
+            # the same noise per slot, and the same rounding whatever else is in the batch
+            np.testing.assert_array_equal(alone.act(fake_obs(100 * s + t)), together[s, t])
             if (s, t) in subgoals:
-                assert np.abs(alone.new_subgoal().astype(int) - subgoals[s, t].astype(int)).max() <= 1
+                np.testing.assert_array_equal(alone.new_subgoal(), subgoals[s, t])
 
 
 def test_missing_shipped_checkpoints_are_named_with_the_command_that_makes_them(checkpoints, monkeypatch):

@@ -302,7 +302,7 @@ def test_plans_run_open_loop_and_are_remade_when_used_up_or_at_a_new_instruction
     assert [t for t in range(3) if short.act(fake_obs(t)) is not None and short.new_plan() is not None] == [0, 1, 2]
 
 
-def test_act_batch_equals_act_per_slot_and_plans_due_slots_in_one_call(checkpoints, monkeypatch):
+def test_act_batch_equals_act_per_slot_to_the_bit_with_one_sampler_call_per_plan(checkpoints, monkeypatch):
     instructions = ["open the drawer", "push the block left", "turn on the led"]
     starts = [0, 0, 2]  # slot 2's instruction starts later, so its plans come at other steps
     batched = UniPiAgent(**checkpoints)
@@ -319,7 +319,7 @@ def test_act_batch_equals_act_per_slot_and_plans_due_slots_in_one_call(checkpoin
             together[s, t] = action
             if batched.new_plan(s) is not None:
                 plans[s, t] = batched.new_plan(s)
-    assert spy.sizes == [2, 1, 2, 1, 2] and sorted(plans) == [(0, 0), (0, 3), (0, 6), (1, 0), (1, 3), (1, 6),
+    assert spy.sizes == [1] * 8 and sorted(plans) == [(0, 0), (0, 3), (0, 6), (1, 0), (1, 3), (1, 6),
                                                              (2, 2), (2, 5)]
     assert np.abs(plans[0, 0].astype(int) - plans[1, 0].astype(int)).max() > 50  # other seeds, other clips
     for s in range(3):
@@ -327,10 +327,10 @@ def test_act_batch_equals_act_per_slot_and_plans_due_slots_in_one_call(checkpoin
         alone.seed(10 + s)
         alone.reset(instructions[s])
         for t in range(starts[s], 8):
-            # the same noise per slot; a batched convolution may round a pixel differently
-            np.testing.assert_allclose(alone.act(fake_obs(100 * s + t)), together[s, t], atol=1e-3)
+            # the same noise per slot, and the same rounding whatever else is in the batch
+            np.testing.assert_array_equal(alone.act(fake_obs(100 * s + t)), together[s, t])
             if (s, t) in plans:
-                assert np.abs(alone.new_plan().astype(int) - plans[s, t].astype(int)).max() <= 1
+                np.testing.assert_array_equal(alone.new_plan(), plans[s, t])
 
 
 def test_missing_checkpoints_are_named_with_the_command_that_makes_them(checkpoints, tmp_path, monkeypatch):

@@ -42,7 +42,11 @@ when the agent is given by name, so declare them as class attributes):
     (instruction, subgoal, action buffers) per slot: a batching agent's ``reset`` and ``seed``
     take a ``slot`` keyword (``reset(instruction, slot=0)``, ``seed(seed, slot=0)``), and
     ``act_batch`` gets the slot of every observation, since chains end at different times and
-    the batch shrinks at the end of a run. The harness then never calls ``act``.
+    the batch shrinks at the end of a run. The harness then never calls ``act``. Before the
+    first chain it sets the instance's ``batch_size`` to the run's lockstep size. A network
+    call's float rounding depends on its row count, so an agent whose per-chain results must
+    not depend on the worker count, the backend or a resume computes on a fixed number of rows
+    (the policy agents pad to ``batch_size``) or one chain at a time (SuSIE's subgoals).
 
 ``new_subgoal(slot=0) -> np.ndarray | None`` (agents that plan with generated subgoal images)
     The subgoal image (uint8 ``(H, W, 3)``) the agent made for ``slot`` during its latest

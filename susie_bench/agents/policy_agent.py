@@ -141,10 +141,23 @@ class DiffusionPolicyAgent:
         batch.update(self._condition(observations, slots))
         batch = {k: v.to(self.device) for k, v in batch.items()}
         generators = None if self.deterministic else [self._slot(s)["generator"] for s in slots]
-        chunks = self.policy.sample(batch, generators).cpu().numpy()
+        chunks = self._sample(batch, generators).cpu().numpy()
         actions = np.stack([self._slot(s)["ensemble"].add(chunk) for s, chunk in zip(slots, chunks)])
         actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
         return np.clip(actions, -1.0, 1.0).astype(np.float32)
+
+    def _sample(self, batch: dict[str, torch.Tensor], generators: list[torch.Generator] | None) -> torch.Tensor:
+        """The policy's chunks, computed on a multiple of ``batch_size`` rows (the last one
+        repeated). A network call's rounding depends on how many rows it has, not on what the
+        other rows hold, so a fixed row count gives every chain the same actions whatever else
+        is in the call: with any number of workers or backends, after a resume, and from
+        :meth:`act`."""
+        n = len(batch["rgb_static"])
+        pad = -n % self.batch_size
+        if pad:
+            batch = {k: torch.cat([v, v[-1:].expand(pad, *v.shape[1:])]) for k, v in batch.items()}
+            generators = None if generators is None else [*generators, *(torch.Generator() for _ in range(pad))]
+        return self.policy.sample(batch, generators)[:n]
 
     def act(self, obs: Observation) -> np.ndarray:
         return self.act_batch([obs], [0])[0]

@@ -7,9 +7,10 @@ little further along (:class:`~susie_bench.models.subgoal.SubgoalModel`); in bet
 goal-conditioned diffusion policy (SuSIE's low level, the ``gcbc`` policy) acts toward the
 current subgoal, whether or not it was reached (as in the paper).
 
-Batched: ``act_batch`` makes the subgoals of every chain that needs one in one sampler call;
-each chain's starting noise comes from its own ``torch.Generator`` (seeded by ``seed``), so a
-chain's subgoals and actions do not depend on which chains share its batch.
+Batched: ``act_batch`` runs the low-level policy for every chain in one forward pass of a
+fixed row count, and makes each due subgoal in its own sampler call; each chain's noise comes
+from its own ``torch.Generator`` (seeded by ``seed``), so a chain's subgoals and actions do not
+depend, to the last bit, on which or how many chains share its batch.
 
 The agent shows its subgoals through :meth:`SusieAgent.new_subgoal` (the optional agent hook
 that ``susie-bench run --subgoals K`` draws pictures from; see :mod:`susie_bench.agents.base`).
@@ -92,8 +93,10 @@ class SusieAgent(DiffusionPolicyAgent):
 
     # -- acting ---------------------------------------------------------------------------------
     def _make_subgoals(self, observations: Sequence[Observation], slots: Sequence[int]) -> None:
-        """New subgoals, in one sampler call, for the slots at a new instruction or whose
-        subgoal is ``subgoal_every`` steps old."""
+        """New subgoals for the slots at a new instruction or whose subgoal is ``subgoal_every``
+        steps old: one sampler call per subgoal, so that its rounding does not depend on how
+        many other chains are due at the same step (which depends on the worker count); a
+        batch of 8 was only 1.5x cheaper per subgoal on a CPU."""
         states = [self._slot(s) for s in slots]
         for state in states:
             state["new_subgoal"] = None
@@ -101,12 +104,12 @@ class SusieAgent(DiffusionPolicyAgent):
         if not due:
             return
         model = self.subgoal_model
-        images = frames_to_batch([observations[k]["rgb_static"] for k in due], model.config.image_size)
-        generated = model.sample(images.to(self.device), [states[k]["instruction"] for k in due],
-                                 [states[k]["subgoal_generator"] for k in due], self.steps, self.text_guidance,
-                                 self.image_guidance)
         policy_size = self.policy.config.image_size
-        for k, image in zip(due, generated.permute(0, 2, 3, 1).cpu().numpy()):
+        for k in due:
+            current = frames_to_batch([observations[k]["rgb_static"]], model.config.image_size).to(self.device)
+            generated = model.sample(current, [states[k]["instruction"]], [states[k]["subgoal_generator"]],
+                                     self.steps, self.text_guidance, self.image_guidance)
+            image = generated[0].permute(1, 2, 0).cpu().numpy()
             states[k].update(subgoal=frames_to_batch([image], policy_size)[0], since_subgoal=0,
                              new_subgoal=resize_rgb(image, model.config.output_size))
 

@@ -8,10 +8,10 @@ s_t+H-1 (:class:`~susie_bench.models.video.VideoModel`); the inverse dynamics mo
 every two consecutive generated frames, and the first ``horizon`` of those H - 1 actions run
 open loop (its mean, the gripper binarised). Then a new clip is made from the last real frame.
 
-Batched: ``act_batch`` makes the clips of every chain due a plan in one sampler call, and
-infers all their actions in one inverse-dynamics pass; each chain's starting noise comes from
-its own ``torch.Generator`` (seeded by ``seed``), so its plans do not depend on which chains
-share its batch.
+Batched: ``act_batch`` steps every chain at once and makes each due plan in its own sampler
+call and inverse-dynamics pass; each chain's starting noise comes from its own
+``torch.Generator`` (seeded by ``seed``), so its plans do not depend, to the last bit, on which
+or how many chains share its batch.
 
 The agent shows its plans through :meth:`UniPiAgent.new_plan` (the optional agent hook that
 ``susie-bench run --plans K`` draws clips from; see :mod:`susie_bench.agents.base`).
@@ -111,8 +111,10 @@ class UniPiAgent:
 
     # -- acting ---------------------------------------------------------------------------------
     def _plan(self, observations: Sequence[Observation], slots: Sequence[int]) -> None:
-        """New plans, in one sampler call and one inverse-dynamics pass, for the slots at a new
-        instruction or whose plan is used up."""
+        """New plans for the slots at a new instruction or whose plan is used up: one sampler
+        call and one inverse-dynamics pass per plan, so that its rounding does not depend on how
+        many other chains are due at the same step (which depends on the worker count); a batch
+        of 8 was only 10% cheaper per plan on a CPU."""
         states = [self._slot(s) for s in slots]
         for state in states:
             state["new_plan"] = None
@@ -120,14 +122,13 @@ class UniPiAgent:
         if not due:
             return
         model = self.video_model
-        images = frames_to_batch([observations[k]["rgb_static"] for k in due], model.config.image_size)
-        clips = model.sample(images.to(self.device), torch.stack([states[k]["lang_emb"] for k in due]),
-                             [states[k]["generator"] for k in due], self.steps, self.text_guidance)
-        clips = clips.permute(0, 1, 3, 4, 2).cpu().numpy()  # (n, H, S, S, 3)
-        actions = clip_actions(self.dynamics_model, clips, self.horizon)
-        for k, clip, plan in zip(due, clips, actions):
-            states[k]["plan"].extend(plan)
-            states[k]["new_plan"] = clip
+        for k in due:
+            current = frames_to_batch([observations[k]["rgb_static"]], model.config.image_size).to(self.device)
+            clip = model.sample(current, states[k]["lang_emb"][None], [states[k]["generator"]], self.steps,
+                                self.text_guidance)
+            clip = clip.permute(0, 1, 3, 4, 2).cpu().numpy()  # (1, H, S, S, 3)
+            states[k]["plan"].extend(clip_actions(self.dynamics_model, clip, self.horizon)[0])
+            states[k]["new_plan"] = clip[0]
 
     def act_batch(self, observations: Sequence[Observation], slots: Sequence[int]) -> np.ndarray:
         self._plan(observations, slots)

@@ -174,6 +174,8 @@ class ChainStepper:
         self.suite = load_task_suite(settings.task_suite)
         self.batched = is_batch_agent(agent)
         self.num_slots = settings.batch_size if self.batched else 1
+        if self.batched:  # the lockstep size, for agents that compute on a fixed row count
+            agent.batch_size = settings.batch_size
         self._envs: list[gym.Env | None] = [None] * self.num_slots
 
     def close(self) -> None:
