@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections import defaultdict
 from collections.abc import Sequence
 
 import numpy as np
@@ -92,7 +91,7 @@ def main() -> None:
         except json.JSONDecodeError:
             kwargs[key] = value
 
-    rows = defaultdict(dict)
+    rows: dict[str, dict] = {}
     for deterministic in (True, False):
         recorder = MotionRecorder(make_agent(args.agent, **{**kwargs, "deterministic": deterministic}))
         result = evaluate(recorder, args.env, args.num_chains, ep_len=args.ep_len, progress=not args.no_progress)
