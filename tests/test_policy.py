@@ -458,6 +458,7 @@ def test_paraphrases_draw_every_sentence_of_the_windows_task(tmp_path):
 def test_paraphrases_are_refused_for_goal_conditioned_policies(data, tmp_path):
     with pytest.raises(trainer.TrainingError, match="--paraphrases"):
         trainer.main(train_args(data, tmp_path / "run", kind="gcbc", paraphrases=True))
+    assert not (tmp_path / "run").exists()  # refused before the run directory is made
 
 
 def test_init_from_starts_from_the_given_weights_and_records_them(data, tmp_path):
@@ -479,6 +480,7 @@ def test_init_from_starts_from_the_given_weights_and_records_them(data, tmp_path
     goal_policy = DiffusionPolicy(named_config("tiny", "goal")).save_pretrained(tmp_path / "goal", {})
     with pytest.raises(trainer.TrainingError, match=r"goal/config.json: --init-from .* differs in conditioning 'goal'"):
         trainer.main(train_args(data, tmp_path / "wrong", init_from=str(goal_policy)))
+    assert not (tmp_path / "wrong").exists()  # refused before the run directory is made
     with pytest.raises(CheckpointError, match="missing: no such model directory"):
         trainer.main(train_args(data, tmp_path / "none", init_from=str(tmp_path / "missing")))
 

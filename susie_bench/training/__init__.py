@@ -16,7 +16,6 @@ POLICY_HELP = {"lcbc": "language-conditioned policy", "gcbc": "goal-conditioned 
 SUBGOAL_CONFIG_NAMES = ("cpu", "ip2p", "tiny")
 UNIPI_KINDS = ("video", "inverse-dynamics")
 UNIPI_CONFIG_NAMES = ("cpu", "paper", "tiny")
-LR_SCHEDULE_NAMES = ("constant", "cosine")
 UNIPI_HELP = {"video": "UniPi's text-conditioned video model (language-labelled windows)",
               "inverse-dynamics": "UniPi's inverse dynamics model (every frame, labelled or not)"}
 

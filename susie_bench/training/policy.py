@@ -132,6 +132,9 @@ class TrainArgs:
         if self.lr_schedule not in LR_SCHEDULES:
             raise TrainingError(f"unknown learning-rate schedule {self.lr_schedule!r}; "
                                 f"expected one of {sorted(LR_SCHEDULES)}")
+        if self.paraphrases and not named_config(self.config, KINDS[self.kind].conditioning).uses_language:
+            raise TrainingError("--paraphrases draws instructions: only the language-conditioned policies (lcbc, moo) "
+                                "read them")
         preset = TRAIN_PRESETS[self.config]
         return TrainArgs(**{**asdict(self), "steps": self.steps or preset["steps"],
                             "batch_size": self.batch_size or preset["batch_size"]})
@@ -148,9 +151,6 @@ class TrainArgs:
 
 def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig,
                  paraphrases: bool = False, progress: bool = False) -> CalvinTrainingDataset | MooTrainingDataset:
-    if paraphrases and not config.uses_language:
-        raise TrainingError("--paraphrases draws instructions: only the language-conditioned policies (lcbc, moo) "
-                            "read them")
     dataset = CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
                                     labelled_only=kind.labelled_only, image_keys=("rgb_static",),
                                     goal_keys=("rgb_static",) if config.uses_goal else (),
@@ -172,6 +172,8 @@ def main(args: TrainArgs) -> Path:
     checkpoints = out / "checkpoints"
     accelerator = make_accelerator(args.device, args.mixed_precision)
     device = accelerator.device
+    # The policy to start from, checked before the run directory is made.
+    init = load_init(args.init_from, config) if args.init_from else None
 
     # -- the run directory: new, or resumed with the same settings --------------------------------
     run = {"args": args.identity(), "model_config": config.to_dict()}
@@ -192,8 +194,9 @@ def main(args: TrainArgs) -> Path:
 
     torch.manual_seed(args.seed)
     policy = DiffusionPolicy(config)  # the module itself: EMA, checkpoints and validation use it
-    if args.init_from:  # its weights, state statistics included (the weights learned them)
-        source["init_from"] = init_weights(policy, args.init_from)
+    if init is not None:  # its weights, state statistics included (the weights learned them)
+        weights, source["init_from"] = init
+        policy.load_state_dict(weights)
     elif config.predicts_state:  # a resumed run loads the same statistics with its weights
         policy.set_state_statistics(*dataset.state_statistics())
     optimizer = torch.optim.Adam(policy.parameters(), lr=LEARNING_RATE)
@@ -247,18 +250,20 @@ def main(args: TrainArgs) -> Path:
     return log.final_model(checkpoints, step)
 
 
-def init_weights(policy: DiffusionPolicy, path: str | os.PathLike) -> dict[str, Any]:
-    """Load the model directory ``path`` (same config) into ``policy``; returns what the new
-    checkpoints record of it: its path, step, data fingerprint, git revision and command."""
+def load_init(path: str | os.PathLike,
+              config: DiffusionPolicyConfig) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+    """The weights of the model directory ``path``, which must hold a policy of ``config``, and
+    what the new checkpoints record of it: its path, step, data fingerprint, git revision and
+    command."""
     trained = DiffusionPolicy.from_pretrained(path)
-    if trained.config != policy.config:
-        ours, theirs = policy.config.to_dict(), trained.config.to_dict()
+    if trained.config != config:
+        ours, theirs = config.to_dict(), trained.config.to_dict()
         differ = ", ".join(f"{k} {theirs[k]!r} (this run: {ours[k]!r})" for k in ours if ours[k] != theirs[k])
         raise TrainingError(f"{Path(path) / 'config.json'}: --init-from needs a policy of this run's config; "
                             f"this one differs in {differ}")
-    policy.load_state_dict(trained.state_dict())
     keep = ("step", "data_fingerprint", "git", "command")
-    return {"path": str(Path(path).resolve())} | {k: trained.meta[k] for k in keep if k in trained.meta}
+    record = {"path": str(Path(path).resolve())} | {k: trained.meta[k] for k in keep if k in trained.meta}
+    return trained.state_dict(), record
 
 
 # -- command line ------------------------------------------------------------------------------------
