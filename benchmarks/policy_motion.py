@@ -33,10 +33,17 @@ class MotionRecorder:
 
     def __init__(self, agent):
         self.agent = agent
-        self.batch_size = agent.batch_size
         self.obs_mode = agent.obs_mode
         self.segments: list[list[np.ndarray]] = []
         self._current: dict[int, list[np.ndarray]] = {}
+
+    @property
+    def batch_size(self) -> int:
+        return self.agent.batch_size
+
+    @batch_size.setter
+    def batch_size(self, size: int) -> None:  # the harness sets the run's lockstep size: the agent pads to it
+        self.agent.batch_size = size
 
     def seed(self, seed: int, slot: int = 0) -> None:
         self.agent.seed(seed, slot=slot)
