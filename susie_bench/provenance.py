@@ -1,7 +1,10 @@
-"""Where a result came from: the git revision of the susie_bench checkout that made it."""
+"""Where a result came from: the git revision of the susie_bench checkout that made it, and
+digests of the files (sources, model directories) that computed it."""
 
 from __future__ import annotations
 
+import hashlib
+import os
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -27,3 +30,20 @@ def git_revision() -> dict[str, Any]:
         }
     except (OSError, subprocess.SubprocessError):
         return {"git_revision": None, "git_dirty": None}
+
+
+def tree_sha256(root: str | os.PathLike, suffixes: tuple[str, ...], skip_names: tuple[str, ...] = ()) -> str:
+    """sha256 over the files under ``root`` that end in one of ``suffixes`` (except those named
+    in ``skip_names``), each with its relative path, in sorted order."""
+    root = Path(root)
+    digest = hashlib.sha256()
+    for path in sorted(root.rglob("*")):
+        if path.is_file() and path.suffix in suffixes and path.name not in skip_names:
+            digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+    return digest.hexdigest()
+
+
+def model_dir_sha256(path: str | os.PathLike) -> str:
+    """A model directory's digest: its configs and weights, what computes its outputs. Not its
+    ``meta.json`` (how it was made) or training curves, which a copy may reword or drop."""
+    return tree_sha256(path, (".json", ".safetensors"), skip_names=("meta.json",))

@@ -299,6 +299,54 @@ def test_policy_agents_run_a_chain_through_the_harness(lcbc_checkpoint, tmp_path
     assert OracleGCBCAgent.obs_mode == "rgb"
 
 
+def test_results_name_the_weights_and_resume_refuses_changed_ones(lcbc_checkpoint, tmp_path):
+    """results.json records each model directory the agent loads with the digest of its configs
+    and weights (the same for an agent given by name or as an instance); rewording meta.json
+    does not change it, new weights do, and --resume then refuses the run."""
+    import shutil
+
+    from susie_bench.evaluation import evaluate
+    from susie_bench.evaluation.errors import RunConfigError
+    from susie_bench.provenance import model_dir_sha256
+
+    ckpt, out = tmp_path / "lcbc", tmp_path / "run"
+    shutil.copytree(lcbc_checkpoint, ckpt)
+    run = dict(env_id="calvin-D", num_chains=2, ep_len=2, agent_kwargs={"checkpoint": str(ckpt)}, progress=False)
+    result = evaluate("lcbc", out_dir=out, **run)
+    digest = model_dir_sha256(ckpt)
+    assert result.results["agent_checkpoints"] == {"checkpoint": {"path": str(ckpt), "sha256": digest}}
+    instance = evaluate(LCBCAgent(checkpoint=ckpt), "calvin-D", 1, ep_len=1, progress=False)
+    assert instance.results["agent_checkpoints"] == result.results["agent_checkpoints"]
+
+    (ckpt / "meta.json").write_text('{"note": "reworded"}\n')
+    assert model_dir_sha256(ckpt) == digest
+    evaluate("lcbc", out_dir=out, resume=True, **run)  # same weights: resumes (nothing left to do)
+    DiffusionPolicy(named_config("tiny", "language")).save_pretrained(ckpt, {})
+    assert model_dir_sha256(ckpt) != digest
+    with pytest.raises(RunConfigError, match="agent_checkpoints"):
+        evaluate("lcbc", out_dir=out, resume=True, **run)
+
+    # A results.json from before the digests were recorded resumes unchecked.
+    stored = json.loads((out / "results.json").read_text())
+    del stored["agent_checkpoints"]
+    (out / "results.json").write_text(json.dumps(stored))
+    assert evaluate("lcbc", out_dir=out, resume=True, **run).results["complete"]
+
+
+def test_a_shipped_checkpoint_is_named_inside_the_package():
+    from susie_bench.agents.susie import SusieAgent
+    from susie_bench.evaluation import evaluate
+    from susie_bench.provenance import model_dir_sha256
+
+    shipped = LCBCAgent.model_dirs()["checkpoint"]
+    result = evaluate("lcbc", "calvin-D", 1, ep_len=1, progress=False)
+    assert result.results["agent_checkpoints"] == {
+        "checkpoint": {"path": "susie_bench/checkpoints/lcbc-cpu", "sha256": model_dir_sha256(shipped)}}
+    assert {option: path.name for option, path in SusieAgent.model_dirs().items()} == {
+        "subgoal": "subgoal-cpu", "policy": "gcbc-cpu"}
+    assert evaluate("random", "calvin-D", 1, ep_len=1, progress=False).results["agent_checkpoints"] == {}
+
+
 # -- MOO ------------------------------------------------------------------------------------------
 @pytest.fixture(scope="module")
 def button_split(tmp_path_factory) -> Path:

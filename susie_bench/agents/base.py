@@ -59,6 +59,13 @@ when the agent is given by name, so declare them as class attributes):
     ``act`` / ``act_batch`` call, or None; read like ``new_subgoal`` for the chains that
     ``susie-bench run --plans K`` films (each clip beside the real frames of its steps).
 
+``model_dirs(**kwargs) -> dict[str, Path]`` (classmethod) and ``checkpoints: dict[str, str]``
+    For agents that load trained models: the model directories, by option, that the agent made
+    with these constructor arguments loads (the classmethod, for an agent given by name), or
+    that this instance loaded (the attribute, for an instance). ``results.json`` records each
+    one's path and the digest of its configs and weights under ``agent_checkpoints``, and
+    ``--resume`` refuses a run whose weights changed.
+
 Plugging in your own agent: ``susie-bench run --agent my_pkg.my_module:MyAgent`` (any importable
 ``module:Class``), with constructor arguments as ``--agent-kwarg key=value`` pairs, or register a
 name in your package's ``pyproject.toml``::

@@ -53,17 +53,19 @@ def shipped_checkpoint(name: str, option: str = "checkpoint") -> Path:
     return path
 
 
+def checkpoint_dir(given: str | os.PathLike | None, shipped_name: str, option: str = "checkpoint") -> Path:
+    """The model directory given, else the shipped checkpoint ``shipped_name``."""
+    return Path(given) if given is not None else shipped_checkpoint(shipped_name, option)
+
+
 def resolve_checkpoints(needs: str, **options: tuple[str | os.PathLike | None, str]) -> dict[str, Path]:
     """Each option's model directory: the path given, else the shipped checkpoint named
     (``option=(given, shipped_name)``). Every missing shipped checkpoint is reported in one
     CheckpointError that opens with ``needs``."""
     paths, missing = {}, []
     for option, (given, name) in options.items():
-        if given is not None:
-            paths[option] = Path(given)
-            continue
         try:
-            paths[option] = shipped_checkpoint(name, option)
+            paths[option] = checkpoint_dir(given, name, option)
         except CheckpointError as e:
             missing.append(str(e))
     if missing:
@@ -105,8 +107,8 @@ class DiffusionPolicyAgent:
                  threads: int | None = None):
         if threads is not None:
             torch.set_num_threads(int(threads))
-        path = Path(checkpoint) if checkpoint is not None else shipped_checkpoint(self.default_checkpoint)
-        self.checkpoint = str(path)
+        path = checkpoint_dir(checkpoint, self.default_checkpoint)
+        self.checkpoints = {"checkpoint": str(path)}
         self.device = torch.device(device)
         self.policy = DiffusionPolicy.from_pretrained(path, self.device)
         if self.policy.config.conditioning != self.conditioning:
@@ -114,6 +116,12 @@ class DiffusionPolicyAgent:
                                   f"but {type(self).__name__} needs {self.conditioning!r}")
         self.deterministic = deterministic
         self._slots: dict[int, dict[str, Any]] = {}
+
+    @classmethod
+    def model_dirs(cls, checkpoint: str | os.PathLike | None = None, **_other: Any) -> dict[str, Path]:
+        """The model directories the agent made with these keyword arguments loads, by option
+        (the harness records their digests before any worker builds the agent)."""
+        return {"checkpoint": checkpoint_dir(checkpoint, cls.default_checkpoint)}
 
     # -- per-chain state ------------------------------------------------------------------------
     def _slot(self, slot: int) -> dict[str, Any]:

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import os
 from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -49,16 +51,21 @@ class SusieAgent(DiffusionPolicyAgent):
     default_checkpoint = "gcbc-cpu"
     default_subgoal = "subgoal-cpu"
 
+    @classmethod
+    def model_dirs(cls, subgoal: str | os.PathLike | None = None, policy: str | os.PathLike | None = None,
+                   **_other: Any) -> dict[str, Path]:
+        return resolve_checkpoints("susie needs a subgoal model and a goal-conditioned policy.",
+                                   subgoal=(subgoal, cls.default_subgoal), policy=(policy, cls.default_checkpoint))
+
     def __init__(self, subgoal: str | os.PathLike | None = None, policy: str | os.PathLike | None = None,
                  device: str = "cpu", steps: int | None = None, text_guidance: float | None = None,
                  image_guidance: float | None = None, subgoal_every: int = SUBGOAL_EVERY, deterministic: bool = True,
                  threads: int | None = None):
-        paths = resolve_checkpoints("susie needs a subgoal model and a goal-conditioned policy.",
-                                    subgoal=(subgoal, self.default_subgoal), policy=(policy, self.default_checkpoint))
+        paths = self.model_dirs(subgoal=subgoal, policy=policy)
         if int(subgoal_every) < 1:
             raise ValueError(f"subgoal_every must be >= 1, got {subgoal_every}")
         super().__init__(checkpoint=paths["policy"], device=device, deterministic=deterministic, threads=threads)
-        self.subgoal = str(paths["subgoal"])
+        self.checkpoints = {option: str(path) for option, path in paths.items()}
         self.subgoal_model = SubgoalModel.from_pretrained(paths["subgoal"], self.device)
         config = self.subgoal_model.config
         self.steps = int(steps) if steps is not None else config.num_inference_steps

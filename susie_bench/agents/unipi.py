@@ -22,6 +22,7 @@ from __future__ import annotations
 import os
 from collections import deque
 from collections.abc import Sequence
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -63,16 +64,22 @@ class UniPiAgent:
     default_video = "video-cpu"
     default_inverse_dynamics = "inverse-dynamics-cpu"
 
+    @classmethod
+    def model_dirs(cls, video: str | os.PathLike | None = None, inverse_dynamics: str | os.PathLike | None = None,
+                   **_other: Any) -> dict[str, Path]:
+        """The model directories the agent made with these keyword arguments loads, by option."""
+        return resolve_checkpoints("unipi needs a video model and an inverse dynamics model.",
+                                   video=(video, cls.default_video),
+                                   inverse_dynamics=(inverse_dynamics, cls.default_inverse_dynamics))
+
     def __init__(self, video: str | os.PathLike | None = None, inverse_dynamics: str | os.PathLike | None = None,
                  device: str = "cpu", horizon: int | None = None, steps: int | None = None,
                  text_guidance: float | None = None, threads: int | None = None):
-        paths = resolve_checkpoints("unipi needs a video model and an inverse dynamics model.",
-                                    video=(video, self.default_video),
-                                    inverse_dynamics=(inverse_dynamics, self.default_inverse_dynamics))
+        paths = self.model_dirs(video=video, inverse_dynamics=inverse_dynamics)
         if threads is not None:
             torch.set_num_threads(int(threads))
         self.device = torch.device(device)
-        self.video, self.inverse_dynamics = str(paths["video"]), str(paths["inverse_dynamics"])
+        self.checkpoints = {option: str(path) for option, path in paths.items()}
         self.video_model = VideoModel.from_pretrained(paths["video"], self.device)
         self.dynamics_model = InverseDynamicsModel.from_pretrained(paths["inverse_dynamics"], self.device)
         config = self.video_model.config

@@ -41,7 +41,7 @@ from susie_bench.evaluation.rundir import RunDirectory
 from susie_bench.evaluation.plans import PLANS_DIR
 from susie_bench.evaluation.subgoals import SUBGOALS_DIR
 from susie_bench.evaluation.workers import AgentRecipe
-from susie_bench.provenance import git_revision
+from susie_bench.provenance import git_revision, model_dir_sha256, tree_sha256
 
 INSTRUCTION_SETS = ("eval", "train")
 logger = logging.getLogger(__name__)
@@ -129,12 +129,21 @@ def _versions() -> dict[str, str]:
 def source_fingerprint() -> str:
     """sha256 over susie_bench's own files (code and bundled data), to tell a resumed run whether
     the code changed under it; the git revision alone misses uncommitted edits."""
+    return tree_sha256(Path(__file__).resolve().parents[1], (".py", ".json", ".npz", ".txt"))
+
+
+def _checkpoint_digests(model_dirs: Mapping[str, str | os.PathLike]) -> dict[str, dict[str, str]]:
+    """Each model directory the agent loads (by option): its path, relative to the package for a
+    shipped one, and the digest of its configs and weights, so results say which weights made them."""
     package_dir = Path(__file__).resolve().parents[1]
-    digest = hashlib.sha256()
-    for path in sorted(package_dir.rglob("*")):
-        if path.is_file() and path.suffix in (".py", ".json", ".npz", ".txt"):
-            digest.update(str(path.relative_to(package_dir)).encode() + b"\0" + path.read_bytes())
-    return digest.hexdigest()
+    digests = {}
+    for option, path in model_dirs.items():
+        try:
+            shown = str(Path(package_dir.name) / Path(path).resolve().relative_to(package_dir))
+        except ValueError:
+            shown = str(path)
+        digests[option] = {"path": shown, "sha256": model_dir_sha256(path)}
+    return digests
 
 
 def _now() -> str:
@@ -190,6 +199,7 @@ def _plan(
         # Optional attributes are read from the class, so every process agrees on them.
         recipe, described = AgentRecipe(name=agent, kwargs=kwargs), agent_cls
         agent_meta = {"name": agent, "target": agent_target(agent), "kwargs": kwargs}
+        model_dirs = agent_cls.model_dirs(**kwargs) if hasattr(agent_cls, "model_dirs") else {}
     else:
         if agent_kwargs:
             raise ValueError("agent_kwargs only apply to an agent given by name")
@@ -206,6 +216,7 @@ def _plan(
         recipe, described = AgentRecipe(instance=agent), agent
         target = f"{type(agent).__module__}:{type(agent).__qualname__}"
         agent_meta = {"name": target, "target": target, "kwargs": None}
+        model_dirs = getattr(agent, "checkpoints", {})
 
     obs_mode = agent_obs_mode(described)
     if subgoals and not callable(getattr(described, "new_subgoal", None)):
@@ -243,7 +254,7 @@ def _plan(
     run_settings = {
         "agent": agent_meta, "env": env_id, "scene": scene, "seed": seed, "ep_len": ep_len,
         **protocol.settings(), "instructions": instruction_meta, "task_suite": task_suite,
-        "obs_mode": obs_mode,
+        "obs_mode": obs_mode, "agent_checkpoints": _checkpoint_digests(model_dirs),
     }
     return _Plan(protocol, recipe, agent_meta["name"], settings, jobs, run_settings)
 

@@ -22,9 +22,12 @@ VIDEOS_DIR = "videos"
 # The run settings that must match for --resume to continue a chained run: everything that
 # changes what a chain does. Workers, batch size and videos do not, by construction. (Each
 # protocol names its own: susie_bench.evaluation.protocols.)
-RESUME_KEYS = ("protocol", "agent", "env", "seed", "ep_len", "num_chains", "instructions", "task_suite", "obs_mode")
+RESUME_KEYS = ("protocol", "agent", "env", "seed", "ep_len", "num_chains", "instructions", "task_suite", "obs_mode",
+               "agent_checkpoints")
 # Keys that a results.json written before they existed lacks, read as these values on resume.
 RESUME_DEFAULTS = {"protocol": "chains"}
+# Keys that such a results.json lacks and that cannot be known afterwards: not checked then.
+UNCHECKED_WHEN_ABSENT = ("agent_checkpoints",)
 
 
 class RunDirError(RunConfigError):
@@ -131,6 +134,7 @@ class RunDirectory:
         keys = tuple(keys)
         if isinstance(stored, dict):
             stored = {**{k: v for k, v in RESUME_DEFAULTS.items() if k in keys}, **stored}
+            keys = tuple(k for k in keys if k in stored or k not in UNCHECKED_WHEN_ABSENT)
         # Another protocol's run lacks this one's keys: say that, not which keys it lacks.
         if isinstance(stored, dict) and "started_at" in stored and "protocol" in keys \
                 and stored["protocol"] != run_settings["protocol"]:
