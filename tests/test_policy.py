@@ -311,7 +311,8 @@ def test_results_name_the_weights_and_resume_refuses_changed_ones(lcbc_checkpoin
 
     ckpt, out = tmp_path / "lcbc", tmp_path / "run"
     shutil.copytree(lcbc_checkpoint, ckpt)
-    run = dict(env_id="calvin-D", num_chains=2, ep_len=2, agent_kwargs={"checkpoint": str(ckpt)}, progress=False)
+    run = {"env_id": "calvin-D", "num_chains": 2, "ep_len": 2, "agent_kwargs": {"checkpoint": str(ckpt)},
+           "progress": False}
     result = evaluate("lcbc", out_dir=out, **run)
     digest = model_dir_sha256(ckpt)
     assert result.results["agent_checkpoints"] == {"checkpoint": {"path": str(ckpt), "sha256": digest}}
