@@ -153,7 +153,10 @@ def method_label(results: Mapping) -> str:
 
 
 def _options_notes(rows: Sequence) -> list[str]:
-    return [f"{row.method}: {row.options}." for row in rows if row.source != PAPER_SOURCE and row.options]
+    """One note per distinct method and runtime options (rows that differ in their evaluation
+    only, such as the phrasings, share it)."""
+    return list(dict.fromkeys(f"{row.method}: {row.options}." for row in rows
+                              if row.source != PAPER_SOURCE and row.options))
 
 
 def _mujoco_version(results: Mapping) -> str | None:

@@ -61,10 +61,11 @@ def test_table_labels_rows_by_method_options_and_notes_runtime_ones(tmp_path, ca
         (out / RESULTS_FILE).write_text(json.dumps(results))
         runs.append(str(out))
     capsys.readouterr()
-    assert main(["table", "--no-paper", "--format", "markdown", *runs]) == 0
+    assert main(["table", "--no-paper", "--format", "markdown", *runs, runs[0]]) == 0
     table = capsys.readouterr().out
     assert "| random | ours |" in table and "| random (deterministic=False) | ours |" in table
-    assert "random: threads=1." in table and "random (deterministic=False): threads=1." in table
+    assert table.count("| random | ours |") == 2  # two rows with the same options: one note
+    assert table.count("random: threads=1.") == 1 and table.count("random (deterministic=False): threads=1.") == 1
 
 
 def test_table_marks_partial_runs(tmp_path, capsys):
