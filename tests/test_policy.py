@@ -334,6 +334,16 @@ def test_results_name_the_weights_and_resume_refuses_changed_ones(lcbc_checkpoin
     assert evaluate("lcbc", out_dir=out, resume=True, **run).results["complete"]
 
 
+def test_a_missing_model_directory_is_refused_before_the_run_starts(tmp_path):
+    from susie_bench.evaluation import evaluate
+    from susie_bench.evaluation.errors import RunConfigError
+
+    with pytest.raises(RunConfigError, match=r"checkpoint=.*missing: no such model directory"):
+        evaluate("lcbc", "calvin-D", 1, ep_len=1, agent_kwargs={"checkpoint": str(tmp_path / "missing")},
+                 out_dir=tmp_path / "run", progress=False)
+    assert not (tmp_path / "run" / "results.json").exists()
+
+
 def test_a_shipped_checkpoint_is_named_inside_the_package():
     from susie_bench.agents.susie import SusieAgent
     from susie_bench.evaluation import evaluate

@@ -138,6 +138,8 @@ def _checkpoint_digests(model_dirs: Mapping[str, str | os.PathLike]) -> dict[str
     package_dir = Path(__file__).resolve().parents[1]
     digests = {}
     for option, path in model_dirs.items():
+        if not Path(path).is_dir():  # said here, before any run directory or worker exists
+            raise RunConfigError(f"{option}={path}: no such model directory")
         try:
             shown = str(Path(package_dir.name) / Path(path).resolve().relative_to(package_dir))
         except ValueError:
