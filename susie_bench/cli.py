@@ -410,7 +410,7 @@ def _env_has_fixed_trials(env: str, task_suite: str | None) -> bool:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from susie_bench.evaluation import AgentError, WorkerError, evaluate, evaluate_single_task
+    from susie_bench.evaluation import AgentBuildError, AgentError, WorkerError, evaluate, evaluate_single_task
     from susie_bench.tables import markdown_table, markdown_table_3, results_row, single_task_row
 
     if ":" in args.agent or ":" in args.env:
@@ -431,7 +431,7 @@ def _run(args: argparse.Namespace) -> int:
             # tasks, 10 trials and 120 steps)
             result = evaluate_single_task(args.agent, args.env, args.episodes, tasks=args.tasks, ep_len=args.ep_len,
                                           **common)
-    except (AgentError, WorkerError) as e:
+    except (AgentBuildError, AgentError, WorkerError) as e:
         return _incomplete("run", args.out, e)
     except KeyboardInterrupt:
         return _interrupted()

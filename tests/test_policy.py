@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import numpy as np
@@ -342,6 +343,18 @@ def test_a_missing_model_directory_is_refused_before_the_run_starts(tmp_path):
         evaluate("lcbc", "calvin-D", 1, ep_len=1, agent_kwargs={"checkpoint": str(tmp_path / "missing")},
                  out_dir=tmp_path / "run", progress=False)
     assert not (tmp_path / "run" / "results.json").exists()
+
+
+def test_an_unreadable_checkpoint_fails_the_run_with_its_file_named(tmp_path, capsys):
+    corrupt = shutil.copytree(LCBCAgent.model_dirs()["checkpoint"], tmp_path / "corrupt")
+    (corrupt / "model.safetensors").write_bytes(b"not a safetensors file")
+    out = tmp_path / "run"
+    assert cli(["run", "--agent", "lcbc", "--agent-kwarg", f"checkpoint={corrupt}", "--env", "calvin-D",
+                "--num-chains", "1", "--ep-len", "1", "--out", str(out), "--no-progress"]) == 1
+    err = capsys.readouterr().err
+    assert f"agent lcbc could not be built: {corrupt / 'model.safetensors'}: unreadable" in err
+    assert "Traceback" not in err and "is incomplete" in err
+    assert json.loads((out / "results.json").read_text())["complete"] is False
 
 
 def test_a_shipped_checkpoint_is_named_inside_the_package():

@@ -18,6 +18,10 @@ class WorkerError(EvaluationError, RuntimeError):
     """A worker process failed outside the agent (an env or harness error), or was killed."""
 
 
+class AgentBuildError(EvaluationError):
+    """The agent could not be built from its name and kwargs (an unreadable checkpoint, say)."""
+
+
 class AgentError(EvaluationError):
     """The agent raised (or returned an unusable action); the run stopped and is incomplete.
 

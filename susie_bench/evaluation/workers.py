@@ -16,7 +16,7 @@ from typing import Any
 
 from susie_bench.agents.registry import make_agent
 from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
-from susie_bench.evaluation.errors import WorkerError
+from susie_bench.evaluation.errors import AgentBuildError, WorkerError
 from susie_bench.processes import parent_gone, spawn_context, stream_messages
 
 
@@ -29,7 +29,12 @@ class AgentRecipe:
     instance: Any = None
 
     def build(self) -> Any:
-        return self.instance if self.instance is not None else make_agent(self.name, **(self.kwargs or {}))
+        if self.instance is not None:
+            return self.instance
+        try:
+            return make_agent(self.name, **(self.kwargs or {}))
+        except Exception as e:  # one message, whichever process builds it
+            raise AgentBuildError(f"agent {self.name} could not be built: {e}") from e
 
 
 def _worker_main(worker: int, recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob], results: mp.Queue) -> None:
