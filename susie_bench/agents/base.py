@@ -66,6 +66,12 @@ when the agent is given by name, so declare them as class attributes):
     one's path and the digest of its configs and weights under ``agent_checkpoints``, and
     ``--resume`` refuses a run whose weights changed.
 
+``describe(**kwargs) -> dict[str, Any]`` (classmethod)
+    For agents whose optional attributes depend on their arguments: the values (``obs_mode``)
+    that an instance built with these arguments has. The harness reads them in place of the
+    class attributes (the remote agent asks its server which observations it needs) and records
+    the whole dict in ``results.json`` under ``agent.described``, part of what ``--resume`` checks.
+
 Plugging in your own agent: ``susie-bench run --agent my_pkg.my_module:MyAgent`` (any importable
 ``module:Class``), with constructor arguments as ``--agent-kwarg key=value`` pairs, or register a
 name in your package's ``pyproject.toml``::

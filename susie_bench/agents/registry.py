@@ -19,6 +19,8 @@ BUILTIN_AGENTS: dict[str, str] = {
     "moo": "susie_bench.agents.moo:MOOAgent",
     "susie": "susie_bench.agents.susie:SusieAgent",
     "unipi": "susie_bench.agents.unipi:UniPiAgent",
+    "remote": "susie_bench.agents.remote:RemoteAgent",
+    "lerobot": "susie_bench.agents.lerobot_policy:LeRobotPolicyAgent",
 }
 
 

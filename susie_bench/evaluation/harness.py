@@ -198,9 +198,17 @@ def _plan(
             raise TypeError(f"agent {agent!r} does not take these arguments {kwargs}: {e}") from None
         except ValueError:  # no signature to check (a builtin); construction will tell
             pass
-        # Optional attributes are read from the class, so every process agrees on them.
-        recipe, described = AgentRecipe(name=agent, kwargs=kwargs), agent_cls
-        agent_meta = {"name": agent, "target": agent_target(agent), "kwargs": kwargs}
+        # Optional attributes are read from the class, so every process agrees on them; an agent
+        # whose attributes depend on its arguments (the remote agent's on its server) describes them.
+        described, agent_meta = agent_cls, {"name": agent, "target": agent_target(agent), "kwargs": kwargs}
+        if callable(getattr(agent_cls, "describe", None)):
+            try:
+                attributes = dict(agent_cls.describe(**kwargs))
+            except Exception as e:  # said before any run directory or worker exists
+                raise RunConfigError(f"agent {agent!r}: {e}") from e
+            described = type(agent_cls.__name__, (agent_cls,), attributes)
+            agent_meta["described"] = attributes
+        recipe = AgentRecipe(name=agent, kwargs=kwargs)
         model_dirs = agent_cls.model_dirs(**kwargs) if hasattr(agent_cls, "model_dirs") else {}
     else:
         if agent_kwargs:
