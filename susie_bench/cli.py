@@ -12,6 +12,8 @@
     susie-bench collect --zero-shot --frames 300000 --out data/abc_d            # ABC -> D split
     susie-bench collect --env bridge-like --trajectories 20 --out data/bridge    # WidowX demonstrations
     susie-bench collect --env video --trajectories 20 --out data/video           # captioned clips, no actions
+    susie-bench export-data data/D --format lerobot --out data/D_lerobot        # LeRobotDataset v3.0
+    susie-bench import-data data/D_lerobot --out data/D_again                   # and back to CALVIN's layout
 
 Agent constructor arguments: ``--agent-kwarg key=value`` (repeatable); a value that parses as
 JSON is used as such (``steps=20``, ``ckpt=null``, ``sizes=[1,2]``, ``name='"007"'``), anything
@@ -122,6 +124,9 @@ def build_parser() -> argparse.ArgumentParser:
     run.add_argument("--workers", type=_positive_int, default=None,
                      help="processes running chains (default 1); with --backend ray, Ray tasks in flight "
                           "(default: as many as the cluster runs)")
+    run.add_argument("--threads", type=_positive_int, default=None,
+                     help="threads per local worker for torch, BLAS and Mesa's rasteriser (default: the cores "
+                          "divided among the workers, each worker pinned to its own; with one worker, unchanged)")
     run.add_argument("--backend", choices=("local", "ray"), default="local",
                      help="local processes (default) or tasks on a Ray cluster (pip install 'susie_bench[ray]')")
     run.add_argument("--address", default=None,
@@ -198,6 +203,25 @@ def build_parser() -> argparse.ArgumentParser:
     tasks.add_argument("--task-suite", default=None, help=argparse.SUPPRESS)
     tasks.set_defaults(func=_tasks)
 
+    serve = commands.add_parser(
+        "serve", help="serve an agent over a websocket in openpi's policy protocol (for --agent remote)",
+        description="Serve an agent (registered name, module:Class or entry point) in openpi's policy protocol "
+                    "(susie_bench.serving): msgpack frames over a websocket, metadata on connect, GET /healthz. "
+                    "Evaluate it from anywhere with `susie-bench run --agent remote --agent-kwarg "
+                    "url=ws://HOST:PORT ...`; openpi's WebsocketClientPolicy can drive it too.")
+    serve.add_argument("--agent", required=True, help="registered agent name or module:Class")
+    serve.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
+                       help="agent constructor argument (repeatable; JSON values, else strings)")
+    serve.add_argument("--env", default="calvin-D",
+                       help="the env whose observations and actions the metadata declares (default calvin-D; "
+                            "clients of another scene with the same observations and actions are accepted)")
+    serve.add_argument("--host", default="127.0.0.1",
+                       help="address to listen on (default 127.0.0.1, loopback only; 0.0.0.0 serves the network)")
+    serve.add_argument("--port", type=_non_negative_int, default=8000, help="port (default 8000; 0 picks a free one)")
+    serve.add_argument("--max-message-mb", type=_positive_int, default=64,
+                       help="largest frame accepted, in MiB (default 64); a larger one closes its connection")
+    serve.set_defaults(func=_serve)
+
     collect = commands.add_parser(
         "collect", help="record scripted data in CALVIN's dataset layout: CALVIN play data, bridge-like WidowX "
                         "demonstrations, or video-only clips",
@@ -245,6 +269,39 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--no-progress", action="store_true", help="no progress bar")
     collect.add_argument("--expert", default="susie_bench.agents.scripted", help=argparse.SUPPRESS)
     collect.set_defaults(func=_collect)
+
+    export_data = commands.add_parser(
+        "export-data", help="write a collection as a LeRobotDataset v3.0 (docs/lerobot.md)",
+        description="One LeRobot episode per language window of DIR/SPLIT (CALVIN play data: each labelled "
+                    "window; WidowX demonstrations and clips: each one), its instruction as the task; parquet "
+                    "and mp4 in LeRobot v3.0's layout. Needs the lerobot extra (pyarrow, av).")
+    export_data.add_argument("data", metavar="DIR", help="dataset root in CALVIN's layout (ours or CALVIN's own)")
+    export_data.add_argument("--format", choices=("lerobot",), default="lerobot", help="output format (lerobot)")
+    export_data.add_argument("--out", required=True, help="the LeRobot dataset directory to write (new or empty)")
+    export_data.add_argument("--split", choices=("training", "validation"), default="training")
+    export_data.add_argument("--fps", type=_positive_int, default=None,
+                             help="frame rate recorded in the dataset (default: CALVIN 30, WidowX 5)")
+    export_data.add_argument("--video-codec", choices=("libsvtav1", "h264", "hevc"), default="libsvtav1",
+                             help="mp4 codec (default libsvtav1, LeRobot's: AV1, yuv420p)")
+    export_data.add_argument("--crf", type=_non_negative_int, default=30,
+                             help="encoder quality, lower is better (default 30, LeRobot's)")
+    export_data.add_argument("--no-progress", action="store_true", help="no progress bar")
+    export_data.set_defaults(func=_export_data)
+
+    import_data = commands.add_parser(
+        "import-data", help="read a LeRobotDataset v3.0 into CALVIN's layout (docs/lerobot.md)",
+        description="Each LeRobot episode becomes a recording and a language window (its task as the instruction, "
+                    "embedded with the bundled sentence encoder) in OUT/SPLIT, which the trainers read. Features "
+                    "map to our keys by our export's record, else by our names; --map overrides.")
+    import_data.add_argument("source", metavar="LEROBOT_DIR", help="a local LeRobotDataset v3.0 directory")
+    import_data.add_argument("--out", required=True, help="dataset root to write OUT/SPLIT under (new or empty)")
+    import_data.add_argument("--split", choices=("training", "validation"), default="training")
+    import_data.add_argument("--map", action="append", default=[], metavar="FEATURE=KEY",
+                             help="read our KEY (rgb_static, rgb_gripper, robot_obs, scene_obs, rel_actions, actions) "
+                                  "from FEATURE; FEATURE= leaves it out (repeatable)")
+    import_data.add_argument("--compress", action="store_true", help="zlib-compress the frame files")
+    import_data.add_argument("--no-progress", action="store_true", help="no progress bar")
+    import_data.set_defaults(func=_import_data)
     return parser
 
 
@@ -355,6 +412,56 @@ def _collect_bridge(args: argparse.Namespace) -> int:
     return 0
 
 
+def _lerobot_module(command: str):
+    """susie_bench.data.lerobot, once pyarrow and av (the lerobot extra) are importable."""
+    try:
+        import av  # noqa: F401
+        import pyarrow  # noqa: F401
+
+        from susie_bench.data import lerobot
+    except ImportError as e:
+        raise UsageError(f"{command} needs the lerobot extra (pip install 'susie_bench[lerobot]'): {e}") from e
+    return lerobot
+
+
+def _export_data(args: argparse.Namespace) -> int:
+    lerobot = _lerobot_module("export-data")
+    from susie_bench.data.calvin_dataset import DatasetError
+
+    try:
+        out = lerobot.export_lerobot(args.data, args.out, split=args.split, fps=args.fps,
+                                     video_codec=args.video_codec, crf=args.crf, progress=not args.no_progress)
+    except (lerobot.LeRobotError, DatasetError) as e:
+        raise UsageError(f"export-data: {e}") from e
+    except KeyboardInterrupt:
+        print("\nsusie-bench: interrupted; nothing was written to --out", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    info = json.loads((out / "meta" / "info.json").read_text())
+    print(f"{out}: LeRobotDataset {info['codebase_version']}, {info['total_episodes']} episodes, "
+          f"{info['total_frames']} frames, {info['total_tasks']} tasks, {info['fps']} fps")
+    return 0
+
+
+def _import_data(args: argparse.Namespace) -> int:
+    lerobot = _lerobot_module("import-data")
+    from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
+
+    try:
+        split_dir = lerobot.import_lerobot(args.source, args.out, split=args.split,
+                                           mapping=lerobot.parse_map(args.map), compress=args.compress,
+                                           progress=not args.no_progress)
+    except (lerobot.LeRobotError, DatasetError, ImportError) as e:
+        raise UsageError(f"import-data: {e}") from e
+    except KeyboardInterrupt:
+        print("\nsusie-bench: interrupted; nothing was written to --out", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    ds = CalvinDataset(split_dir.parent, split_dir.name)
+    keys = ", ".join(f"{key} <- {feature}" for feature, key in ds.manifest["config"]["map"].items())
+    print(f"{split_dir}: {len(ds.episodes)} recordings, {len(ds.annotations)} language windows, "
+          f"{len(ds)} frames; {keys}")
+    return 0
+
+
 def _incomplete(what: str, out, error: Exception) -> int:
     print(f"susie-bench: {error}", file=sys.stderr)
     print(f"susie-bench: the {what} in {out} is incomplete; fix the cause and add --resume", file=sys.stderr)
@@ -421,7 +528,7 @@ def _run(args: argparse.Namespace) -> int:
         seed=args.seed, workers=args.workers, backend=args.backend, address=args.address,
         agent_kwargs=dict(args.agent_kwarg), out_dir=args.out, resume=args.resume, instructions=args.instructions,
         video=args.video, batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
-        command=args.command_line, subgoals=args.subgoals, plans=args.plans,
+        command=args.command_line, subgoals=args.subgoals, plans=args.plans, threads=args.threads,
     )
     try:
         if args.protocol == "chains":
@@ -559,6 +666,38 @@ def _tasks(args: argparse.Namespace) -> int:
         print(f"{task.category!s:>8}  {task.name:<{width}}  {first}")
         for sentence in rest:
             print(f"{'':>8}  {'':<{width}}  {sentence}")
+    return 0
+
+
+def _stop_on_sigterm(signum: int, frame: Any) -> None:
+    raise KeyboardInterrupt
+
+
+def _serve(args: argparse.Namespace) -> int:
+    import logging
+    import signal
+
+    from susie_bench.serving import PolicyServer
+
+    if ":" in args.agent or ":" in args.env:
+        _cwd_on_path()
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(message)s")
+    try:
+        server = PolicyServer(args.agent, dict(args.agent_kwarg), env_id=args.env, host=args.host, port=args.port,
+                              max_message_bytes=args.max_message_mb * 2**20)
+    except OSError as e:
+        raise UsageError(f"serve: cannot listen on {args.host}:{args.port}: {e}") from e
+    except (ValueError, TypeError, ImportError) as e:
+        raise UsageError(f"serve: {e}") from e
+    signal.signal(signal.SIGTERM, _stop_on_sigterm)  # a supervisor stopping the server: as Ctrl-C
+    print(f"serving {args.agent} for {server.metadata['env']} at {server.url} (health: "
+          f"http://{server.host}:{server.port}/healthz)", flush=True)
+    try:
+        server.serve_forever()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        server.shutdown()
     return 0
 
 

@@ -9,15 +9,68 @@ context and hangs in Mesa (and forked MuJoCo or CUDA state is no better). A work
 from __future__ import annotations
 
 import multiprocessing as mp
+import os
 import queue
+import sys
 from collections.abc import Iterator, Sequence
 from typing import Any
 
 POLL_SECONDS = 1.0
+# The thread pools a worker's share of cores caps: OpenMP (torch's intra-op pool reads it at
+# import), MKL and OpenBLAS (numpy), and Mesa's llvmpipe rasteriser (read when a GL context is made).
+THREAD_VARIABLES = ("OMP_NUM_THREADS", "MKL_NUM_THREADS", "OPENBLAS_NUM_THREADS", "LP_NUM_THREADS")
 
 
 def spawn_context():
     return mp.get_context("spawn")
+
+
+def available_cores() -> list[int]:
+    """The cores this process may run on."""
+    return sorted(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else list(range(os.cpu_count() or 1))
+
+
+def threads_per_worker(workers: int, threads: int | None = None) -> int:
+    """``threads`` if given, else each of ``workers`` processes' share of the cores (at least 1)."""
+    if threads is not None:
+        if not isinstance(threads, int) or isinstance(threads, bool) or threads < 1:
+            raise ValueError(f"threads must be an integer >= 1, got {threads!r}")
+        return threads
+    return max(1, len(available_cores()) // workers)
+
+
+def limit_threads(threads: int) -> None:
+    """Cap this process's thread pools (torch's, OpenMP's, BLAS's, llvmpipe's) at ``threads``.
+    An agent's own ``threads`` argument, applied when it is built, still overrides torch's."""
+    for variable in THREAD_VARIABLES:
+        os.environ[variable] = str(threads)
+    if "torch" in sys.modules:  # already imported (its pool size read): set it directly
+        sys.modules["torch"].set_num_threads(threads)
+
+
+def share_cores(worker: int, workers: int, threads: int) -> None:
+    """In worker ``worker`` of ``workers``: cap its thread pools at ``threads`` and, when the
+    workers' threads fit the cores, pin it to cores of its own. Without this, each of two
+    workers' torch (and llvmpipe) starts a thread per core and they fight over them: 20 LCBC
+    chains on 2 workers took longer than 50 with one thread each."""
+    limit_threads(threads)
+    cores = available_cores()
+    if hasattr(os, "sched_setaffinity") and workers * threads <= len(cores):
+        os.sched_setaffinity(0, cores[worker * threads:(worker + 1) * threads])
+
+
+def _shared_cores_main(target: Any, worker: int, workers: int, threads: int, *args: Any) -> None:
+    share_cores(worker, workers, threads)
+    target(*args)
+
+
+def worker_processes(target: Any, worker_args: Sequence[tuple], threads: int | None, name: str) -> list[Any]:
+    """One spawned (not started) process per entry of ``worker_args``, running ``target(*args)``
+    with its share of the cores (:func:`share_cores`; ``threads`` each, default cores / workers)."""
+    ctx, workers = spawn_context(), len(worker_args)
+    per_worker = threads_per_worker(workers, threads)
+    return [ctx.Process(target=_shared_cores_main, args=(target, w, workers, per_worker, *args), daemon=True,
+                        name=f"{name}-{w}") for w, args in enumerate(worker_args)]
 
 
 def parent_gone() -> bool:
@@ -36,18 +89,18 @@ def queued_jobs(jobs: Any) -> Iterator[Any]:
 
 
 def stream_job_messages(target: Any, args: tuple, jobs: Sequence[Any], workers: int, name: str,
-                        error: type[Exception]) -> Iterator[tuple[str, Any]]:
+                        error: type[Exception], threads: int | None = None) -> Iterator[tuple[str, Any]]:
     """:func:`stream_messages` of ``min(workers, len(jobs))`` spawned processes running
-    ``target(*args, job_queue, results)``. The job queue holds ``jobs`` and then one ``None`` per
-    worker, so a worker takes one job at a time (:func:`queued_jobs`), which balances the load."""
+    ``target(*args, job_queue, results)`` (see :func:`worker_processes` for ``threads``). The job
+    queue holds ``jobs`` and then one ``None`` per worker, so a worker takes one job at a time
+    (:func:`queued_jobs`), which balances the load."""
     ctx = spawn_context()
     # Held here until the workers end: Process.start() drops its arguments, and a queue no one
     # holds is unlinked before a spawned child has unpickled it.
     job_queue, results = ctx.Queue(), ctx.Queue()
     for job in jobs:
         job_queue.put(job)
-    processes = [ctx.Process(target=target, args=(*args, job_queue, results), daemon=True, name=f"{name}-{w}")
-                 for w in range(min(workers, len(jobs)))]
+    processes = worker_processes(target, [(*args, job_queue, results)] * min(workers, len(jobs)), threads, name)
     for _ in processes:
         job_queue.put(None)
     yield from stream_messages(processes, results, error)

@@ -24,6 +24,7 @@ from susie_bench.agents.random_agent import RandomAgent
 from susie_bench.envs.physics import PhysicsError
 from susie_bench.evaluation import AgentError, RunConfigError, evaluate, summarize
 from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE
+from susie_bench.processes import threads_per_worker
 
 # -- a fake CALVIN: env, task suite, agents --------------------------------------------------
 FAKE_TASK_NAMES = (
@@ -230,7 +231,8 @@ def read_chains(out_dir: Path) -> list[dict]:
 def comparable(results: dict) -> dict:
     """results.json without what legitimately differs between runs (timing, worker count)."""
     return {k: v for k, v in results.items()
-            if k not in ("started_at", "updated_at", "elapsed_s", "workers", "batch_size")}
+            if k not in ("started_at", "updated_at", "elapsed_s", "workers", "batch_size",
+                          "threads_per_worker")}
 
 
 # -- metric arithmetic -----------------------------------------------------------------------
@@ -469,6 +471,8 @@ def test_workers_2_equal_workers_1(tmp_path):
     assert two.chains == one.chains
     assert comparable(two.results) == comparable(one.results)
     assert (tmp_path / "w2" / CHAINS_FILE).read_text() == (tmp_path / "w1" / CHAINS_FILE).read_text()
+    # each of 2 workers got its share of the cores; one worker leaves this process's pools alone
+    assert two.results["threads_per_worker"] == threads_per_worker(2) and one.results["threads_per_worker"] is None
 
 
 def test_agent_instance_is_sent_to_workers():

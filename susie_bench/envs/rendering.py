@@ -8,43 +8,102 @@ without a display (EGL falls back to Mesa's software rasteriser when there is no
 The scene is updated once per frame and each camera only re-targets it, so two cameras cost
 one scene update plus two rasterisations. :class:`SegmentationRenderer` renders one camera as
 the id of the geom seen at each pixel.
+
+Forking. Mesa's software rasteriser (llvmpipe) keeps worker threads in the EGL display's
+screen, and a forked child has none of them: a child that renders on a display its parent had
+initialised waits for them forever (in ``mjr_makeContext``). So: the envs make their renderer
+on first use, never in ``__init__`` (gymnasium's ``AsyncVectorEnv`` builds one env in the
+parent before forking its workers, and renders nothing with it); just before a fork, a parent
+whose renderers are all closed shuts down the EGL display this module opened (its next render
+re-opens it), so the child starts clean; and a child forked while one of its parent's
+renderers was open (or after any OSMesa or other non-EGL context) raises a RuntimeError naming
+the cure, starting the workers with ``"spawn"`` or ``"forkserver"``, instead of hanging.
 """
 
 from __future__ import annotations
 
 import importlib
 import os
+import sys
 
 import mujoco
 import numpy as np
 
 HEADLESS_BACKENDS = ("egl", "osmesa")
-_gl_process: int | None = None  # pid of the process that initialised OpenGL here
+FORKED_WITH_GL = (
+    "this process was forked from one that was using OpenGL (a renderer open, or a display or "
+    "non-EGL context it cannot shut down), and Mesa hangs when a forked child renders; close the "
+    "parent's envs before forking, or start worker processes with the 'spawn' or 'forkserver' "
+    "method (e.g. gym.make_vec(..., vector_kwargs={'context': 'forkserver'}))"
+)
+# This process's OpenGL use, for the fork handling (module docstring, "Forking"):
+_live_contexts = 0  # contexts made here and not yet freed
+_egl_display = None  # the EGL display this module opened (mujoco.egl's), while it is open
+_other_backend_used = False  # a non-EGL context was made here: nothing can shut that down
+_forked_with_gl = False  # forked from a parent whose OpenGL was still initialised
+
+
+def live_contexts() -> int:
+    """How many of this module's OpenGL contexts are open in this process."""
+    return _live_contexts
+
+
+def _gl_initialised() -> bool:
+    egl = sys.modules.get("mujoco.egl")
+    return _other_backend_used or (egl is not None and getattr(egl, "EGL_DISPLAY", None) is not None)
+
+
+def _before_fork() -> None:
+    """With none of this module's contexts open, shut down the EGL display it opened, so that
+    the child starts with no Mesa state (this process re-opens it on its next render)."""
+    global _egl_display
+    egl = sys.modules.get("mujoco.egl")
+    if _live_contexts or _egl_display is None or egl is None or egl.EGL_DISPLAY is not _egl_display:
+        return
+    try:
+        if egl.EGL.eglGetCurrentContext():  # somebody else's context is current: leave it be
+            return
+        egl.EGL.eglTerminate(egl.EGL_DISPLAY)
+        egl.EGL_DISPLAY = None  # mujoco.egl opens a new one for its next context
+        _egl_display = None
+    except Exception:  # noqa: BLE001 - then the child refuses to render instead (below)
+        pass
+
+
+def _after_fork_in_child() -> None:
+    global _forked_with_gl, _live_contexts, _egl_display
+    _forked_with_gl = _forked_with_gl or _gl_initialised()
+    _live_contexts, _egl_display = 0, None  # the parent's contexts are not this process's
+
+
+if hasattr(os, "register_at_fork"):
+    os.register_at_fork(before=_before_fork, after_in_child=_after_fork_in_child)
 
 
 def create_gl_context(width: int, height: int):
-    """An offscreen OpenGL context, made current. Raises RuntimeError if no backend works."""
-    global _gl_process
-    if _gl_process is not None and _gl_process != os.getpid():
-        # Mesa's driver threads do not survive fork(): a child that touches OpenGL after its
-        # parent did hangs forever. Fail loudly instead.
-        raise RuntimeError(
-            "this process was forked from one that had already initialised OpenGL, and Mesa "
-            "hangs when rendering after fork(); start worker processes with the 'spawn' or "
-            "'forkserver' method (e.g. gym.make_vec(..., vector_kwargs={'context': 'spawn'}))"
-        )
+    """An offscreen OpenGL context, made current. Raises RuntimeError if no backend works, or
+    in a child forked while its parent's OpenGL was in use (Mesa would hang)."""
+    global _live_contexts, _egl_display, _other_backend_used
+    if _forked_with_gl:
+        raise RuntimeError(FORKED_WITH_GL)
     requested = os.environ.get("MUJOCO_GL", "").strip().lower()
     backends = (requested,) if requested else HEADLESS_BACKENDS
     errors = []
     for backend in backends:
         try:
             module = importlib.import_module(f"mujoco.{backend}")
+            had_display = getattr(module, "EGL_DISPLAY", None)
             context = module.GLContext(width, height)
             context.make_current()
-            _gl_process = os.getpid()
-            return context
         except Exception as err:  # noqa: BLE001 - report every backend's failure below
             errors.append(f"{backend}: {type(err).__name__}: {err}")
+            continue
+        if backend != "egl":
+            _other_backend_used = True
+        elif had_display is None:
+            _egl_display = module.EGL_DISPLAY
+        _live_contexts += 1
+        return context
     raise RuntimeError(
         "could not create a headless OpenGL context for rendering ("
         + "; ".join(errors)
@@ -67,18 +126,36 @@ class _OffscreenRenderer:
         self._model = model
         self._gl = None
         self._gl = create_gl_context(width, height)
+        self._pid = os.getpid()
         self._context = mujoco.MjrContext(model, mujoco.mjtFontScale.mjFONTSCALE_150)
         mujoco.mjr_setBuffer(mujoco.mjtFramebuffer.mjFB_OFFSCREEN, self._context)
         self._scene = mujoco.MjvScene(model, maxgeom=1000)
 
     def close(self) -> None:
+        global _live_contexts
+        if self._gl is None:
+            return
+        if self._pid != os.getpid():
+            # inherited through fork(): its GL objects are the parent's, and touching them here
+            # could hang (module docstring, "Forking"); just let go of them
+            self._gl = None
+            return
         # Free GL objects with this renderer's own context current: freeing them under another
         # renderer's context would delete *that* context's buffers (GL object ids coincide).
-        if self._gl is not None:
+        try:
             self._gl.make_current()
             self._context.free()
             self._gl.free()
+        finally:
             self._gl = None
+            _live_contexts -= 1
+
+    def _make_current(self) -> None:
+        if self._gl is None:
+            raise RuntimeError("this renderer is closed")
+        if self._pid != os.getpid():
+            raise RuntimeError(FORKED_WITH_GL)
+        self._gl.make_current()
 
     def __del__(self) -> None:
         try:
@@ -110,7 +187,7 @@ class MultiCameraRenderer(_OffscreenRenderer):
 
     def render(self, data: mujoco.MjData, views) -> dict[str, tuple[np.ndarray, np.ndarray | None]]:
         """Returns {view: (rgb uint8 HxWx3, depth float32 HxW in metres or None)} (fresh copies)."""
-        self._gl.make_current()
+        self._make_current()
         first = True
         out = {}
         for name in views:
@@ -155,7 +232,7 @@ class SegmentationRenderer(_OffscreenRenderer):
     def render(self, data: mujoco.MjData) -> np.ndarray:
         """(height, width) int32: the model geom id seen at each pixel, -1 where none is (the
         background, or a decoration that is not a geom)."""
-        self._gl.make_current()
+        self._make_current()
         mujoco.mjv_updateScene(self._model, data, self._option, self._perturb, self._camera,
                                mujoco.mjtCatBit.mjCAT_ALL, self._scene)
         mujoco.mjr_render(self._viewport, self._scene, self._context)

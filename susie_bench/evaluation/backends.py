@@ -24,6 +24,7 @@ from typing import Protocol
 from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
 from susie_bench.evaluation.errors import WorkerError
 from susie_bench.evaluation.workers import AgentRecipe, run_in_workers
+from susie_bench.processes import limit_threads, threads_per_worker
 from susie_bench.ray_cluster import DEFAULT_MAX_RETRIES, RayTaskFailed, connected, import_ray, run_batches
 
 BACKENDS = ("local", "ray")
@@ -52,18 +53,28 @@ class LocalBackend:
     """``workers`` spawned processes (1: this process)."""
 
     workers: int = 1
+    threads: int | None = None  # per worker; None: its share of the cores (this process's own pools when 1)
     name: str = "local"
 
     @property
     def sends_agent(self) -> bool:
         return self.workers > 1
 
+    @property
+    def threads_per_worker(self) -> int | None:
+        """What each worker's thread pools are capped at (None: one worker, left as they are)."""
+        if self.workers == 1 and self.threads is None:
+            return None
+        return threads_per_worker(self.workers, self.threads)
+
     def chains(self, recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob]) -> Iterator[dict]:
         if not jobs:
             return iter(())
         if self.workers == 1:
+            if self.threads is not None:
+                limit_threads(self.threads)
             return run_chains_here(recipe, settings, jobs)
-        return run_in_workers(recipe, settings, jobs, self.workers)
+        return run_in_workers(recipe, settings, jobs, self.workers, self.threads)
 
 
 def _ray_task(recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob]) -> list[dict]:
@@ -111,16 +122,22 @@ class RayBackend:
                 raise WorkerError(f"the Ray task for chains {chains} failed:\n{e.error}") from None
 
 
-def make_backend(backend: str | ChainBackend, workers: int | None = None, address: str | None = None) -> ChainBackend:
-    """A backend by name (``workers``: local processes, or Ray tasks in flight at once)."""
+def make_backend(backend: str | ChainBackend, workers: int | None = None, address: str | None = None,
+                 threads: int | None = None) -> ChainBackend:
+    """A backend by name (``workers``: local processes, or Ray tasks in flight at once;
+    ``threads``: each local worker's thread pools, default its share of the cores)."""
     if not isinstance(backend, str):
-        if workers is not None or address is not None:
-            raise ValueError("workers and address go with a backend given by name, not a backend object")
+        if workers is not None or address is not None or threads is not None:
+            raise ValueError("workers, address and threads go with a backend given by name, not a backend object")
         return backend
     if backend == "local":
         if address is not None:
             raise ValueError("address is for the ray backend")
-        return LocalBackend(workers if workers is not None else 1)
+        workers = workers if workers is not None else 1
+        threads_per_worker(workers, threads)  # a bad value is refused now
+        return LocalBackend(workers, threads)
     if backend == "ray":
+        if threads is not None:
+            raise ValueError("threads is for the local backend: Ray caps each task's threads at its num_cpus")
         return RayBackend(address=address, max_in_flight=workers)
     raise ValueError(f"unknown backend {backend!r}: one of {', '.join(BACKENDS)}")

@@ -299,6 +299,7 @@ def evaluate(
     command: str | None = None,
     subgoals: int = 0,
     plans: int = 0,
+    threads: int | None = None,
 ) -> EvaluationResult:
     """Run CALVIN's long-horizon evaluation: ``num_chains`` chains of 5 instructions each.
 
@@ -316,6 +317,11 @@ def evaluate(
             see :mod:`susie_bench.evaluation.backends`) or a backend object; the numbers do
             not depend on it.
         address: the Ray cluster to join (``None``: start a local loopback-only instance).
+        threads: each local worker's thread pools (torch's, OpenMP's, BLAS's, Mesa's
+            rasteriser's); default: its share of the cores, each worker then pinned to cores of
+            its own. With one worker the process's pools are left as they are unless given. An
+            agent's own ``threads`` argument overrides torch's. Recorded in ``results.json``
+            as ``threads_per_worker``.
         out_dir: where ``results.json``, ``chains.jsonl`` and ``videos/`` go; ``None`` keeps
             the run in memory. Must be empty or missing unless ``resume``.
         resume: continue the run in ``out_dir`` (same settings), skipping its finished chains.
@@ -346,7 +352,7 @@ def evaluate(
         ChainedProtocol(num_chains), agent, env_id, ep_len, seed, workers, backend=backend, address=address,
         agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions, video=video,
         batch_size=batch_size, task_suite=task_suite, progress=progress, command=command, subgoals=subgoals,
-        plans=plans,
+        plans=plans, threads=threads,
     )
 
 
@@ -372,6 +378,7 @@ def evaluate_single_task(
     command: str | None = None,
     subgoals: int = 0,
     plans: int = 0,
+    threads: int | None = None,
 ) -> EvaluationResult:
     """Run the single-task protocol: ``episodes`` episodes of each task (SuSIE's Table 3 in
     CALVIN; the real-world Tables 2-4 in the WidowX scenes).
@@ -421,7 +428,7 @@ def evaluate_single_task(
         protocol, agent, env_id, ep_len, seed, workers, backend=backend,
         address=address, agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions,
         video=video, batch_size=batch_size, task_suite=task_suite, progress=progress, command=command,
-        subgoals=subgoals, plans=plans,
+        subgoals=subgoals, plans=plans, threads=threads,
     )
 
 
@@ -439,6 +446,7 @@ def _evaluate(
     backend: str | ChainBackend, address: str | None, agent_kwargs: Mapping[str, Any] | None,
     out_dir: str | os.PathLike | None, resume: bool, instructions: str, video: int, batch_size: int | None,
     task_suite: str | None, progress: bool, command: str | None, subgoals: int = 0, plans: int = 0,
+    threads: int | None = None,
 ) -> EvaluationResult:
     """Either protocol's run: plan its jobs, step them on the backend, write the run directory."""
     run_dir = RunDirectory(out_dir) if out_dir is not None else None
@@ -446,7 +454,7 @@ def _evaluate(
         if workers is not None and (not isinstance(workers, (int, np.integer)) or isinstance(workers, bool)
                                     or workers < 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-        chain_backend = make_backend(backend, workers, address)
+        chain_backend = make_backend(backend, workers, address, threads)
         plan = _plan(protocol, agent, env_id, ep_len, seed, chain_backend, agent_kwargs, instructions, video,
                      run_dir.videos_path if run_dir else None, batch_size, task_suite, subgoals,
                      run_dir.path / SUBGOALS_DIR if run_dir else None, plans,
@@ -497,6 +505,7 @@ def _evaluate(
         results.update(commands)
         results.update(
             backend=chain_backend.name, workers=getattr(chain_backend, "workers", workers),
+            threads_per_worker=getattr(chain_backend, "threads_per_worker", None),
             batch_size=plan.settings.batch_size, started_at=started_at,
             updated_at=_now(), elapsed_s=round(elapsed_before + time.monotonic() - session_start, 3),
         )

@@ -17,7 +17,7 @@ from typing import Any
 from susie_bench.agents.registry import make_agent
 from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
 from susie_bench.evaluation.errors import AgentBuildError, WorkerError
-from susie_bench.processes import parent_gone, spawn_context, stream_messages
+from susie_bench.processes import parent_gone, spawn_context, stream_messages, worker_processes
 
 
 @dataclass(frozen=True)
@@ -53,15 +53,14 @@ def _worker_main(worker: int, recipe: AgentRecipe, settings: ChainSettings, jobs
         results.put(("crash", f"worker {worker}:\n{traceback.format_exc()}"))
 
 
-def run_in_workers(recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob], workers: int) -> Iterator[dict]:
-    """Yield chain records from ``workers`` processes as they finish (in completion order)."""
-    ctx = spawn_context()
-    results: mp.Queue = ctx.Queue()
-    shards = [list(jobs[w::workers]) for w in range(workers)]
-    processes = [
-        ctx.Process(target=_worker_main, args=(w, recipe, settings, shard, results), daemon=True, name=f"susie-bench-worker-{w}")
-        for w, shard in enumerate(shards) if shard
-    ]
+def run_in_workers(recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob], workers: int,
+                   threads: int | None = None) -> Iterator[dict]:
+    """Yield chain records from ``workers`` processes as they finish (in completion order);
+    each worker gets ``threads`` threads (default: its share of the cores) and cores of its own."""
+    results: mp.Queue = spawn_context().Queue()
+    shards = [shard for shard in (list(jobs[w::workers]) for w in range(workers)) if shard]
+    processes = worker_processes(_worker_main, [(w, recipe, settings, shard, results) for w, shard in enumerate(shards)],
+                                 threads, "susie-bench-worker")
     try:
         for _, record in stream_messages(processes, results, WorkerError):  # only "chain" messages
             yield record

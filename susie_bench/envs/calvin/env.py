@@ -51,6 +51,15 @@ neutral robot. Rejected with a ``ValueError`` naming the field and the allowed r
   are within that: the simulation itself reaches ~8 mm (the fingers' grip, a block pressed
   into the drawer).
 
+Exact state: ``s = env.get_state()`` is the whole state as one float64 vector (MuJoCo's
+integration state, then the env's own: commanded pose, joint targets, gripper command, LED and
+the button's edge detector, and the scene); ``reset(options={"state": s})``, in this env or a
+fresh one of the same scene, restores it exactly: observations, ``info`` and every step on from
+it are bit for bit what followed the moment it was taken (``"state"`` goes alone, without
+``robot_obs`` or ``scene_obs``; a wrong-sized, non-finite or inconsistent state, or one from
+another scene, raises ``ValueError``). A privileged agent can plan in a shadow env restored
+from the real one's state before each act.
+
 The env has no task of its own: reward is always 0 and it never terminates (tasks and their
 success tests live in :mod:`susie_bench.tasks`). A physics blow-up raises :class:`~susie_bench.envs.physics.PhysicsError`.
 """
@@ -70,6 +79,7 @@ from susie_bench.envs.calvin.transforms import (
 )
 from susie_bench.envs.calvin.scene import STATIC_CAMERA, SUBSTEPS, CalvinModel, ROBOT_LABEL
 from susie_bench.envs.base import MujocoRobotEnv, image_size_hw
+from susie_bench.envs.physics import instability_count
 
 POS_STEP = 0.02  # metres per unit of relative action (calvin_env max_rel_pos)
 ROT_STEP = 0.05  # radians of euler angle per unit of relative action (calvin_env max_rel_orn)
@@ -79,7 +89,14 @@ BUTTON_PRESSED = 0.01  # the LED toggles when the button passes this depth (risi
 SWITCH_ON = 0.044  # the lightbulb is on while the switch is past this
 OBS_MODES = ("rgb", "rgbd", "state")
 ACTION_MODES = ("relative", "absolute")
-RESET_OPTIONS = frozenset({"robot_obs", "scene_obs"})
+RESET_OPTIONS = frozenset({"robot_obs", "scene_obs", "state"})
+# get_state(): MuJoCo's integration state (time, qpos, qvel, act, ctrl, warm start, ...), then the
+# env's own fields that decide what follows, in this order (see _set_state):
+_STATE_SIG = mujoco.mjtState.mjSTATE_INTEGRATION
+_ENV_STATE = (("target_pos", 3), ("target_euler", 3), ("q_target", 7), ("gripper_action", 1),
+              ("led", 1), ("button_was_pressed", 1), ("scene", 1))
+_ENV_STATE_SIZE = sum(n for _, n in _ENV_STATE)
+_SCENE_NAMES = tuple(L.SCENES)  # the scene's code in a state is its index here
 # Reset validation (see the module docstring, "Reset"): a block's centre must lie within
 # BLOCK_REACH of the desk in x and y and inside BLOCK_Z; no block may sink deeper than
 # MAX_PENETRATION into another block or the furniture, or MAX_ROBOT_PENETRATION into the robot;
@@ -164,6 +181,7 @@ class CalvinEnv(MujocoRobotEnv):
         self._led = 0
         self._button_was_pressed = False
         self._bad_physics_count = 0
+        self._state_size = mujoco.mj_stateSize(self.model, _STATE_SIG) + _ENV_STATE_SIZE
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -172,6 +190,12 @@ class CalvinEnv(MujocoRobotEnv):
         unknown = set(options) - RESET_OPTIONS
         if unknown:
             raise ValueError(f"unknown reset option(s) {sorted(unknown)}; expected {sorted(RESET_OPTIONS)}")
+        if "state" in options:
+            if len(options) > 1:
+                raise ValueError("give either 'robot_obs' / 'scene_obs' (a state to set up) or 'state' (an "
+                                 "exact state from get_state()), not both")
+            self._set_state(options["state"])
+            return self._observation(), self._info()
         mujoco.mj_resetData(self.model, self.data)
         self._bad_physics_count = 0
         if "robot_obs" in options:
@@ -210,12 +234,65 @@ class CalvinEnv(MujocoRobotEnv):
         d.ctrl[self._cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
         mujoco.mj_step(self.model, d, nstep=SUBSTEPS)
         self._check_physics()
-        # mj_step leaves positions and contacts as they were before its last integration;
-        # recompute them so observations, info and a reset from this state all agree exactly.
-        mujoco.mj_kinematics(self.model, d)
-        mujoco.mj_collision(self.model, d)
+        self._recompute_positions()
         self._update_lights()
         return self._observation(), 0.0, False, False, self._info()
+
+    # -- exact state -----------------------------------------------------------------------
+    def get_state(self) -> np.ndarray:
+        """The full state as one float64 vector: MuJoCo's integration state (``mj_getState``
+        with ``mjSTATE_INTEGRATION``: time, positions, velocities, actuator activations and
+        controls, the constraint solver's warm start, ...), then the commanded TCP position (3)
+        and xyz euler angles (3), the joint targets (7), the gripper command (+-1), the LED
+        (0/1), the button's edge detector (0/1) and the scene (0-3 for A-D).
+        ``reset(options={"state": ...})`` restores it exactly."""
+        physics = np.empty(self._state_size - _ENV_STATE_SIZE)
+        mujoco.mj_getState(self.model, self.data, physics, _STATE_SIG)
+        return np.concatenate([
+            physics, self._target_pos, self._target_euler, self._q_target,
+            [self._gripper_action, self._led, float(self._button_was_pressed), _scene_code(self.layout.name)],
+        ])
+
+    def _set_state(self, state) -> None:
+        state = np.asarray(state, dtype=np.float64)
+        if state.shape != (self._state_size,):
+            raise ValueError(f"state must have shape ({self._state_size},) (from CalvinEnv.get_state()), "
+                             f"got {state.shape}")
+        if not np.all(np.isfinite(state)):
+            raise ValueError("state contains NaN or inf")
+        parts, start = {}, self._state_size - _ENV_STATE_SIZE
+        for name, n in _ENV_STATE:
+            parts[name] = state[start:start + n].copy()
+            start += n
+        scene = self.layout.name
+        if parts["scene"][0] != _scene_code(scene):
+            code = float(parts["scene"][0])
+            if code.is_integer() and 0 <= code < len(_SCENE_NAMES):
+                raise ValueError(f"state is from a scene {_SCENE_NAMES[int(code)]} env; "
+                                 f"this env is scene {scene}")
+            raise ValueError(f"state's scene code {code} is not one of 0-{len(_SCENE_NAMES) - 1} "
+                             f"(scenes {', '.join(_SCENE_NAMES)})")
+        q_target = parts["q_target"]
+        if np.any(q_target < robot.JOINT_LOWER - 1e-6) or np.any(q_target > robot.JOINT_UPPER + 1e-6):
+            raise ValueError(f"state's joint targets {q_target} are outside the Panda's limits "
+                             f"[{robot.JOINT_LOWER}, {robot.JOINT_UPPER}]")
+        for name, allowed in (("gripper_action", (-1.0, 1.0)), ("led", (0.0, 1.0)),
+                              ("button_was_pressed", (0.0, 1.0))):
+            if parts[name][0] not in allowed:
+                raise ValueError(f"state's {name} is {parts[name][0]}; expected one of {allowed}")
+        m, d = self.model, self.data
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, state[:self._state_size - _ENV_STATE_SIZE], _STATE_SIG)
+        self._target_pos, self._target_euler = parts["target_pos"], parts["target_euler"]
+        self._q_target = q_target
+        self._gripper_action = float(parts["gripper_action"][0])
+        self._led = int(parts["led"][0])
+        self._button_was_pressed = bool(parts["button_was_pressed"][0])
+        self._bad_physics_count = instability_count(d)
+        self._recompute_positions()
+        # The edge detector is restored as it was, so only paint the lights: re-running it here
+        # could toggle the LED of a state whose detector disagrees with the button's depth.
+        self._paint_lights()
 
     # -- state -----------------------------------------------------------------------------
     def _set_robot_neutral(self) -> None:
@@ -374,13 +451,28 @@ class CalvinEnv(MujocoRobotEnv):
         return pos, euler
 
     def _update_lights(self) -> None:
-        d, cm, m = self.data, self._cm, self.model
+        d, cm = self.data, self._cm
         pressed = bool(d.qpos[cm.furniture_qpos["button"]] > BUTTON_PRESSED)
         if pressed and not self._button_was_pressed:
             self._led = 1 - self._led
         self._button_was_pressed = pressed
+        self._paint_lights()
+
+    def _paint_lights(self) -> None:
+        """The LED's and the lightbulb's colours from their current states."""
+        m, cm = self.model, self._cm
         m.geom_rgba[cm.led_geom] = furniture.LED_ON if self._led else furniture.LIGHT_OFF
         m.geom_rgba[cm.lightbulb_geom] = furniture.LIGHTBULB_ON if self._lightbulb() else furniture.LIGHT_OFF
+
+    def _recompute_positions(self) -> None:
+        """Positions, contacts and camera poses of the current state. mj_step leaves them as
+        they were before its last integration (and mj_setState does not compute them); redoing
+        them here makes observations, info and a reset to this state agree exactly. (They do not
+        feed the dynamics: the next mj_step recomputes everything from the state.)"""
+        m, d = self.model, self.data
+        mujoco.mj_kinematics(m, d)
+        mujoco.mj_camlight(m, d)  # the gripper camera rides on the hand
+        mujoco.mj_collision(m, d)
 
     def _lightbulb(self) -> int:
         return int(self.data.qpos[self._cm.furniture_qpos["switch"]] > SWITCH_ON)
@@ -474,6 +566,10 @@ def _servo_setpoint(q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
         left -= np.clip(robot.PYBULLET_GAIN * left, -robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP,
                         robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP)
     return q + (err - left) / (1 - (1 - robot.PYBULLET_GAIN) ** SUBSTEPS)
+
+
+def _scene_code(scene: str) -> float:
+    return float(_SCENE_NAMES.index(scene))
 
 
 def _vector(value, n: int, name: str) -> np.ndarray:

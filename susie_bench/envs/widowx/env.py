@@ -211,6 +211,9 @@ class WidowXEnv(MujocoRobotEnv):
         self._gripper_command = command
         self._bad_physics_count = instability_count(self.data)
         mujoco.mj_kinematics(self.model, self.data)
+        # camera and light poses: mj_resetData zeroed them and mj_setState does not compute
+        # them, so images rendered from a restored state came from the world origin, unlit
+        mujoco.mj_camlight(self.model, self.data)
         mujoco.mj_collision(self.model, self.data)
 
     # -- placing a layout ------------------------------------------------------------------
