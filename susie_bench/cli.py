@@ -264,6 +264,9 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--gripper-size", type=_positive_int, default=None,
                          help="store rgb_gripper at this side in pixels (default: the camera's 84)")
     collect.add_argument("--compress", action="store_true", help="zlib-compress the frame files (~2.6x smaller)")
+    collect.add_argument("--coverage", type=float, default=None,
+                         help="CALVIN: the share of frames to lie in labelled language windows, as in CALVIN "
+                              "(default 0.35; 1 labels every completed task; fewer if the expert completes fewer)")
     collect.add_argument("--no-variation", action="store_true", help="the expert without natural variation")
     collect.add_argument("--resume", action="store_true", help="continue the collection in --out")
     collect.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -327,6 +330,8 @@ def _collect(args: argparse.Namespace) -> int:
     settings = {"seed": args.seed, "episode_len": args.episode_len, "depth": args.depth,
                 "variation": not args.no_variation, "task_steps": args.task_steps, "expert": args.expert,
                 "static_size": args.static_size, "gripper_size": args.gripper_size, "compress": args.compress}
+    if args.coverage is not None:
+        settings["coverage"] = args.coverage
     try:
         if args.zero_shot:
             if args.env or args.split != "training":

@@ -222,6 +222,11 @@ def test_zero_shot_collection(tmp_path, capsys):
     assert val.episodes == [(60, 79)] and val.scene_info == {"calvin_scene_D": [60, 79]}
     assert main(args) == 2 and "--resume" in capsys.readouterr().err  # never overwritten
     assert main([*args, "--resume"]) == 0  # a complete collection resumes to itself
+    assert train.manifest["config"]["coverage"] == 0.35
+    assert main([*args[:-3], "--coverage", "1", "--out", str(tmp_path / "all"), "--no-progress"]) == 0
+    labelled_all = CalvinDataset(tmp_path / "all", "training")
+    assert labelled_all.manifest["config"]["coverage"] == 1.0
+    assert len(labelled_all.annotations) >= len(train.annotations)
 
 
 # -- training samples -----------------------------------------------------------------------------
@@ -321,6 +326,8 @@ def test_bad_collection_arguments(tmp_path, capsys, small_dataset):
     assert "unknown CALVIN scene" in capsys.readouterr().err
     assert main(["collect", "--frames", "10", "--out", str(tmp_path / "x")]) == 2
     assert main(["collect", "--zero-shot", "--env", "calvin-A", "--frames", "10", "--out", str(tmp_path / "x")]) == 2
+    assert main(["collect", "--env", "calvin-A", "--frames", "10", "--coverage", "1.5", "--out", str(tmp_path / "x")]) == 2
+    assert "coverage must lie in [0, 1], got 1.5" in capsys.readouterr().err
     with pytest.raises(OutputDirError, match="not empty"):  # an existing collection is never overwritten
         collect_split(small_dataset, CollectConfig(**SMALL), progress=False)
     with pytest.raises(OutputDirError, match="different settings"):

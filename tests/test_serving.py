@@ -481,3 +481,33 @@ def test_serving_and_the_client_import_no_torch():
     code = ("import sys, susie_bench.serving, susie_bench.agents.remote, susie_bench.agents.lerobot_policy; "
             "assert 'torch' not in sys.modules, 'torch imported'")
     subprocess.run([sys.executable, "-c", code], check=True)
+
+
+def test_a_connection_lost_between_chains_is_reopened_and_one_lost_mid_chain_fails(tmp_path):
+    import gymnasium as gym
+
+    port = free_port()
+    env = gym.make("susie_bench/CalvinD-v0", obs_mode="state")
+    obs, _ = env.reset(seed=0)
+    server = PolicyServer("random", port=port).start()
+    agent = RemoteAgent(server.url, connect_timeout=10)
+    agent.batch_size = 2
+    for slot in (0, 1):
+        agent.attach(env.unwrapped, slot=slot)
+        agent.seed(slot, slot=slot)
+        agent.reset("open the drawer", slot=slot)
+    agent.act_batch([obs, obs], [0, 1])
+    server.shutdown()  # the server goes away, taking its connections with it
+    with PolicyServer("random", port=port) as restarted:
+        deadline = time.monotonic() + 10
+        while agent._conns[0].open and time.monotonic() < deadline:
+            time.sleep(0.05)
+        agent.attach(env.unwrapped, slot=0)  # a new chain in slot 0: re-opened, transparently
+        agent.seed(7, slot=0)
+        agent.reset("open the drawer", slot=0)
+        assert agent.act_batch([obs], [0]).shape == (1, 7)
+        with pytest.raises(RemoteAgentError, match=r"re-opened while slots \[1\] were mid-chain"):
+            agent.act_batch([obs, obs], [0, 1])  # slot 1's chain lived on the old connection
+        agent.close()
+        assert restarted.port == port
+    env.close()
