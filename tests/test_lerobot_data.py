@@ -24,9 +24,14 @@ from test_widowx_data import robot_split, video_split  # noqa: E402,F401  (3 dem
 
 from susie_bench.cli import main  # noqa: E402
 from susie_bench.data.calvin_dataset import CalvinDataset  # noqa: E402
-from susie_bench.data.lerobot import LeRobotError, export_lerobot, import_lerobot, parse_map  # noqa: E402
+from susie_bench.data.lerobot import (  # noqa: E402
+    LeRobotError,
+    export_lerobot,
+    import_lerobot,
+    parse_map,
+    v3,  # noqa: E402
+)
 from susie_bench.data.lerobot import features as F  # noqa: E402
-from susie_bench.data.lerobot import v3  # noqa: E402
 from susie_bench.tasks.calvin import embed  # noqa: E402
 
 # Mean absolute error of decoded frames against ours, in 8-bit levels (AV1, CRF 30, yuv420p: the
@@ -360,7 +365,8 @@ def test_bad_input_is_refused(small_dataset, calvin_export, tmp_path, capsys):  
     (old / "meta").mkdir(parents=True)
     (old / "meta/info.json").write_text(json.dumps({"codebase_version": "v2.1", "fps": 30, "features": {}}))
     (old / "meta/episodes.jsonl").write_text('{"episode_index": 0, "tasks": ["x"], "length": 2}\n')
-    with pytest.raises(LeRobotError, match=r"codebase_version 'v2.1'; import-data reads v3.0.*convert_dataset_v21_to_v30"):
+    with pytest.raises(LeRobotError,
+                       match=r"codebase_version 'v2.1'; import-data reads v3.0.*convert_dataset_v21_to_v30"):
         import_lerobot(old, tmp_path / "c")
     with pytest.raises(LeRobotError, match="unknown video codec"):
         export_lerobot(small_dataset, tmp_path / "d", video_codec="mjpeg")

@@ -267,7 +267,8 @@ def test_a_served_lcbc_acts_as_in_process_bit_for_bit():
 
     with PolicyServer("lcbc", {"deterministic": False}, port=0) as server:
         remote = RemoteAgent(server.url)
-        local, served = lockstep_actions([make_agent("lcbc", deterministic=False), remote], "susie_bench/CalvinD-v0", 12)
+        local, served = lockstep_actions([make_agent("lcbc", deterministic=False), remote],
+                                         "susie_bench/CalvinD-v0", 12)
         remote.close()
     np.testing.assert_array_equal(served, local)
     assert np.abs(np.diff(local, axis=0)).max() > 0  # it moves: not a comparison of two constants

@@ -208,7 +208,8 @@ class RemoteAgent:
         self.metadata = first.metadata
         self.ours = _speaks_ours(self.metadata)
         if self.ours and adapter is not None:
-            raise ValueError(f"adapter={adapter!r}: the server at {url} is a susie_bench server, which needs no adapter")
+            raise ValueError(f"adapter={adapter!r}: the server at {url} is a susie_bench server, "
+                             "which needs no adapter")
         self.adapter = None if self.ours else make_adapter(adapter)
         self.privileged = bool(self.metadata.get("privileged")) if self.ours else False
         # Ours: one connection for every slot. Others: one per slot (openpi's servers hold one chain).

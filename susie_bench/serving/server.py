@@ -115,18 +115,20 @@ class _Session:
         self._shadows.clear()
 
     # -- calls on the agents, by slot --------------------------------------------------------
-    def _call(self, method: str, slot: int, *args: Any) -> Any:
+    def _agent(self, slot: int) -> Any:
         if self._batch_agent is not None:
-            return getattr(self._batch_agent, method)(*args, slot=slot)
+            return self._batch_agent
         if slot not in self._slot_agents:
             self._slot_agents[slot] = self._build()
-        return getattr(self._slot_agents[slot], method)(*args)
+        return self._slot_agents[slot]
+
+    def _call(self, method: str, slot: int, *args: Any) -> Any:
+        """``method(*args)`` on the slot's agent (with ``slot=`` for the one batching agent)."""
+        slot_kwargs = {"slot": slot} if self._batch_agent is not None else {}
+        return getattr(self._agent(slot), method)(*args, **slot_kwargs)
 
     def _has(self, method: str, slot: int) -> bool:
-        agent = self._batch_agent if self._batch_agent is not None else self._slot_agents.get(slot)
-        if agent is None:
-            agent = self._slot_agents[slot] = self._build()
-        return callable(getattr(agent, method, None))
+        return callable(getattr(self._agent(slot), method, None))
 
     def _slot(self, value: Any) -> int:
         limit = self.batch_size if self.batching else None

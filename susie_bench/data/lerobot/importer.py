@@ -42,7 +42,11 @@ from susie_bench.data import layout
 from susie_bench.data.collect import write_manifest
 from susie_bench.data.lerobot import features as F
 from susie_bench.data.lerobot import v3
-from susie_bench.data.lerobot.export import check_out_dir, move_into_place, temporary_dir
+from susie_bench.data.lerobot.export import (
+    check_out_dir,
+    move_into_place,
+    temporary_dir,
+)
 from susie_bench.data.lerobot.v3 import LeRobotError
 
 MANIFEST_VERSION = 1
@@ -109,7 +113,8 @@ def read_episodes(root: Path) -> list[dict[str, Any]]:
         schema = pq.read_schema(path)
         table = pq.read_table(path, columns=[n for n in schema.names if not n.startswith("stats/")])
         rows += table.to_pylist()
-    needed = ("episode_index", "length", "dataset_from_index", "dataset_to_index", "data/chunk_index", "data/file_index")
+    needed = ("episode_index", "length", "dataset_from_index", "dataset_to_index", "data/chunk_index",
+              "data/file_index")
     absent = [k for k in needed if k not in rows[0]]
     if absent:
         raise LeRobotError(f"{files[0]}: episode rows lack {absent}")
@@ -203,7 +208,8 @@ def import_lerobot(src: str | os.PathLike, out: str | os.PathLike, *, split: str
     kind = sidecar["source"]["kind"] if sidecar else "calvin" if has_actions else "video"
     sidecar_tasks = {e["episode_index"]: e["task"] for e in sidecar["episodes"]} if sidecar else {}
     if embed_fn is None:
-        from susie_bench.tasks.calvin.language import embed as embed_fn, require_encoder
+        from susie_bench.tasks.calvin.language import embed as embed_fn
+        from susie_bench.tasks.calvin.language import require_encoder
 
         require_encoder(sorted(set(tasks.values())))
     order = [k for k in F.OUR_KEYS if k in keys_of.values()]  # a frame's keys in our collectors' order

@@ -327,7 +327,8 @@ def check_codec(codec: str) -> str:
     try:
         av.codec.Codec(VIDEO_CODECS[codec], "w")
     except Exception:  # noqa: BLE001 - PyAV raises several kinds for an unknown encoder
-        raise LeRobotError(f"this PyAV's ffmpeg has no {VIDEO_CODECS[codec]} encoder for --video-codec {codec}") from None
+        raise LeRobotError(f"this PyAV's ffmpeg has no {VIDEO_CODECS[codec]} encoder "
+                           f"for --video-codec {codec}") from None
     return VIDEO_CODECS[codec]
 
 
