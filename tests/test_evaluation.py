@@ -471,8 +471,18 @@ def test_workers_2_equal_workers_1(tmp_path):
     assert two.chains == one.chains
     assert comparable(two.results) == comparable(one.results)
     assert (tmp_path / "w2" / CHAINS_FILE).read_text() == (tmp_path / "w1" / CHAINS_FILE).read_text()
-    # each of 2 workers got its share of the cores; one worker leaves this process's pools alone
-    assert two.results["threads_per_worker"] == threads_per_worker(2) and one.results["threads_per_worker"] is None
+    # each worker got its share of the cores
+    assert two.results["threads_per_worker"] == threads_per_worker(2)
+    assert one.results["threads_per_worker"] == threads_per_worker(1)
+
+
+def test_resume_keeps_the_threads_per_worker_of_the_run(tmp_path):
+    out = tmp_path / "run"
+    fake_evaluate("random", num_chains=3, out_dir=out, workers=2, threads=3)
+    resumed = fake_evaluate("random", num_chains=3, out_dir=out, workers=1, resume=True)  # not told: kept
+    assert resumed.results["threads_per_worker"] == 3
+    with pytest.raises(RunConfigError, match="threads_per_worker: stored 3, now 1"):
+        fake_evaluate("random", num_chains=3, out_dir=out, resume=True, threads=1)
 
 
 def test_agent_instance_is_sent_to_workers():

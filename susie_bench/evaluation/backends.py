@@ -53,7 +53,7 @@ class LocalBackend:
     """``workers`` spawned processes (1: this process)."""
 
     workers: int = 1
-    threads: int | None = None  # per worker; None: its share of the cores (this process's own pools when 1)
+    threads: int | None = None  # per worker; None: its share of the cores
     name: str = "local"
 
     @property
@@ -61,18 +61,15 @@ class LocalBackend:
         return self.workers > 1
 
     @property
-    def threads_per_worker(self) -> int | None:
-        """What each worker's thread pools are capped at (None: one worker, left as they are)."""
-        if self.workers == 1 and self.threads is None:
-            return None
+    def threads_per_worker(self) -> int:
+        """What each worker's thread pools are capped at (one worker: this process's)."""
         return threads_per_worker(self.workers, self.threads)
 
     def chains(self, recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob]) -> Iterator[dict]:
         if not jobs:
             return iter(())
         if self.workers == 1:
-            if self.threads is not None:
-                limit_threads(self.threads)
+            limit_threads(self.threads_per_worker)
             return run_chains_here(recipe, settings, jobs)
         return run_in_workers(recipe, settings, jobs, self.workers, self.threads)
 

@@ -265,6 +265,9 @@ def _plan(
         "agent": agent_meta, "env": env_id, "scene": scene, "seed": seed, "ep_len": ep_len,
         **protocol.settings(), "instructions": instruction_meta, "task_suite": task_suite,
         "obs_mode": obs_mode, "agent_checkpoints": _checkpoint_digests(model_dirs),
+        # A network's float rounding can depend on its thread count (SuSIE's subgoal model's
+        # does, by ~3e-6), so this is part of what a resume must keep.
+        "threads_per_worker": getattr(backend, "threads_per_worker", None),
     }
     return _Plan(protocol, recipe, agent_meta["name"], settings, jobs, run_settings)
 
@@ -318,10 +321,11 @@ def evaluate(
             not depend on it.
         address: the Ray cluster to join (``None``: start a local loopback-only instance).
         threads: each local worker's thread pools (torch's, OpenMP's, BLAS's, Mesa's
-            rasteriser's); default: its share of the cores, each worker then pinned to cores of
-            its own. With one worker the process's pools are left as they are unless given. An
+            rasteriser's); default: its share of the cores (all of them for one worker, which
+            runs in this process), each of several workers pinned to cores of its own. An
             agent's own ``threads`` argument overrides torch's. Recorded in ``results.json``
-            as ``threads_per_worker``.
+            as ``threads_per_worker`` and kept by ``resume``: a network's rounding can depend
+            on its thread count, so the numbers do not depend on ``workers`` at equal threads.
         out_dir: where ``results.json``, ``chains.jsonl`` and ``videos/`` go; ``None`` keeps
             the run in memory. Must be empty or missing unless ``resume``.
         resume: continue the run in ``out_dir`` (same settings), skipping its finished chains.
@@ -454,6 +458,8 @@ def _evaluate(
         if workers is not None and (not isinstance(workers, (int, np.integer)) or isinstance(workers, bool)
                                     or workers < 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
+        if resume and threads is None and run_dir is not None and backend == "local":
+            threads = run_dir.stored_setting("threads_per_worker")  # a resume keeps the run's threads
         chain_backend = make_backend(backend, workers, address, threads)
         plan = _plan(protocol, agent, env_id, ep_len, seed, chain_backend, agent_kwargs, instructions, video,
                      run_dir.videos_path if run_dir else None, batch_size, task_suite, subgoals,
@@ -505,7 +511,6 @@ def _evaluate(
         results.update(commands)
         results.update(
             backend=chain_backend.name, workers=getattr(chain_backend, "workers", workers),
-            threads_per_worker=getattr(chain_backend, "threads_per_worker", None),
             batch_size=plan.settings.batch_size, started_at=started_at,
             updated_at=_now(), elapsed_s=round(elapsed_before + time.monotonic() - session_start, 3),
         )

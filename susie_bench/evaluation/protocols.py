@@ -131,7 +131,7 @@ class SingleTaskProtocol:
     default_ep_len: ClassVar[int] = SINGLE_TASK_EP_LEN
     resume_keys: ClassVar[tuple[str, ...]] = (
         "protocol", "agent", "env", "seed", "ep_len", "tasks", "episodes_per_task", "instructions", "task_suite",
-        "obs_mode", "agent_checkpoints",
+        "obs_mode", "agent_checkpoints", "threads_per_worker",
     )
 
     @property

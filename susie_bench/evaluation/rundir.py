@@ -23,11 +23,11 @@ VIDEOS_DIR = "videos"
 # changes what a chain does. Workers, batch size and videos do not, by construction. (Each
 # protocol names its own: susie_bench.evaluation.protocols.)
 RESUME_KEYS = ("protocol", "agent", "env", "seed", "ep_len", "num_chains", "instructions", "task_suite", "obs_mode",
-               "agent_checkpoints")
+               "agent_checkpoints", "threads_per_worker")
 # Keys that a results.json written before they existed lacks, read as these values on resume.
 RESUME_DEFAULTS = {"protocol": "chains"}
 # Keys that such a results.json lacks and that cannot be known afterwards: not checked then.
-UNCHECKED_WHEN_ABSENT = ("agent_checkpoints",)
+UNCHECKED_WHEN_ABSENT = ("agent_checkpoints", "threads_per_worker")
 
 
 class RunDirError(RunConfigError):
@@ -76,6 +76,15 @@ class RunDirectory:
         except OSError as e:
             raise RunDirError(f"cannot create output directory {self.path}: {e.strerror or e}") from None
         self._check_writable()
+
+    def stored_setting(self, key: str) -> Any:
+        """``key`` of the run here, if there is a readable one (else None): for settings that a
+        resume keeps unless told otherwise. :meth:`load_for_resume` checks the file properly."""
+        try:
+            stored = json.loads(self.results_path.read_text())
+        except (OSError, ValueError):
+            return None
+        return stored.get(key) if isinstance(stored, dict) else None
 
     def check_resumable(self) -> bool:
         """Whether there is a run here to resume (False: nothing here, a new run may start).
