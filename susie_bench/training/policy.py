@@ -181,12 +181,13 @@ def main(args: TrainArgs) -> Path:
 
     # -- data ----------------------------------------------------------------------------------------
     progress = args.progress and accelerator.is_main_process
-    dataset = make_dataset(args.data, "training", kind, config, args.paraphrases, progress=progress)
+    has_validation = (Path(args.data) / "validation").is_dir()
+    with accelerator.main_process_first():  # it builds the packed caches; the others then read them
+        dataset = make_dataset(args.data, "training", kind, config, args.paraphrases, progress=progress)
+        val_dataset = (make_dataset(args.data, "validation", kind, config, args.paraphrases, progress=progress)
+                       if has_validation else None)
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
-    has_validation = (Path(args.data) / "validation").is_dir()
-    val_dataset = (make_dataset(args.data, "validation", kind, config, args.paraphrases, progress=progress)
-                   if has_validation else None)
 
     # -- model, EMA, optimiser -----------------------------------------------------------------------
     from diffusers.optimization import get_scheduler

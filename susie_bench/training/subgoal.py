@@ -138,12 +138,13 @@ def main(args: TrainArgs) -> Path:
     # -- data ----------------------------------------------------------------------------------------
     k_range = (args.k_min, args.k_max)
     progress = args.progress and accelerator.is_main_process
-    dataset = subgoal_pairs(args.data, "training", k_range, image_size=config.image_size, progress=progress)
+    has_validation = (Path(args.data) / "validation").is_dir()
+    with accelerator.main_process_first():  # it builds the packed caches; the others then read them
+        dataset = subgoal_pairs(args.data, "training", k_range, image_size=config.image_size, progress=progress)
+        val_dataset = (subgoal_pairs(args.data, "validation", k_range, image_size=config.image_size,
+                                     progress=progress) if has_validation else None)
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
-    has_validation = (Path(args.data) / "validation").is_dir()
-    val_dataset = (subgoal_pairs(args.data, "validation", k_range, image_size=config.image_size, progress=progress)
-                   if has_validation else None)
     if not len(dataset):
         raise DatasetError(f"{dataset.ds.dir}: no language-labelled frames to train on")
     model.text(sorted({ann.instruction for ann in dataset.ds.annotations}))  # every instruction encoded once

@@ -153,13 +153,14 @@ def main(args: TrainArgs) -> Path:
 
     # -- data ----------------------------------------------------------------------------------------
     progress = args.progress and accelerator.is_main_process
-    dataset = make_dataset(args.kind, args.data, "training", model, progress)
+    has_validation = (Path(args.data) / "validation").is_dir()
+    with accelerator.main_process_first():  # it builds the packed caches; the others then read them
+        dataset = make_dataset(args.kind, args.data, "training", model, progress)
+        val_dataset = make_dataset(args.kind, args.data, "validation", model, progress) if has_validation else None
     if not len(dataset):
         raise DatasetError(f"{dataset.ds.dir}: no frames to train on")
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
-    has_validation = (Path(args.data) / "validation").is_dir()
-    val_dataset = make_dataset(args.kind, args.data, "validation", model, progress) if has_validation else None
 
     # -- optimiser, EMA ------------------------------------------------------------------------------
     from diffusers.optimization import get_scheduler
