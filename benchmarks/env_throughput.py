@@ -4,8 +4,8 @@
     python benchmarks/env_throughput.py [--steps 1000] [--env susie_bench/CalvinD-v0] [--workers 2]
 
 Actions are random in [-0.5, 0.5] (arm moving, gripper toggling now and then), seeded, the same
-for every configuration; single-process figures are the median of ``--repeats`` runs. The reference figures are CALVIN (PyBullet) on this kind of 2-core
-machine: about 10 steps/s with both cameras and 250 without (calvin_env, PyBullet 3.2.7, TinyRenderer).
+for every configuration; single-process figures are the median of ``--repeats`` runs. For the
+ratio to CALVIN itself, measured beside it in the same run, see ``calvin_side_by_side.py``.
 """
 
 from __future__ import annotations
@@ -17,10 +17,6 @@ import gymnasium as gym
 import numpy as np
 
 import susie_bench  # noqa: F401  (registers the envs)
-
-CALVIN_RGB_STEPS_PER_S = 10.0
-CALVIN_STATE_STEPS_PER_S = 250.0
-
 
 def actions(n: int, num_envs: int | None = None) -> np.ndarray:
     rng = np.random.default_rng(0)
@@ -73,10 +69,8 @@ def main() -> None:
     state = single(args.env, "state", args.steps, args.repeats)
     vec = vector(args.env, args.workers, args.steps)
     print(f"{args.env}, {args.steps} steps per configuration, median of {args.repeats} runs")
-    print(f"(a) rgb_static 200x200 + rgb_gripper 84x84, 1 process: {rgb:8.1f} steps/s "
-          f"({rgb / CALVIN_RGB_STEPS_PER_S:5.1f}x CALVIN's ~10)")
-    print(f"(b) obs_mode='state', 1 process:                      {state:8.1f} steps/s "
-          f"({state / CALVIN_STATE_STEPS_PER_S:5.1f}x CALVIN's ~250)")
+    print(f"(a) rgb_static 200x200 + rgb_gripper 84x84, 1 process: {rgb:8.1f} steps/s")
+    print(f"(b) obs_mode='state', 1 process:                      {state:8.1f} steps/s")
     print(f"(c) both cameras, AsyncVectorEnv x{args.workers}:               {vec:8.1f} steps/s "
           f"({vec / rgb:4.2f}x one process)")
 

@@ -5,7 +5,10 @@ settings and under the ones susie_bench ships (see ``scene.build_spec``), side b
 
 On a software rasteriser (Mesa llvmpipe through EGL, the headless default) the 4096 px shadow
 map and 4x offscreen multisampling dominate the frame time; coarse tessellation of round
-primitives halves what is left.
+primitives halves what is left. Of the rest, the floor's rendering grid (a plane's third size:
+0.1 m drew 10,000 quads, one per 0.5 m checker square gives the same pixels) and drawing the
+floor after everything else (so that the parts of it the desk and robot hide are never shaded;
+``MultiCameraRenderer(draw_last_group=...)``) save another 20-25 %, with identical images.
 """
 
 from __future__ import annotations
@@ -15,6 +18,7 @@ import time
 
 import mujoco
 
+from susie_bench.envs.calvin.furniture import FLOOR_GROUP
 from susie_bench.envs.calvin.layout import SCENES
 from susie_bench.envs.calvin.scene import STATIC_CAMERA, build_spec
 from susie_bench.envs.calvin.robot import GRIPPER_CAMERA
@@ -23,11 +27,16 @@ from susie_bench.envs.rendering import MultiCameraRenderer
 VIEWS = {"static": (STATIC_CAMERA, 200, 200), "gripper": (GRIPPER_CAMERA, 84, 84)}
 
 
+def fine_floor_grid(spec: mujoco.MjSpec) -> None:
+    spec.geom("floor").size = [5, 5, 0.1]  # the rendering grid before issue 33
+
+
 def mujoco_defaults(spec: mujoco.MjSpec) -> None:
     q = spec.visual.quality
     q.shadowsize, q.offsamples, q.numslices, q.numstacks, q.numquads = 4096, 4, 28, 16, 4
     for light in spec.lights:
         light.castshadow = True
+    fine_floor_grid(spec)
 
 
 def no_shadows_only(spec: mujoco.MjSpec) -> None:
@@ -38,13 +47,13 @@ def no_shadows_only(spec: mujoco.MjSpec) -> None:
         light.castshadow = False
 
 
-def frame_ms(configure, frames: int) -> dict[str, float]:
+def frame_ms(configure, frames: int, draw_last_group: int | None = None) -> dict[str, float]:
     spec = build_spec(SCENES["D"])
     configure(spec)
     model = spec.compile()
     data = mujoco.MjData(model)
     mujoco.mj_forward(model, data)
-    renderer = MultiCameraRenderer(model, VIEWS)
+    renderer = MultiCameraRenderer(model, VIEWS, draw_last_group=draw_last_group)
     out = {}
     for view in VIEWS:
         renderer.render(data, (view,))
@@ -63,7 +72,9 @@ def main() -> None:
     rows = {
         "MuJoCo defaults (shadows 4096, 4x MSAA, fine tessellation)": frame_ms(mujoco_defaults, args.frames),
         "no shadows, no MSAA, fine tessellation": frame_ms(no_shadows_only, args.frames),
-        "susie_bench (no shadows, no MSAA, coarse tessellation)": frame_ms(lambda spec: None, args.frames),
+        "no shadows, no MSAA, coarse tessellation, floor grid 0.1 m": frame_ms(fine_floor_grid, args.frames),
+        "... floor grid 0.5 m": frame_ms(lambda spec: None, args.frames),
+        "susie_bench (... and the floor drawn last)": frame_ms(lambda spec: None, args.frames, FLOOR_GROUP),
     }
     base = sum(rows["MuJoCo defaults (shadows 4096, 4x MSAA, fine tessellation)"].values())
     print(f"{'settings':60s} {'static ms':>10s} {'gripper ms':>11s} {'speed-up':>9s}")

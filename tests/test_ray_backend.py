@@ -28,7 +28,7 @@ from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE, RunDirector
 ENV, NUM_CHAINS, EP_LEN = "calvin-D", 5, 40
 # What legitimately differs between two runs of the same chains: timing and how they were run.
 RUN_ONLY_KEYS = ("started_at", "updated_at", "elapsed_s", "workers", "backend", "batch_size", "command",
-                 "resume_commands")
+                 "resume_commands", "threads_per_worker")
 
 
 def comparable(out: Path) -> dict:

@@ -11,13 +11,14 @@ from __future__ import annotations
 import gymnasium as gym
 import numpy as np
 
-from susie_bench.envs.physics import PhysicsError, instability_count
+from susie_bench.envs.physics import PhysicsError, instability_stats
 from susie_bench.envs.rendering import MultiCameraRenderer
 
 
 class MujocoRobotEnv(gym.Env):
     _renderer: MultiCameraRenderer | None = None  # made on first use, see _render
     _bad_physics_count = 0  # MuJoCo's instability warnings seen so far
+    _draw_last_group: int | None = None  # a geom group the renderer draws after the others
 
     def render(self):
         if self.render_mode is None:
@@ -35,7 +36,8 @@ class MujocoRobotEnv(gym.Env):
         # builds a throwaway env in the parent before forking its workers, and a GL context
         # alive across fork() deadlocks Mesa in the children.
         if self._renderer is None:
-            self._renderer = MultiCameraRenderer(self.model, self._views, depth=self.obs_mode == "rgbd")
+            self._renderer = MultiCameraRenderer(self.model, self._views, depth=self.obs_mode == "rgbd",
+                                                 draw_last_group=self._draw_last_group)
         return self._renderer.render(self.data, views)
 
     @staticmethod
@@ -43,14 +45,17 @@ class MujocoRobotEnv(gym.Env):
         action = np.asarray(action, dtype=np.float64)
         if action.shape != (7,):
             raise ValueError(f"action must have shape (7,), got {action.shape}")
-        if not np.all(np.isfinite(action)):
+        if not np.isfinite(action).all():
             raise ValueError(f"action contains NaN or inf: {action}")
         return action
 
     def _check_physics(self) -> None:
         # A rising count of MuJoCo's instability warnings is the blow-up signal (MuJoCo resets
         # the data and carries on otherwise; see susie_bench.envs.physics).
-        bad = instability_count(self.data)
+        watch = self.__dict__.get("_instability")
+        if watch is None or watch[0] is not self.data:
+            watch = self._instability = (self.data, instability_stats(self.data))
+        bad = sum(stat.number for stat in watch[1])
         if bad > self._bad_physics_count:
             self._bad_physics_count = bad
             raise PhysicsError(

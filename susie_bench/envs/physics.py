@@ -22,3 +22,9 @@ class PhysicsError(RuntimeError):
 def instability_count(data: mujoco.MjData) -> int:
     """How many times MuJoCo has found the simulation unstable (and silently reset it)."""
     return sum(data.warning[w].number for w in INSTABILITY_WARNINGS)
+
+
+def instability_stats(data: mujoco.MjData) -> list:
+    """The warning counters :func:`instability_count` adds up, as live views of ``data`` (read
+    ``.number``; cheaper than indexing ``data.warning`` every step)."""
+    return [data.warning[w] for w in INSTABILITY_WARNINGS]

@@ -167,11 +167,22 @@ class _OffscreenRenderer:
 class MultiCameraRenderer(_OffscreenRenderer):
     """Renders named cameras of ``model`` to RGB (and optionally metric depth) arrays."""
 
-    def __init__(self, model: mujoco.MjModel, views: dict[str, tuple[str, int, int]], depth: bool = False):
+    def __init__(self, model: mujoco.MjModel, views: dict[str, tuple[str, int, int]], depth: bool = False,
+                 draw_last_group: int | None = None):
         """``views`` maps a view name -> (camera name, height, width); one camera may serve
-        several views at different sizes."""
+        several views at different sizes. The geoms of ``draw_last_group`` (one of the groups
+        drawn by default, 0-2) are drawn after all others: for a floor that most of the scene
+        stands on, the software rasteriser then skips the parts of it that the rest hides
+        instead of shading them first and drawing over them (the same pixels: the depth test
+        keeps the nearest surface either way)."""
         super().__init__(model, max(h for _, h, _ in views.values()), max(w for _, _, w in views.values()))
         self._option = mujoco.MjvOption()
+        self._last_option = None
+        if draw_last_group is not None:
+            self._last_option = mujoco.MjvOption()
+            self._last_option.geomgroup[:] = 0
+            self._last_option.geomgroup[draw_last_group] = self._option.geomgroup[draw_last_group]
+            self._option.geomgroup[draw_last_group] = 0
         self._perturb = mujoco.MjvPerturb()
         self._views = {}
         for view, (camera, h, w) in views.items():
@@ -195,6 +206,9 @@ class MultiCameraRenderer(_OffscreenRenderer):
             if first:
                 mujoco.mjv_updateScene(self._model, data, self._option, self._perturb, cam,
                                        mujoco.mjtCatBit.mjCAT_ALL, self._scene)
+                if self._last_option is not None:
+                    mujoco.mjv_addGeoms(self._model, data, self._last_option, self._perturb,
+                                        mujoco.mjtCatBit.mjCAT_ALL, self._scene)
                 first = False
             else:
                 mujoco.mjv_updateCamera(self._model, data, cam, self._scene)

@@ -74,8 +74,9 @@ class LocalBackend:
         return run_in_workers(recipe, settings, jobs, self.workers, self.threads)
 
 
-def _ray_task(recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob]) -> list[dict]:
-    """One Ray task: these chains, with an agent and envs of its own."""
+def _ray_task(recipe: AgentRecipe, settings: ChainSettings, threads: int, jobs: Sequence[ChainJob]) -> list[dict]:
+    """One Ray task: these chains, with an agent and envs of its own, on its CPUs' threads."""
+    limit_threads(threads)
     return list(run_chains_here(recipe, settings, jobs))
 
 
@@ -96,6 +97,11 @@ class RayBackend:
     name: str = "ray"
     sends_agent: bool = True
 
+    @property
+    def threads_per_worker(self) -> int:
+        """Each task's thread pools: its CPUs (as Ray's own OMP_NUM_THREADS rule has it)."""
+        return max(1, int(self.num_cpus))
+
     def __post_init__(self) -> None:
         for field_name in ("max_in_flight", "chains_per_task"):
             value = getattr(self, field_name)
@@ -112,8 +118,9 @@ class RayBackend:
         batches = [list(jobs[i:i + size]) for i in range(0, len(jobs), size)]
         with connected(self.address) as ray:
             try:
-                yield from run_batches(ray, _ray_task, (recipe, settings), batches, max_in_flight=self.max_in_flight,
-                                       max_retries=self.max_retries, num_cpus=self.num_cpus)
+                yield from run_batches(ray, _ray_task, (recipe, settings, self.threads_per_worker), batches,
+                                       max_in_flight=self.max_in_flight, max_retries=self.max_retries,
+                                       num_cpus=self.num_cpus)
             except RayTaskFailed as e:
                 chains = ", ".join(str(job.index) for job in e.batch)
                 raise WorkerError(f"the Ray task for chains {chains} failed:\n{e.error}") from None

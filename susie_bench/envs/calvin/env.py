@@ -112,6 +112,7 @@ TCP_TOLERANCE = (0.01, 0.05)  # metres, radians (geodesic angle between the rota
 
 class CalvinEnv(MujocoRobotEnv):
     metadata = {"render_modes": ["rgb_array"], "render_fps": 30}
+    _draw_last_group = furniture.FLOOR_GROUP
 
     def __init__(
         self,
@@ -182,6 +183,7 @@ class CalvinEnv(MujocoRobotEnv):
         self._button_was_pressed = False
         self._bad_physics_count = 0
         self._state_size = mujoco.mj_stateSize(self.model, _STATE_SIG) + _ENV_STATE_SIZE
+        self._sv = _StepViews(self._cm, self.model, self.data)
 
     # -- gymnasium API ---------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
@@ -215,7 +217,7 @@ class CalvinEnv(MujocoRobotEnv):
     def step(self, action):
         action = self._check_action(action)
         if self.action_mode == "relative":
-            action = np.clip(action, -1.0, 1.0)
+            action = np.minimum(np.maximum(action, -1.0), 1.0)  # np.clip, without its overhead
             # CALVIN's rule: the numbers are added to the commanded euler angles (not rotations
             # about world axes), so +roll turns the TCP about its own x axis, +yaw about world z.
             pos = self._target_pos + POS_STEP * action[:3]
@@ -227,12 +229,12 @@ class CalvinEnv(MujocoRobotEnv):
         self._target_pos, self._target_euler = pos, euler
         self._gripper_action = 1.0 if action[6] > 0 else -1.0
 
-        d = self.data
-        q = d.qpos[self._cm.arm_qpos]
+        sv = self._sv
+        q = sv.arm_qpos.copy()
         self._q_target = self._controller.solve(q, pos, euler_to_mat(euler))
-        d.ctrl[self._cm.arm_actuators] = _servo_setpoint(q, self._q_target)
-        d.ctrl[self._cm.finger_actuators] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
-        mujoco.mj_step(self.model, d, nstep=SUBSTEPS)
+        sv.arm_ctrl[:] = _servo_setpoint(q, self._q_target)
+        sv.finger_ctrl[:] = robot.FINGER_TRAVEL if self._gripper_action > 0 else 0.0
+        mujoco.mj_step(self.model, self.data, nstep=SUBSTEPS)
         self._check_physics()
         self._recompute_positions()
         self._update_lights()
@@ -451,8 +453,7 @@ class CalvinEnv(MujocoRobotEnv):
         return pos, euler
 
     def _update_lights(self) -> None:
-        d, cm = self.data, self._cm
-        pressed = bool(d.qpos[cm.furniture_qpos["button"]] > BUTTON_PRESSED)
+        pressed = bool(self._sv.qpos[self._cm.furniture_qpos["button"]] > BUTTON_PRESSED)
         if pressed and not self._button_was_pressed:
             self._led = 1 - self._led
         self._button_was_pressed = pressed
@@ -460,9 +461,9 @@ class CalvinEnv(MujocoRobotEnv):
 
     def _paint_lights(self) -> None:
         """The LED's and the lightbulb's colours from their current states."""
-        m, cm = self.model, self._cm
-        m.geom_rgba[cm.led_geom] = furniture.LED_ON if self._led else furniture.LIGHT_OFF
-        m.geom_rgba[cm.lightbulb_geom] = furniture.LIGHTBULB_ON if self._lightbulb() else furniture.LIGHT_OFF
+        rgba, cm = self._sv.geom_rgba, self._cm
+        rgba[cm.led_geom] = furniture.LED_ON if self._led else furniture.LIGHT_OFF
+        rgba[cm.lightbulb_geom] = furniture.LIGHTBULB_ON if self._lightbulb() else furniture.LIGHT_OFF
 
     def _recompute_positions(self) -> None:
         """Positions, contacts and camera poses of the current state. mj_step leaves them as
@@ -475,29 +476,31 @@ class CalvinEnv(MujocoRobotEnv):
         mujoco.mj_collision(m, d)
 
     def _lightbulb(self) -> int:
-        return int(self.data.qpos[self._cm.furniture_qpos["switch"]] > SWITCH_ON)
+        return int(self._sv.qpos[self._cm.furniture_qpos["switch"]] > SWITCH_ON)
 
     # -- observation and info --------------------------------------------------------------
     def _robot_obs(self) -> np.ndarray:
-        d, cm = self.data, self._cm
-        return np.concatenate([
-            d.site_xpos[cm.tcp_site],
-            mat_to_euler(d.site_xmat[cm.tcp_site]),
-            [d.qpos[cm.finger_qpos].sum()],
-            d.qpos[cm.arm_qpos],
-            [self._gripper_action],
-        ])
+        sv = self._sv
+        obs = np.empty(15)
+        obs[0:3] = sv.tcp_xpos
+        obs[3:6] = mat_to_euler(sv.tcp_xmat)
+        fingers = sv.finger_qpos.tolist()
+        obs[6] = fingers[0] + fingers[1]  # what numpy's sum of the two gives
+        obs[7:14] = sv.arm_qpos
+        obs[14] = self._gripper_action
+        return obs
 
     def _scene_obs(self) -> np.ndarray:
-        d, cm = self.data, self._cm
-        q = cm.furniture_qpos
-        parts = [[d.qpos[q["slider"]], d.qpos[q["drawer"]], d.qpos[q["button"]], d.qpos[q["switch"]],
-                  self._lightbulb(), self._led]]
-        for block in L.BLOCK_NAMES:
-            body = cm.block_body[block]
-            parts.append(d.xpos[body])
-            parts.append(mat_to_euler(d.xmat[body]))
-        return np.concatenate(parts).astype(np.float64)
+        sv = self._sv
+        obs = np.empty(24)
+        qpos = sv.qpos
+        obs[0:4] = [qpos[adr] for adr in sv.furniture_adr]
+        obs[4] = self._lightbulb()
+        obs[5] = self._led
+        for i, (xpos, xmat) in enumerate(sv.block_pose):
+            obs[6 + 6 * i:9 + 6 * i] = xpos
+            obs[9 + 6 * i:12 + 6 * i] = mat_to_euler(xmat)
+        return obs
 
     def _observation(self) -> dict[str, np.ndarray]:
         obs = {"robot_obs": self._robot_obs(), "scene_obs": self._scene_obs()}
@@ -513,9 +516,10 @@ class CalvinEnv(MujocoRobotEnv):
     def _contacts(self) -> dict[str, tuple[str, ...]]:
         """What each block and the robot touch: {block or "robot": sorted labels}."""
         label = self._cm.geom_label
-        touching: dict[str, set[str]] = {b: set() for b in (*L.BLOCK_NAMES, ROBOT_LABEL)}
+        touching: dict[str, set[str]] = {b: set() for b in _TOUCHERS}
         # A plain loop: a step has a few dozen contacts, fewer than numpy's per-call overhead.
-        for g1, g2 in self.data.contact.geom[: self.data.ncon].tolist():
+        d = self.data
+        for g1, g2 in d.contact.geom[: d.ncon].tolist():
             a, b = label[g1], label[g2]
             if a in touching:
                 touching[a].add(b)
@@ -529,27 +533,62 @@ class CalvinEnv(MujocoRobotEnv):
         return self._info()
 
     def _info(self) -> dict[str, Any]:
-        d, cm = self.data, self._cm
+        sv = self._sv
         contacts = self._contacts()
         robot_contacts = contacts.pop(ROBOT_LABEL)
         blocks = {}
-        for block in L.BLOCK_NAMES:
-            body, dof = cm.block_body[block], cm.block_dof[block]
+        for block, (xpos, xquat, lin_vel, xmat, ang_vel) in zip(L.BLOCK_NAMES, sv.block_state):
             blocks[block] = {
-                "pos": d.xpos[body].copy(),
-                "quat": d.xquat[body].copy(),
-                "lin_vel": d.qvel[dof:dof + 3].copy(),
+                "pos": xpos.copy(),
+                "quat": xquat.copy(),
+                "lin_vel": lin_vel.copy(),
                 # free-joint angular velocity is in the body frame; report it in the world frame
-                "ang_vel": d.xmat[body].reshape(3, 3) @ d.qvel[dof + 3:dof + 6],
+                "ang_vel": xmat @ ang_vel,
             }
-        q = cm.furniture_qpos
+        qpos = sv.qpos
+        joints = [float(qpos[adr]) for adr in sv.furniture_adr]
         return {
             "contacts": contacts,
             "robot_contacts": robot_contacts,
-            "joints": {key: float(d.qpos[q[key]]) for key in ("slider", "drawer", "button", "switch")},
-            "lights": {"lightbulb": self._lightbulb(), "led": self._led},
+            "joints": dict(zip(_FURNITURE_KEYS, joints)),
+            "lights": {"lightbulb": int(joints[3] > SWITCH_ON), "led": self._led},
             "blocks": blocks,
         }
+
+
+class _StepViews:
+    """Views into the model's and data's arrays that a step reads and writes, made once (each
+    attribute access of an MjData array builds a new numpy array), with contiguous index
+    ranges as slices."""
+
+    def __init__(self, cm: CalvinModel, model: mujoco.MjModel, data: mujoco.MjData):
+        self.qpos, self.qvel, self.ctrl = data.qpos, data.qvel, data.ctrl
+        self.geom_rgba = model.geom_rgba
+        self.arm_qpos = self.qpos[_as_index(cm.arm_qpos)]
+        self.finger_qpos = self.qpos[_as_index(cm.finger_qpos)]
+        self.arm_ctrl = self.ctrl[_as_index(cm.arm_actuators)]
+        self.finger_ctrl = self.ctrl[_as_index(cm.finger_actuators)]
+        for name, view in (("arm_qpos", self.arm_qpos), ("finger_qpos", self.finger_qpos),
+                           ("arm_ctrl", self.arm_ctrl), ("finger_ctrl", self.finger_ctrl)):
+            if not np.shares_memory(view, data.qpos if "qpos" in name else data.ctrl):
+                raise AssertionError(f"{name}: the model's addresses are not contiguous")
+        self.tcp_xpos = data.site_xpos[cm.tcp_site]
+        self.tcp_xmat = data.site_xmat[cm.tcp_site]
+        self.furniture_adr = tuple(int(cm.furniture_qpos[key]) for key in _FURNITURE_KEYS)
+        self.block_pose = [(data.xpos[cm.block_body[b]], data.xmat[cm.block_body[b]]) for b in L.BLOCK_NAMES]
+        self.block_state = []
+        for b in L.BLOCK_NAMES:
+            body, dof = cm.block_body[b], cm.block_dof[b]
+            self.block_state.append((data.xpos[body], data.xquat[body], self.qvel[dof:dof + 3],
+                                     data.xmat[body].reshape(3, 3), self.qvel[dof + 3:dof + 6]))
+
+
+def _as_index(adr: np.ndarray):
+    """A slice for a run of consecutive addresses (its view writes through), else the array."""
+    adr = np.asarray(adr)
+    if adr.size and np.array_equal(adr, np.arange(adr[0], adr[0] + adr.size)):
+        return slice(int(adr[0]), int(adr[0]) + adr.size)
+    return adr
 
 
 def _servo_setpoint(q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
@@ -559,13 +598,19 @@ def _servo_setpoint(q: np.ndarray, q_target: np.ndarray) -> np.ndarray:
     (a first-order lag, see robot.add_panda); a joint the velocity limit holds back gets a
     nearer set point that ends the step where PyBullet's would."""
     err = q_target - q
-    if np.abs(err).max() <= robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP / robot.PYBULLET_GAIN:
+    if max(map(abs, err.tolist())) <= _SERVO_FREE:
         return q_target
     left = err.copy()
     for _ in range(SUBSTEPS):
-        left -= np.clip(robot.PYBULLET_GAIN * left, -robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP,
-                        robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP)
-    return q + (err - left) / (1 - (1 - robot.PYBULLET_GAIN) ** SUBSTEPS)
+        left -= np.minimum(np.maximum(robot.PYBULLET_GAIN * left, -_SERVO_MAX_STEP), _SERVO_MAX_STEP)
+    return q + (err - left) / _SERVO_LAG
+
+
+_SERVO_MAX_STEP = robot.ARM_MAX_VELOCITY * robot.PYBULLET_STEP  # rad per physics step
+_SERVO_FREE = _SERVO_MAX_STEP / robot.PYBULLET_GAIN  # errors up to this are not velocity limited
+_SERVO_LAG = 1 - (1 - robot.PYBULLET_GAIN) ** SUBSTEPS  # share of the error the servos cover per step
+_FURNITURE_KEYS = ("slider", "drawer", "button", "switch")
+_TOUCHERS = (*L.BLOCK_NAMES, ROBOT_LABEL)
 
 
 def _scene_code(scene: str) -> float:

@@ -21,6 +21,7 @@ STATIC = dict(contype=1, conaffinity=2 | 4)
 MOVING = dict(contype=8, conaffinity=2 | 4)
 BLOCK = dict(contype=4, conaffinity=1 | 2 | 4 | 8)
 VISUAL = dict(contype=0, conaffinity=0)
+FLOOR_GROUP = 2  # the floor's geom group: drawn last (the other drawn geoms are in groups 0 and 1)
 
 # Geom name prefixes -> contact labels that success tests refer to.
 TABLE_PREFIX, DRAWER_PREFIX, SLIDER_GEOM = "table/", "drawer/", "slider_surface"
@@ -155,8 +156,13 @@ def add_floor(spec: mujoco.MjSpec) -> None:
     material = spec.add_material(name="floor", texrepeat=[1 / (2 * FLOOR_SQUARE)] * 2, texuniform=True,
                                  specular=0.0)
     material.textures[mujoco.mjtTextureRole.mjTEXROLE_RGB] = texture.name
-    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, 0.1],
-                            material="floor", **STATIC)
+    # A plane's third size is its grid spacing for rendering: one quad per checker square
+    # (400 in all; 0.1 drew 10,000, the dearest thing in a frame) gives the same pixels (a
+    # coarser grid moves a pixel by one level now and then). In FLOOR_GROUP so that the
+    # renderers draw it after everything else and skip its hidden parts (see
+    # rendering.MultiCameraRenderer's draw_last_group). Neither changes the physics.
+    spec.worldbody.add_geom(name="floor", type=mujoco.mjtGeom.mjGEOM_PLANE, size=[5, 5, FLOOR_SQUARE],
+                            material="floor", group=FLOOR_GROUP, **STATIC)
 
 
 def add_desk(spec: mujoco.MjSpec, scene: SceneLayout, wood: str) -> None:

@@ -25,8 +25,10 @@ def mat_to_euler(mat: np.ndarray) -> np.ndarray:
 
 def euler_to_mat(euler: np.ndarray) -> np.ndarray:
     """Extrinsic xyz euler -> 3x3 rotation matrix (inverse of :func:`mat_to_euler`)."""
-    r, p, y = euler
-    cr, sr, cp, sp, cy, sy = np.cos(r), np.sin(r), np.cos(p), np.sin(p), np.cos(y), np.sin(y)
+    r, p, y = euler.tolist() if isinstance(euler, np.ndarray) else euler
+    # math's cos and sin: the C library's, as numpy's give for float64 here (a test checks), at a
+    # tenth of the cost on scalars
+    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
     return np.array([
         [cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr],
         [sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr],

@@ -74,6 +74,9 @@ SETTLE_TIME = 0.4  # s of physics after placing a layout, the robot holding stil
 MAX_PENETRATION = 0.004  # m an object may sink into anything when a layout is placed
 
 
+_ACTION_LOW, _ACTION_HIGH = ACTION_LOW.astype(np.float64), ACTION_HIGH.astype(np.float64)
+
+
 class OverlapError(ValueError):
     """A layout puts an object deeper than MAX_PENETRATION into something."""
 OBS_MODES = ("rgb", "rgbd", "state")
@@ -165,7 +168,7 @@ class WidowXEnv(MujocoRobotEnv):
         raise RuntimeError(f"scene {self.scene.name}: {attempts} random starts in a row had overlapping objects")
 
     def step(self, action):
-        action = np.clip(self._check_action(action), ACTION_LOW, ACTION_HIGH)
+        action = np.minimum(np.maximum(self._check_action(action), _ACTION_LOW), _ACTION_HIGH)  # np.clip
         pos = self._target_pos + action[:3]
         mat = euler_to_mat(action[3:6]) @ self._target_mat
         self._target_pos, self._target_mat = self._leash(pos, mat)
@@ -261,7 +264,7 @@ class WidowXEnv(MujocoRobotEnv):
         d, wm = self.data, self._wm
         max_lead, max_angle = LEASH
         ee = d.site_xpos[wm.ee_site]
-        pos = np.clip(pos, *self._workspace)
+        pos = np.minimum(np.maximum(pos, self._workspace[0]), self._workspace[1])  # np.clip
         lead = pos - ee
         dist = np.linalg.norm(lead)
         if dist > max_lead:
@@ -275,15 +278,23 @@ class WidowXEnv(MujocoRobotEnv):
 
     # -- observation and info --------------------------------------------------------------
     def _gripper_opening(self) -> float:
-        q = float(self.data.qpos[self._wm.finger_qpos].mean())
+        q = self._finger_mean()
         return (q - robot.FINGER_CLOSED) / (robot.FINGER_OPEN - robot.FINGER_CLOSED)
+
+    def _finger_mean(self) -> float:
+        """The fingers' mean joint value (what numpy's mean of the two gives)."""
+        fingers = self.data.qpos[self._wm.finger_qpos].tolist()
+        return (fingers[0] + fingers[1]) / 2
 
     def _robot_obs(self) -> np.ndarray:
         d, wm = self.data, self._wm
-        return np.concatenate([
-            d.site_xpos[wm.ee_site], mat_to_euler(d.site_xmat[wm.ee_site]), [self._gripper_opening()],
-            d.qpos[wm.arm_qpos], [self._gripper_command],
-        ])
+        obs = np.empty(ROBOT_OBS_SIZE)
+        obs[0:3] = d.site_xpos[wm.ee_site]
+        obs[3:6] = mat_to_euler(d.site_xmat[wm.ee_site])
+        obs[6] = self._gripper_opening()
+        obs[7:13] = d.qpos[wm.arm_qpos]
+        obs[13] = self._gripper_command
+        return obs
 
     def _scene_obs(self) -> np.ndarray:
         d, wm = self.data, self._wm
@@ -348,7 +359,7 @@ class WidowXEnv(MujocoRobotEnv):
                 "ee_pos": d.site_xpos[wm.ee_site].copy(),
                 "ee_quat": ee_quat,
                 "pinch_pos": d.site_xpos[wm.pinch_site].copy(),
-                "gripper_gap": float(2 * d.qpos[wm.finger_qpos].mean()),
+                "gripper_gap": 2 * self._finger_mean(),
                 "joints": d.qpos[wm.arm_qpos].copy(),
                 "gripper_command": self._gripper_command,
                 "target_pos": self._target_pos.copy(),
