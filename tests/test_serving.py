@@ -236,6 +236,18 @@ def test_a_served_expert_runs_the_widowx_trials_as_in_process(tmp_path):
     assert local.average_success_rate > 0.5
 
 
+@pytest.mark.slow
+def test_a_served_lcbc_gives_the_in_process_chain_records(tmp_path):
+    """The must-have as written: 5 chains of CALVIN's protocol, served against in process (the
+    fast test above compares every action; this one whole chains, ~2 min on 2 cores)."""
+    local = evaluate("lcbc", "calvin-D", 5, agent_kwargs={"deterministic": False}, out_dir=tmp_path / "local",
+                     progress=False)
+    with PolicyServer("lcbc", {"deterministic": False}, port=0) as server:
+        evaluate("remote", "calvin-D", 5, agent_kwargs={"url": server.url}, out_dir=tmp_path / "remote",
+                 progress=False)
+    assert chains_of(tmp_path / "remote") == chains_of(tmp_path / "local")
+
+
 def lockstep_actions(agents, env_id: str, steps: int, kwargs_per_slot=({}, {})):
     """Each agent's actions for the same two chains, stepped in lockstep with the first agent's."""
     import gymnasium as gym
