@@ -8,6 +8,7 @@ context and hangs in Mesa (and forked MuJoCo or CUDA state is no better). A work
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing as mp
 import os
 import queue
@@ -46,6 +47,26 @@ def limit_threads(threads: int) -> None:
         os.environ[variable] = str(threads)
     if "torch" in sys.modules:  # already imported (its pool size read): set it directly
         sys.modules["torch"].set_num_threads(threads)
+
+
+@contextlib.contextmanager
+def limited_threads(threads: int) -> Iterator[None]:
+    """:func:`limit_threads` for a while in this process, then as before: a caller's process
+    (and the programs it starts later) keeps its own settings."""
+    saved = {variable: os.environ.get(variable) for variable in THREAD_VARIABLES}
+    torch = sys.modules.get("torch")
+    saved_torch = torch.get_num_threads() if torch is not None else None
+    limit_threads(threads)
+    try:
+        yield
+    finally:
+        for variable, value in saved.items():
+            if value is None:
+                os.environ.pop(variable, None)
+            else:
+                os.environ[variable] = value
+        if saved_torch is not None:
+            torch.set_num_threads(saved_torch)
 
 
 def share_cores(worker: int, workers: int, threads: int) -> None:

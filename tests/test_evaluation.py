@@ -476,6 +476,16 @@ def test_workers_2_equal_workers_1(tmp_path):
     assert one.results["threads_per_worker"] == threads_per_worker(1)
 
 
+def test_a_run_in_this_process_leaves_its_thread_settings_as_they_were(monkeypatch):
+    from susie_bench.processes import THREAD_VARIABLES
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "7")
+    monkeypatch.delenv("LP_NUM_THREADS", raising=False)
+    before = {variable: os.environ.get(variable) for variable in THREAD_VARIABLES}
+    fake_evaluate("random", num_chains=2, threads=1)
+    assert {variable: os.environ.get(variable) for variable in THREAD_VARIABLES} == before
+
+
 def test_resume_keeps_the_threads_per_worker_of_the_run(tmp_path):
     out = tmp_path / "run"
     fake_evaluate("random", num_chains=3, out_dir=out, workers=2, threads=3)

@@ -24,7 +24,7 @@ from typing import Protocol
 from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
 from susie_bench.evaluation.errors import WorkerError
 from susie_bench.evaluation.workers import AgentRecipe, run_in_workers
-from susie_bench.processes import limit_threads, threads_per_worker
+from susie_bench.processes import limit_threads, limited_threads, threads_per_worker
 from susie_bench.ray_cluster import DEFAULT_MAX_RETRIES, RayTaskFailed, connected, import_ray, run_batches
 
 BACKENDS = ("local", "ray")
@@ -69,9 +69,12 @@ class LocalBackend:
         if not jobs:
             return iter(())
         if self.workers == 1:
-            limit_threads(self.threads_per_worker)
-            return run_chains_here(recipe, settings, jobs)
+            return self._chains_here(recipe, settings, jobs)
         return run_in_workers(recipe, settings, jobs, self.workers, self.threads)
+
+    def _chains_here(self, recipe: AgentRecipe, settings: ChainSettings, jobs: Sequence[ChainJob]) -> Iterator[dict]:
+        with limited_threads(self.threads_per_worker):  # this process's own settings come back after
+            yield from run_chains_here(recipe, settings, jobs)
 
 
 def _ray_task(recipe: AgentRecipe, settings: ChainSettings, threads: int, jobs: Sequence[ChainJob]) -> list[dict]:
