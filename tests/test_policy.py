@@ -449,14 +449,24 @@ def test_two_processes_train_through_one_code_path(data, tmp_path):
     import subprocess
     import sys
 
+    import signal
+
     out = tmp_path / "ddp"
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
-    done = subprocess.run([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m",
-                           "susie_bench.training.policy", "gcbc", "--data", str(data), "--config", "tiny", "--steps", "3",
-                           "--batch-size", "4", "--num-workers", "0", "--out", str(out), "--no-progress"],
-                          capture_output=True, text=True, env=env, timeout=300)
-    assert done.returncode == 0, done.stderr[-3000:]
-    assert done.stdout.count("checkpoints/0000003/model") == 2  # both processes finish the same run
+    # In a session of its own, so that a hang kills torchrun's ranks too: they hold the pipes,
+    # and a timeout that killed torchrun alone would wait on them forever.
+    run = subprocess.Popen([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "-m",
+                            "susie_bench.training.policy", "gcbc", "--data", str(data), "--config", "tiny", "--steps",
+                            "3", "--batch-size", "4", "--num-workers", "0", "--out", str(out), "--no-progress"],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True)
+    try:
+        stdout, stderr = run.communicate(timeout=300)
+    except subprocess.TimeoutExpired:
+        os.killpg(run.pid, signal.SIGKILL)
+        stdout, stderr = run.communicate()
+        pytest.fail(f"two-process training did not finish in 300 s:\n{stderr[-3000:]}")
+    assert run.returncode == 0, stderr[-3000:]
+    assert stdout.count("checkpoints/0000003/model") == 2  # both processes finish the same run
     assert DiffusionPolicy.from_pretrained(out / "checkpoints" / "0000003" / "model").meta["step"] == 3
     assert (out / "metrics.csv").read_text().count("\n") == 2  # header + step 3, written once
 
