@@ -90,6 +90,13 @@ def _agent_kwarg(text: str) -> tuple[str, Any]:
         return key, value
 
 
+def _add_agent_arguments(parser: argparse.ArgumentParser) -> None:
+    """--agent and --agent-kwarg, as run and serve take them."""
+    parser.add_argument("--agent", required=True, help="registered agent name or module:Class")
+    parser.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
+                        help="agent constructor argument (repeatable; JSON values, else strings)")
+
+
 def build_parser() -> argparse.ArgumentParser:
     summary, examples = __doc__.split("\n\n")[:2]
     parser = argparse.ArgumentParser(prog="susie-bench", description=summary, epilog="examples:\n" + examples,
@@ -106,9 +113,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "The WidowX scenes (--env widowx-A, widowx-B, widowx-C) run only single-task: their "
                     f"tasks, {WIDOWX_TRIALS} fixed trials each (--episodes), {WIDOWX_TRIAL_STEPS} steps per "
                     "trial (--ep-len), the paper's real-world protocol.")
-    run.add_argument("--agent", required=True, help="registered agent name or module:Class")
-    run.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
-                     help="agent constructor argument (repeatable; JSON values, else strings)")
+    _add_agent_arguments(run)
     run.add_argument("--env", required=True,
                      help="calvin-A..calvin-D, widowx-A..widowx-C, or a registered gymnasium id")
     run.add_argument("--protocol", choices=PROTOCOLS, default=None,
@@ -126,7 +131,8 @@ def build_parser() -> argparse.ArgumentParser:
                           "(default: as many as the cluster runs)")
     run.add_argument("--threads", type=_positive_int, default=None,
                      help="threads per local worker for torch, BLAS and Mesa's rasteriser (default: the cores "
-                          "divided among the workers, each worker pinned to its own; with one worker, unchanged)")
+                          "divided among the workers, several workers each pinned to cores of its own; recorded, "
+                          "and kept by --resume)")
     run.add_argument("--backend", choices=("local", "ray"), default="local",
                      help="local processes (default) or tasks on a Ray cluster (pip install 'susie_bench[ray]')")
     run.add_argument("--address", default=None,
@@ -209,9 +215,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "(susie_bench.serving): msgpack frames over a websocket, metadata on connect, GET /healthz. "
                     "Evaluate it from anywhere with `susie-bench run --agent remote --agent-kwarg "
                     "url=ws://HOST:PORT ...`; openpi's WebsocketClientPolicy can drive it too.")
-    serve.add_argument("--agent", required=True, help="registered agent name or module:Class")
-    serve.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
-                       help="agent constructor argument (repeatable; JSON values, else strings)")
+    _add_agent_arguments(serve)
     serve.add_argument("--env", default="calvin-D",
                        help="the env whose observations and actions the metadata declares (default calvin-D; "
                             "clients of another scene with the same observations and actions are accepted)")

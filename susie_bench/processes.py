@@ -110,18 +110,18 @@ def queued_jobs(jobs: Any) -> Iterator[Any]:
 
 
 def stream_job_messages(target: Any, args: tuple, jobs: Sequence[Any], workers: int, name: str,
-                        error: type[Exception], threads: int | None = None) -> Iterator[tuple[str, Any]]:
+                        error: type[Exception]) -> Iterator[tuple[str, Any]]:
     """:func:`stream_messages` of ``min(workers, len(jobs))`` spawned processes running
-    ``target(*args, job_queue, results)`` (see :func:`worker_processes` for ``threads``). The job
-    queue holds ``jobs`` and then one ``None`` per worker, so a worker takes one job at a time
-    (:func:`queued_jobs`), which balances the load."""
+    ``target(*args, job_queue, results)``, each with its share of the cores
+    (:func:`worker_processes`). The job queue holds ``jobs`` and then one ``None`` per worker, so
+    a worker takes one job at a time (:func:`queued_jobs`), which balances the load."""
     ctx = spawn_context()
     # Held here until the workers end: Process.start() drops its arguments, and a queue no one
     # holds is unlinked before a spawned child has unpickled it.
     job_queue, results = ctx.Queue(), ctx.Queue()
     for job in jobs:
         job_queue.put(job)
-    processes = worker_processes(target, [(*args, job_queue, results)] * min(workers, len(jobs)), threads, name)
+    processes = worker_processes(target, [(*args, job_queue, results)] * min(workers, len(jobs)), None, name)
     for _ in processes:
         job_queue.put(None)
     yield from stream_messages(processes, results, error)

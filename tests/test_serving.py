@@ -68,7 +68,7 @@ def test_codec_round_trips_arrays_exactly(array):
     np.testing.assert_array_equal(back["list"][0], array)
     assert back["scalar"] == np.float32(2.5) and type(back["scalar"]) is np.float32
     assert back["n"] == -3 and type(back["n"]) is np.int64
-    back["obs"]["x"][...] = 0 if array.size else 0  # the receiver's arrays are writable
+    back["obs"]["x"][...] = 0  # the receiver's arrays are writable
 
 
 @pytest.mark.parametrize("value", [np.array([object()]), np.array([1 + 2j]), np.zeros(2, dtype=[("a", "i4")]), {1, 2}])
@@ -200,7 +200,7 @@ def test_oversized_frames_and_vanishing_clients_leave_the_server_serving():
             ws.send(codec.packb({"robot_obs": np.zeros(4096)}))
             with pytest.raises(ConnectionClosed) as closed:
                 ws.recv(timeout=30)
-            assert closed.value.rcvd is None or closed.value.rcvd.code == 1009
+            assert closed.value.rcvd.code == 1009
         # a client that sends half a frame and vanishes, and one that never finishes its handshake
         raw = socket.create_connection(("127.0.0.1", server.port))
         raw.sendall(b"GET / HTTP/1.1\r\nHost: x\r\nUpgrade: websocket\r\n")

@@ -35,6 +35,7 @@ from typing import Any, Protocol
 import cv2
 import numpy as np
 from websockets.exceptions import ConnectionClosed, InvalidHandshake, InvalidURI
+from websockets.protocol import State
 from websockets.sync.client import ClientConnection, connect
 
 from susie_bench.agents.base import DEFAULT_BATCH_SIZE, DEFAULT_OBS_MODE, InstructionRefused, Observation
@@ -145,7 +146,7 @@ class _Connection:
 
     @property
     def open(self) -> bool:
-        return self._ws.protocol.state.name == "OPEN"
+        return self._ws.protocol.state is State.OPEN
 
     def close(self) -> None:
         self._context.close()

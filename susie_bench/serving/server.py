@@ -96,10 +96,9 @@ class _Session:
 
     def __init__(self, agent: str, agent_kwargs: Mapping[str, Any], metadata: Mapping[str, Any]) -> None:
         self._agent_name, self._agent_kwargs = agent, dict(agent_kwargs)
-        self.batching = bool(metadata["batching"])
         self.privileged = bool(metadata["privileged"])
         self.batch_size = int(metadata["batch_size"])
-        self._batch_agent = self._build() if self.batching else None
+        self._batch_agent = self._build() if metadata["batching"] else None  # else one agent per slot
         if self._batch_agent is not None:
             self._batch_agent.batch_size = self.batch_size
         self._slot_agents: dict[int, Any] = {}
@@ -131,7 +130,7 @@ class _Session:
         return callable(getattr(self._agent(slot), method, None))
 
     def _slot(self, value: Any) -> int:
-        limit = self.batch_size if self.batching else None
+        limit = self.batch_size if self._batch_agent is not None else None
         if not isinstance(value, int) or isinstance(value, bool) or value < 0 or (limit and value >= limit):
             raise ProtocolError(f"slot must be an integer in [0, {limit or 'inf'}), got {value!r}")
         return value
