@@ -271,6 +271,9 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--coverage", type=float, default=None,
                          help="CALVIN: the share of frames to lie in labelled language windows, as in CALVIN "
                               "(default 0.35; 1 labels every completed task; fewer if the expert completes fewer)")
+    collect.add_argument("--shelf-starts", type=float, default=0.0,
+                         help="CALVIN: the share of recordings that start from CALVIN's evaluation start states, "
+                              "blocks on the sliding-door shelf (default 0: every block on the table)")
     collect.add_argument("--no-variation", action="store_true", help="the expert without natural variation")
     collect.add_argument("--resume", action="store_true", help="continue the collection in --out")
     collect.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -333,7 +336,8 @@ def _collect(args: argparse.Namespace) -> int:
 
     settings = {"seed": args.seed, "episode_len": args.episode_len, "depth": args.depth,
                 "variation": not args.no_variation, "task_steps": args.task_steps, "expert": args.expert,
-                "static_size": args.static_size, "gripper_size": args.gripper_size, "compress": args.compress}
+                "static_size": args.static_size, "gripper_size": args.gripper_size, "compress": args.compress,
+                "shelf_starts": args.shelf_starts}
     if args.coverage is not None:
         settings["coverage"] = args.coverage
     try:

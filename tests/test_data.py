@@ -372,6 +372,31 @@ def test_real_expert_collection(tmp_path):
     assert ds.manifest["episodes"]["0000000"]["tasks_completed"] + ds.manifest["episodes"]["0000000"]["tasks_failed"] >= 1
 
 
+def test_shelf_starts_begin_from_calvins_evaluation_states():
+    from susie_bench.agents.scripted import symbolic_state
+    from susie_bench.data.collect import _start_state
+
+    env = CalvinEnv(scene="B", obs_mode="state")
+    rng = np.random.default_rng(0)
+    places = []
+    for k in range(6):
+        start = _start_state(env, k, rng, shelf_starts=1.0)
+        env.reset(options=start)
+        state = symbolic_state(env)
+        places.append([state[block] for block in ("red_block", "blue_block", "pink_block")])
+    # Every evaluation start has one or two blocks on the table, the rest on the shelf.
+    assert all(p.count("table") in (1, 2) and p.count("table") + p.count("slider_left") + p.count("slider_right") == 3
+               for p in places), places
+
+
+def test_later_settings_keep_earlier_manifests_and_are_checked():
+    plain = CollectConfig(**SMALL).to_json()
+    assert "shelf_starts" not in plain
+    assert CollectConfig(**SMALL, shelf_starts=0.5).to_json()["shelf_starts"] == 0.5
+    with pytest.raises(ValueError, match="shelf_starts"):
+        CollectConfig(**SMALL, shelf_starts=1.5)
+
+
 @pytest.mark.slow
 def test_real_expert_coverage_near_35_percent(tmp_path):
     pytest.importorskip("susie_bench.agents.scripted")

@@ -47,6 +47,8 @@ from susie_bench.envs.physics import PhysicsError
 from susie_bench.processes import queued_jobs, stream_job_messages
 from susie_bench.ray_cluster import RayTaskFailed, connected, import_ray, run_batches
 from susie_bench.tasks.calvin import TASKS_BY_NAME, embed, get_task, instructions
+from susie_bench.tasks.calvin.chains import initial_states
+from susie_bench.tasks.calvin.start import initial_obs
 
 MANIFEST_VERSION = 2  # 2: weighted task choice, task-balanced labels, image sizes
 SPLIT_CODES = {"training": 0, "validation": 1}  # seeds of the two splits never coincide
@@ -56,6 +58,7 @@ DEFAULT_COVERAGE = 0.35
 DEFAULT_WINDOW = 64
 DEFAULT_EXPERT = "susie_bench.agents.scripted"
 MAX_ATTEMPTS = 5  # recordings of one episode before a physics blow-up ends the collection
+LATER_SETTINGS = {"shelf_starts": 0.0}
 PROGRESS_EVERY = 25  # frames between progress messages from a worker
 
 
@@ -87,6 +90,10 @@ class CollectConfig:
     static_size: int | None = None
     gripper_size: int | None = None
     compress: bool = False  # zlib-compressed npz entries (about 2.6x smaller)
+    # Share of recordings that start from one of CALVIN's 192 evaluation start states (one or
+    # two blocks on the sliding-door shelf) instead of every block on the table: the shelf
+    # lifts are otherwise among the rarest completions.
+    shelf_starts: float = 0.0
 
     def __post_init__(self) -> None:
         if self.split not in layout.SPLITS:
@@ -98,8 +105,9 @@ class CollectConfig:
                 raise ValueError(f"scene {scene}: frames must be >= 1, got {frames}")
         if self.episode_len < 2 or self.task_steps < 1 or self.window < 1:
             raise ValueError("episode_len must be >= 2, task_steps and window >= 1")
-        if not 0.0 <= self.coverage <= 1.0:
-            raise ValueError(f"coverage must lie in [0, 1], got {self.coverage}")
+        for name in ("coverage", "shelf_starts"):
+            if not 0.0 <= getattr(self, name) <= 1.0:
+                raise ValueError(f"{name} must lie in [0, 1], got {getattr(self, name)}")
         if self.depth and (self.static_size or self.gripper_size):
             raise ValueError("depth is recorded at the camera's size: drop static_size/gripper_size or depth")
         for name in ("static_size", "gripper_size"):
@@ -111,7 +119,13 @@ class CollectConfig:
         return sum(frames for _, frames in self.parts)
 
     def to_json(self) -> dict[str, Any]:
-        return json.loads(json.dumps(asdict(self)))
+        settings = json.loads(json.dumps(asdict(self)))
+        # Settings added after the format's version 2 appear only where they are not at their
+        # default, so earlier collections keep their manifests and fingerprints.
+        for name, default in LATER_SETTINGS.items():
+            if settings[name] == default:
+                del settings[name]
+        return settings
 
 
 @dataclass(frozen=True)
@@ -150,11 +164,18 @@ def _episode_seeds(config: CollectConfig, episode: int, attempt: int = 0) -> tup
     return int(env_seq.generate_state(1)[0]), int(agent_seq.generate_state(1)[0]), np.random.default_rng(choice_seq)
 
 
-def _start_state(env, env_seed: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+def _start_state(env, env_seed: int, rng: np.random.Generator, shelf_starts: float = 0.0) -> dict[str, np.ndarray]:
     """CALVIN's random block placement, with the door, drawer, switch and LED at random ends of
     their travel, so play starts from every combination the evaluation uses. The blocks are
     placed with the door at 0: a placement that the moved door cuts into (the env refuses to
-    reset there) is redrawn from the env's continuing random stream."""
+    reset there) is redrawn from the env's continuing random stream. With probability
+    ``shelf_starts`` the start is instead one of CALVIN's evaluation start states, drawn
+    uniformly, with blocks on the shelf."""
+    if shelf_starts and rng.random() < shelf_starts:
+        states = initial_states()
+        start = initial_obs(states[rng.integers(len(states))], env.layout, rng)
+        env.reset(seed=env_seed, options=start)
+        return start
     slider = env.layout.slider_travel * rng.integers(2)
     drawer = scene_layout.DRAWER_TRAVEL * rng.integers(2)
     bulb = rng.integers(2)
@@ -246,7 +267,7 @@ def run_episode(env, job: EpisodeJob, config: CollectConfig, split_dir: Path,
     expert = import_module(config.expert)
     env_seed, agent_seed, rng = _episode_seeds(config, job.episode, attempt)
     paraphrases = instructions("train")
-    start = _start_state(env, env_seed, rng)
+    start = _start_state(env, env_seed, rng, config.shelf_starts)
     obs, info = env.reset(options=start)
     # The env turns each block's euler angles into a quaternion and reports them back through
     # a matrix, which moves them by ~1e-16; recording the exact reset input as the first frame
@@ -303,10 +324,13 @@ def task_weight(task: str) -> float:
 
     Uniform choice starves the tasks whose precondition rarely holds. Measured over 4,000
     frames each of A and C with uniform choice (about 80 frames between choices): a block is
-    in hand (place_in_slider, place_in_drawer, stack_block) at 3-15% of choice points, a
-    block on the shelf (lift_*_slider) at 5-23%, a block in the drawer or a stack (lift_*_drawer,
-    push_into_drawer, unstack_block) at under 4%; every other task at 12-88%. Those rare
-    tasks get weight 8, the table lifts (which lead to a block in hand) weight 2.
+    in hand (place_in_slider, place_in_drawer, stack_block) at 3-15% of choice points, a block
+    on the shelf (lift_*_slider) at 5-23%, a block in the drawer or a stack (lift_*_drawer,
+    push_into_drawer, unstack_block) at under 4%; every other task at 12-88%. Those rare tasks
+    get weight 8, the table lifts (which lead to a block in hand) weight 2. (Correcting these
+    weights further by a 45k-frame collection's completions per task family only moved the
+    shortfall to other families: choice is zero-sum, and ``shelf_starts`` is the lever that
+    adds completions.)
     """
     if task in ("place_in_slider", "place_in_drawer", "stack_block", "unstack_block", "push_into_drawer") \
             or task.endswith(("_slider", "_drawer")) and task.startswith("lift_"):
