@@ -51,7 +51,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from susie_bench.envs.calvin import fidelity as F  # noqa: E402
-from susie_bench.envs.calvin import layout as L  # noqa: E402
+from susie_bench.envs.calvin import geometry as L  # noqa: E402
 from susie_bench.envs.calvin import robot  # noqa: E402
 from susie_bench.envs.calvin.env import CalvinEnv  # noqa: E402
 from susie_bench.envs.calvin.scene import STATIC_CAMERA  # noqa: E402

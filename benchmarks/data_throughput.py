@@ -18,13 +18,14 @@ import tempfile
 import time
 from pathlib import Path
 
-from susie_bench.data.collect import (
+from susie_bench.collection.calvin import (
     DEFAULT_EXPERT,
     CollectConfig,
     collect_split,
     parse_scene,
 )
-from susie_bench.tasks.calvin import embed, instructions
+from susie_bench.tasks.calvin import instructions
+from susie_bench.text_encoder import embed
 
 
 def collection_rate(root: Path, config: CollectConfig, workers: int) -> float:

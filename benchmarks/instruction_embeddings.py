@@ -18,7 +18,7 @@ import argparse
 
 import numpy as np
 
-from susie_bench.tasks.calvin.language import embed
+from susie_bench.text_encoder import embed
 from susie_bench.tasks.calvin.tasks import TASKS
 from susie_bench.tasks.instructions import instruction_sets
 

@@ -19,7 +19,7 @@ import numpy as np
 from susie_bench.agents.detection import GroundTruthDetector
 from susie_bench.data.boxes import build_boxes
 from susie_bench.data.calvin_dataset import CalvinDataset
-from susie_bench.data.collect import CollectConfig, collect_split, parse_scene
+from susie_bench.collection.calvin import CollectConfig, collect_split, parse_scene
 from susie_bench.envs.calvin.env import CalvinEnv
 from susie_bench.tasks.calvin.entities import extract_entities
 

@@ -36,7 +36,7 @@ from susie_bench.agents import InstructionRefused, make_agent
 from susie_bench.agents.base import agent_obs_mode
 from susie_bench.agents.remote import RemoteAgent
 from susie_bench.evaluation import evaluate
-from susie_bench.evaluation.harness import resolve_env_id
+from susie_bench.envs import resolve_env_id
 
 
 @contextlib.contextmanager

@@ -19,7 +19,7 @@ import time
 import mujoco
 
 from susie_bench.envs.calvin.furniture import FLOOR_GROUP
-from susie_bench.envs.calvin.layout import SCENES
+from susie_bench.envs.calvin.geometry import SCENES
 from susie_bench.envs.calvin.scene import STATIC_CAMERA, build_spec
 from susie_bench.envs.calvin.robot import GRIPPER_CAMERA
 from susie_bench.envs.rendering import MultiCameraRenderer

@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 import susie_bench  # noqa: F401  (registers the envs)
-from susie_bench.agents.scripted import ScriptedAgent, run_task, start_for_task
+from susie_bench.experts.calvin import ScriptedAgent, run_task, start_for_task
 from susie_bench.tasks.calvin import TASK_NAMES, initial_obs
 
 

@@ -16,9 +16,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from susie_bench.data.bridge_collect import BridgeConfig, collect
+from susie_bench.collection.bridge import BridgeConfig, collect
 from susie_bench.data.calvin_dataset import CalvinDataset
-from susie_bench.tasks.calvin import embed
+from susie_bench.text_encoder import embed
 
 
 def measure(kind: str, count: int, workers: int, image_size: int, compress: bool) -> dict:

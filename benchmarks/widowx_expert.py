@@ -21,7 +21,7 @@ import json
 import time
 from concurrent.futures import ProcessPoolExecutor
 
-from susie_bench.agents.widowx_expert import WidowXExpert, run_task
+from susie_bench.experts.widowx import WidowXExpert, run_task
 from susie_bench.envs.widowx.env import WidowXEnv
 from susie_bench.tasks.widowx import TASK_NAMES, TASKS_BY_NAME, TRIAL_STEPS, TRIALS_PER_TASK, trial_layout
 

@@ -12,10 +12,10 @@ from pathlib import Path
 import numpy as np
 from PIL import Image
 
-from susie_bench.data.bridge_collect import BridgeConfig, seeds
+from susie_bench.collection.bridge import BridgeConfig, seeds
 from susie_bench.envs.widowx.env import WidowXEnv
 from susie_bench.envs.widowx.hand import record_clip
-from susie_bench.envs.widowx.training import SCENE_COUNT
+from susie_bench.envs.widowx.training_scenes import SCENE_COUNT
 
 
 def main() -> None:

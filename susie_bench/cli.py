@@ -277,7 +277,7 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--no-variation", action="store_true", help="the expert without natural variation")
     collect.add_argument("--resume", action="store_true", help="continue the collection in --out")
     collect.add_argument("--no-progress", action="store_true", help="no progress bar")
-    collect.add_argument("--expert", default="susie_bench.agents.scripted", help=argparse.SUPPRESS)
+    collect.add_argument("--expert", default=None, help=argparse.SUPPRESS)  # tests: a stand-in expert module
     collect.set_defaults(func=_collect)
 
     export_data = commands.add_parser(
@@ -322,7 +322,7 @@ def _collect(args: argparse.Namespace) -> int:
         raise UsageError("collect: CALVIN play data needs --frames")
     if args.trajectories is not None:
         raise UsageError("collect: --trajectories goes with --env bridge-like or --env video")
-    from susie_bench.data.collect import (
+    from susie_bench.collection.calvin import (
         CollectConfig,
         CollectionError,
         OutputDirError,
@@ -335,11 +335,13 @@ def _collect(args: argparse.Namespace) -> int:
     from susie_bench.tasks.calvin.language import require_encoder
 
     settings = {"seed": args.seed, "episode_len": args.episode_len, "depth": args.depth,
-                "variation": not args.no_variation, "task_steps": args.task_steps, "expert": args.expert,
+                "variation": not args.no_variation, "task_steps": args.task_steps,
                 "static_size": args.static_size, "gripper_size": args.gripper_size, "compress": args.compress,
                 "shelf_starts": args.shelf_starts}
     if args.coverage is not None:
         settings["coverage"] = args.coverage
+    if args.expert is not None:
+        settings["expert"] = args.expert
     try:
         if args.zero_shot:
             if args.env or args.split != "training":
@@ -379,7 +381,7 @@ def _collect(args: argparse.Namespace) -> int:
 
 def _collect_bridge(args: argparse.Namespace) -> int:
     """``collect --env bridge-like`` (WidowX demonstrations) or ``--env video`` (clips)."""
-    from susie_bench.data.bridge_collect import (
+    from susie_bench.collection.bridge import (
         DEFAULT_MAX_STEPS,
         DEFAULT_VIDEO_STEPS,
         BridgeConfig,
@@ -530,14 +532,21 @@ def _env_has_fixed_trials(env: str, task_suite: str | None) -> bool:
 
 
 def _run(args: argparse.Namespace) -> int:
-    from susie_bench.evaluation import AgentBuildError, AgentError, WorkerError, evaluate, evaluate_single_task
+    from susie_bench.evaluation import (
+        AgentBuildError,
+        AgentError,
+        EvalOptions,
+        WorkerError,
+        evaluate,
+        evaluate_single_task,
+    )
     from susie_bench.tables import markdown_table, markdown_table_3, results_row, single_task_row
 
     if ":" in args.agent or ":" in args.env:
         _cwd_on_path()
     fixed_trials = _env_has_fixed_trials(args.env, args.task_suite)
     _check_protocol_arguments(args, fixed_trials)
-    common = dict(
+    options = EvalOptions(
         seed=args.seed, workers=args.workers, backend=args.backend, address=args.address,
         agent_kwargs=dict(args.agent_kwarg), out_dir=args.out, resume=args.resume, instructions=args.instructions,
         video=args.video, batch_size=args.batch_size, task_suite=args.task_suite, progress=not args.no_progress,
@@ -545,12 +554,13 @@ def _run(args: argparse.Namespace) -> int:
     )
     try:
         if args.protocol == "chains":
-            result = evaluate(args.agent, args.env, args.num_chains, ep_len=args.ep_len or CHAINED_EP_LEN, **common)
+            result = evaluate(args.agent, args.env, args.num_chains, ep_len=args.ep_len or CHAINED_EP_LEN,
+                              options=options)
         else:
             # None: the suite's defaults (Table 3's tasks and 144 steps in CALVIN; a WidowX scene's
             # tasks, 10 trials and 120 steps)
             result = evaluate_single_task(args.agent, args.env, args.episodes, tasks=args.tasks, ep_len=args.ep_len,
-                                          **common)
+                                          options=options)
     except (AgentBuildError, AgentError, WorkerError) as e:
         return _incomplete("run", args.out, e)
     except KeyboardInterrupt:
@@ -601,20 +611,22 @@ def _table(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
+    from susie_bench.training import options_from_namespace
+
     try:
         if args.kind == "subgoal":
-            from susie_bench.training.subgoal import args_from_namespace, main as train_main
+            from susie_bench.training.subgoal import main as train_main
         elif args.kind in ("video", "inverse-dynamics"):
-            from susie_bench.training.unipi import args_from_namespace, main as train_main
+            from susie_bench.training.unipi import main as train_main
         else:
-            from susie_bench.training.policy import args_from_namespace, main as train_main
+            from susie_bench.training.policy import main as train_main
         from susie_bench.data.calvin_dataset import DatasetError
         from susie_bench.models.checkpoint import CheckpointError
         from susie_bench.training.common import TrainingError
     except ImportError as e:
         raise UsageError(f"train needs the agents extra (pip install 'susie_bench[agents]'): {e}") from e
     try:
-        final = train_main(args_from_namespace(args))
+        final = train_main(options_from_namespace(args))
     except (TrainingError, DatasetError, CheckpointError) as e:
         raise UsageError(f"train: {e}") from e
     except KeyboardInterrupt:
@@ -642,7 +654,8 @@ def _export(args: argparse.Namespace) -> int:
     try:
         import torch
 
-        from susie_bench.models.checkpoint import CheckpointError, export_model_dir
+        from susie_bench.models.checkpoint import CheckpointError
+        from susie_bench.models.export import export_model_dir
     except ImportError as e:
         raise UsageError(f"export needs the agents extra (pip install 'susie_bench[agents]'): {e}") from e
     try:

@@ -9,7 +9,7 @@ from collections.abc import Callable
 import numpy as np
 import pytest
 
-from susie_bench.envs.calvin import layout as L
+from susie_bench.envs.calvin import geometry as L
 
 
 def kill_when(process: subprocess.Popen, ready: Callable[[], bool], what: str, timeout: float = 60) -> None:

@@ -1,4 +1,4 @@
-"""A stand-in for ``susie_bench.agents.scripted`` with the same interface, for collector tests.
+"""A stand-in for ``susie_bench.experts.calvin.expert`` with the same interface, for collector tests.
 
 It knows two tasks, turn_on_led and turn_off_led, and does them by pressing the button from
 above (privileged: it reads the button's position from the env's layout). Its actions
@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from susie_bench.envs.calvin import layout as L
+from susie_bench.envs.calvin import geometry as L
 from susie_bench.tasks.calvin import task_from_instruction
 
 TASKS = ("turn_on_led", "turn_off_led")

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import os
 
-from susie_bench.agents.scripted import ScriptedAgent
+from susie_bench.experts.calvin import ScriptedAgent
 
 
 class DyingScriptedAgent(ScriptedAgent):

@@ -14,7 +14,7 @@ import pytest
 
 import susie_bench
 from susie_bench.envs import calvin_env_id
-from susie_bench.envs.calvin import layout as L
+from susie_bench.envs.calvin import geometry as L
 from susie_bench.envs.physics import PhysicsError
 from susie_bench.envs.calvin.robot import FINGER_JOINTS
 from susie_bench.envs.calvin.scene import STATIC_EYE, STATIC_LOOKAT

@@ -245,10 +245,10 @@ def test_agent_module_in_the_current_directory(tmp_path, monkeypatch, capsys):
 
 
 def test_collect_checks_the_encoder_first(tmp_path, monkeypatch, capsys):
-    from susie_bench.tasks.calvin import language
+    from susie_bench import text_encoder
 
-    monkeypatch.setattr(language, "ENCODER_MODULE", "no_such_encoder_package")
-    monkeypatch.setenv(language.CACHE_ENV_VAR, str(tmp_path / "empty_cache"))
+    monkeypatch.setattr(text_encoder, "ENCODER_MODULE", "no_such_encoder_package")
+    monkeypatch.setenv(text_encoder.CACHE_ENV_VAR, str(tmp_path / "empty_cache"))
     out = tmp_path / "data"
     err = usage_error(capsys, ["collect", "--env", "calvin-A", "--frames", "10", "--out", str(out), "--no-progress"])
     assert "MiniLM encoder" in err and "pip install" in err
@@ -280,3 +280,45 @@ def test_table_warns_about_different_simulator_versions(tmp_path, capsys):
     assert f"{b / RESULTS_FILE}: 0.0.1" in printed.err
     assert "Warning: these results were made with different MuJoCo versions" in printed.out  # footnote
     assert "% Warning: these results" in printed.out  # and in the LaTeX
+
+
+# -- train: the flags are the trainers' options ----------------------------------------------------
+@pytest.mark.parametrize("kind", ["lcbc", "gcbc", "oracle-gcbc", "moo", "subgoal", "video", "inverse-dynamics"])
+def test_train_flags_default_to_the_trainers_options(kind):
+    import dataclasses
+
+    from susie_bench.cli import build_parser
+    from susie_bench.training import TRAIN_COMMANDS, options_from_namespace
+
+    parsed = options_from_namespace(build_parser().parse_args(["train", kind, "--data", "d", "--out", "o"]))
+    options = TRAIN_COMMANDS[kind][1]
+    kind_field = {"kind": kind} if any(f.name == "kind" for f in dataclasses.fields(options)) else {}
+    assert parsed == options(data="d", out="o", command=parsed.command, **kind_field)
+    assert parsed.checkpoint_minutes == (5.0 if kind in ("lcbc", "gcbc", "oracle-gcbc", "moo") else 10.0)
+
+
+def test_train_switches_and_numbers_reach_the_options():
+    from susie_bench.cli import build_parser
+    from susie_bench.training import options_from_namespace
+
+    def parse(*argv: str):
+        return options_from_namespace(build_parser().parse_args(["train", *argv, "--data", "d", "--out", "o"]))
+
+    subgoal = parse("subgoal", "--no-samples", "--no-progress", "--k-min", "3", "--checkpoint-minutes", "0.5",
+                    "--init", "ip2p", "--resume")
+    assert (subgoal.samples, subgoal.progress, subgoal.k_min, subgoal.checkpoint_minutes, subgoal.init,
+            subgoal.resume) == (False, False, 3, 0.5, "ip2p", True)
+    lcbc = parse("lcbc", "--paraphrases", "--init-from", "m", "--lr-schedule", "cosine", "--batch-size", "3")
+    assert (lcbc.kind, lcbc.paraphrases, lcbc.init_from, lcbc.lr_schedule, lcbc.batch_size) == (
+        "lcbc", True, "m", "cosine", 3)
+    assert not hasattr(lcbc, "samples") and parse("video", "--no-samples").samples is False
+    with pytest.raises(SystemExit):
+        parse("subgoal", "--config", "paper")  # the subgoal model's configs are cpu, ip2p and tiny
+
+
+def test_the_train_command_line_is_built_without_torch():
+    code = ("import sys; from susie_bench.cli import build_parser; "
+            "build_parser().parse_args(['train', 'lcbc', '--data', 'd', '--out', 'o']); "
+            "assert 'torch' not in sys.modules, 'torch was imported'")
+    subprocess.run([sys.executable, "-c", code], check=True, cwd=REPO, timeout=120)
+

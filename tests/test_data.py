@@ -16,9 +16,9 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))  # fake_expert lives beside the tests
 
 from susie_bench.cli import main
-from susie_bench.data import layout
+from susie_bench.data import calvin_format
 from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
-from susie_bench.data.collect import (
+from susie_bench.collection.calvin import (
     CollectConfig,
     OutputDirError,
     collect_split,
@@ -26,7 +26,7 @@ from susie_bench.data.collect import (
     zero_shot_configs,
 )
 from susie_bench.envs.calvin.env import CalvinEnv
-from susie_bench.tasks.calvin import embed
+from susie_bench.text_encoder import embed
 
 from conftest import kill_when
 
@@ -199,7 +199,7 @@ def test_resume_after_sigkill_gives_identical_bytes(small_dataset, tmp_path):
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(REPO), str(Path(__file__).parent)])}
     process = subprocess.Popen([sys.executable, "-m", "susie_bench.cli", *args], env=env, cwd=tmp_path,
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    manifest = out / "training" / layout.MANIFEST_FILE
+    manifest = out / "training" / calvin_format.MANIFEST_FILE
     middle_of_episode_1 = out / "training" / "episode_0000060.npz"
     kill_when(process, middle_of_episode_1.exists, "collection")
     stored = json.loads(manifest.read_text())
@@ -345,7 +345,7 @@ def test_unknown_task_from_the_expert_is_named(tmp_path, monkeypatch):
 
 
 def test_physics_blow_up_re_records_the_episode(tmp_path, monkeypatch):
-    from susie_bench.data import collect
+    from susie_bench.collection import calvin as collect
     from susie_bench.envs.physics import PhysicsError
 
     original = collect.run_episode
@@ -364,7 +364,7 @@ def test_physics_blow_up_re_records_the_episode(tmp_path, monkeypatch):
 
 # -- the real expert --------------------------------------------------------------------------------
 def test_real_expert_collection(tmp_path):
-    pytest.importorskip("susie_bench.agents.scripted")
+    pytest.importorskip("susie_bench.experts.calvin.expert")
     collect_split(tmp_path, CollectConfig(split="validation", parts=(("D", 150),), seed=0, episode_len=150),
                   progress=False)
     ds = CalvinDataset(tmp_path, "validation")
@@ -373,8 +373,8 @@ def test_real_expert_collection(tmp_path):
 
 
 def test_shelf_starts_begin_from_calvins_evaluation_states():
-    from susie_bench.agents.scripted import symbolic_state
-    from susie_bench.data.collect import _start_state
+    from susie_bench.experts.calvin import symbolic_state
+    from susie_bench.collection.calvin import _start_state
 
     env = CalvinEnv(scene="B", obs_mode="state")
     rng = np.random.default_rng(0)
@@ -399,7 +399,7 @@ def test_later_settings_keep_earlier_manifests_and_are_checked():
 
 @pytest.mark.slow
 def test_real_expert_coverage_near_35_percent(tmp_path):
-    pytest.importorskip("susie_bench.agents.scripted")
+    pytest.importorskip("susie_bench.experts.calvin.expert")
     collect_split(tmp_path, CollectConfig(split="training", parts=(("D", 6000),), seed=0, episode_len=1000),
                   workers=2, progress=False)
     ds = CalvinDataset(tmp_path, "training")

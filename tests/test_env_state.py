@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 import pytest
 
-from susie_bench.agents.scripted import ScriptedAgent
+from susie_bench.experts.calvin import ScriptedAgent
 from susie_bench.envs.calvin.env import BUTTON_PRESSED, CalvinEnv
 from susie_bench.envs.widowx.env import WidowXEnv
 from susie_bench.tasks.calvin import get_task

@@ -463,6 +463,27 @@ def test_bad_settings_are_clear_errors(tmp_path):
         fake_evaluate("random", video=1)
 
 
+def test_an_options_object_and_keywords_are_the_same_run(tmp_path):
+    import dataclasses
+
+    from susie_bench.evaluation import EvalOptions
+
+    keywords = fake_evaluate("random", num_chains=3, seed=5, out_dir=tmp_path / "kw", video=1)
+    options = EvalOptions(seed=5, out_dir=tmp_path / "opt", video=1, task_suite=FAKE_SUITE, progress=False)
+    given = evaluate("random", FAKE_ENV, 3, ep_len=20, options=options)
+    assert given.chains == keywords.chains and comparable(given.results) == comparable(keywords.results)
+    assert (tmp_path / "opt" / "videos" / "chain_0000.mp4").is_file()
+    # a keyword wins over the options' field; the options object itself stays as it was
+    reseeded = evaluate("random", FAKE_ENV, 3, ep_len=20, options=options, seed=6, out_dir=None, video=0)
+    assert reseeded.results["seed"] == 6 and options.seed == 5
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        options.seed = 1
+    with pytest.raises(TypeError, match="'sed'"):
+        fake_evaluate("random", sed=5)
+    with pytest.raises(TypeError, match="EvalOptions"):
+        evaluate("random", FAKE_ENV, 3, options={"seed": 5})
+
+
 # -- workers and lockstep ----------------------------------------------------------------------
 def test_workers_2_equal_workers_1(tmp_path):
     one = fake_evaluate("random", num_chains=9, out_dir=tmp_path / "w1", workers=1)

@@ -13,13 +13,14 @@ import numpy as np
 import pytest
 
 from susie_bench.envs.calvin import controller as calvin_ik
-from susie_bench.envs.calvin import layout as L
+from susie_bench.envs.calvin import geometry as L
 from susie_bench.envs.calvin import robot as panda
 from susie_bench.envs.calvin.scene import CalvinModel
 from susie_bench.envs.calvin.transforms import euler_to_mat, rotation_error
 from susie_bench.envs.widowx import robot as wx
 from susie_bench.envs.widowx.controller import CartesianController as WidowXController
-from susie_bench.envs.widowx.scenes import WidowXModel, get_scene
+from susie_bench.envs.widowx.env import get_scene
+from susie_bench.envs.widowx.scene import WidowXModel
 
 
 def _euler_to_mat_numpy(euler):

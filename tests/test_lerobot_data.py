@@ -32,7 +32,7 @@ from susie_bench.data.lerobot import (  # noqa: E402
     v3,  # noqa: E402
 )
 from susie_bench.data.lerobot import features as F  # noqa: E402
-from susie_bench.tasks.calvin import embed  # noqa: E402
+from susie_bench.text_encoder import embed  # noqa: E402
 
 # Mean absolute error of decoded frames against ours, in 8-bit levels (AV1, CRF 30, yuv420p: the
 # loss is mostly the halved chroma resolution, so small images lose more). Measured: 2.1 / 2.4

@@ -15,11 +15,11 @@ import pytest
 sys.path.insert(0, str(Path(__file__).parent))  # fake_expert lives beside the tests
 
 from susie_bench.agents.detection import GroundTruthDetector, PerturbedDetector, mask_image
-from susie_bench.data import boxes as boxes_module, layout
+from susie_bench.data import boxes as boxes_module, calvin_format
 from susie_bench.data.boxes import EntityBoxes, build_boxes, env_state
 from susie_bench.data.calvin_dataset import CalvinDataset
-from susie_bench.data.collect import CollectConfig, collect_split
-from susie_bench.envs.calvin import layout as L
+from susie_bench.collection.calvin import CollectConfig, collect_split
+from susie_bench.envs.calvin import geometry as L
 from susie_bench.envs.calvin.env import CalvinEnv
 from susie_bench.envs.calvin.segmentation import ENTITY_NAMES, EntityLocator, project_to_static_image
 from susie_bench.envs.rendering import SegmentationRenderer
@@ -298,10 +298,10 @@ def tiny_split(tmp_path_factory) -> Path:
 
 
 def rewrite_instruction(split_dir: Path, annotation: int, sentence: str) -> None:
-    path = split_dir / layout.LANG_DIR / layout.LANG_FILE
+    path = split_dir / calvin_format.LANG_DIR / calvin_format.LANG_FILE
     lang = np.load(path, allow_pickle=True).item()
     lang["language"]["ann"][annotation] = sentence
-    layout.save_npy(path, lang)
+    calvin_format.save_npy(path, lang)
 
 
 def test_boxes_cache_is_built_reused_and_rebuilt(tiny_split, monkeypatch):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from susie_bench.envs.calvin import panda_shapes, robot
-from susie_bench.envs.calvin.layout import SCENES
+from susie_bench.envs.calvin.geometry import SCENES
 from susie_bench.envs.calvin.scene import build_spec
 
 # Each body's visual extent (body frame, metres): the public Panda's link extents plus a margin.

@@ -15,7 +15,7 @@ from susie_bench.agents.lcbc import LCBCAgent
 from susie_bench.agents.oracle_gcbc import OracleGCBCAgent
 from susie_bench.agents.policy_agent import TemporalEnsemble
 from susie_bench.cli import main as cli
-from susie_bench.data import layout
+from susie_bench.data import calvin_format
 from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.diffusion_policy import DiffusionPolicy, named_config
@@ -36,19 +36,19 @@ def write_dataset(root: Path, frames: int = 24, language: bool = True, seed: int
             for i in range(start, end + 1):
                 actions = rng.uniform(-0.8, 0.8, 7)
                 actions[6] = 1.0 if rng.random() < 0.5 else -1.0
-                layout.save_frame(layout.frame_path(split_dir, i), {
+                calvin_format.save_frame(calvin_format.frame_path(split_dir, i), {
                     "actions": actions, "rel_actions": actions, "robot_obs": rng.normal(size=15),
                     "scene_obs": rng.normal(size=24),
                     "rgb_static": rng.integers(0, 256, (SIZE, SIZE, 3), dtype=np.uint8),
                     "rgb_gripper": rng.integers(0, 256, (16, 16, 3), dtype=np.uint8)})
-        layout.save_npy(split_dir / layout.EP_START_END_FILE, np.array(ranges))
-        layout.save_npy(split_dir / layout.SCENE_INFO_FILE, {"calvin_scene_A": [first, first + frames - 1]})
+        calvin_format.save_npy(split_dir / calvin_format.EP_START_END_FILE, np.array(ranges))
+        calvin_format.save_npy(split_dir / calvin_format.SCENE_INFO_FILE, {"calvin_scene_A": [first, first + frames - 1]})
         if language:
             windows = [(s + 1, e) for s, e in ranges]
             sentences = ["open the drawer", "turn on the led light"]
-            lang = layout.language_annotations(windows, sentences, ["open_drawer", "turn_on_led"],
+            lang = calvin_format.language_annotations(windows, sentences, ["open_drawer", "turn_on_led"],
                                                rng.normal(size=(2, 384)).astype(np.float32))
-            layout.save_npy(split_dir / layout.LANG_DIR / layout.LANG_FILE, lang)
+            calvin_format.save_npy(split_dir / calvin_format.LANG_DIR / calvin_format.LANG_FILE, lang)
     return root
 
 
@@ -379,7 +379,7 @@ def button_split(tmp_path_factory) -> Path:
     import sys
 
     sys.path.insert(0, str(Path(__file__).parent))
-    from susie_bench.data.collect import CollectConfig, collect_split
+    from susie_bench.collection.calvin import CollectConfig, collect_split
 
     root = tmp_path_factory.mktemp("moo_policy")
     config = CollectConfig(split="training", parts=(("D", 100),), seed=5, episode_len=100, coverage=1.0,
@@ -516,9 +516,9 @@ def test_paraphrases_draw_every_sentence_of_the_windows_task(tmp_path):
     split = root / "training"
     sentences = ["open the drawer", "turn on the led light", "pull the drawer open"]
     embeddings = np.random.default_rng(1).normal(size=(3, 384)).astype(np.float32)
-    lang = layout.language_annotations([(101, 111), (113, 123), (103, 109)], sentences,
+    lang = calvin_format.language_annotations([(101, 111), (113, 123), (103, 109)], sentences,
                                        ["open_drawer", "turn_on_led", "open_drawer"], embeddings)
-    layout.save_npy(split / layout.LANG_DIR / layout.LANG_FILE, lang)
+    calvin_format.save_npy(split / calvin_format.LANG_DIR / calvin_format.LANG_FILE, lang)
     kwargs = dict(labelled_only=True, image_keys=("rgb_static",), goal_keys=(), cache=False)
     plain = CalvinTrainingDataset(root, **kwargs)
     drawn = CalvinTrainingDataset(root, paraphrases=True, **kwargs)

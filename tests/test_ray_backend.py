@@ -168,7 +168,7 @@ def test_ray_backend_without_ray_is_a_settings_error(monkeypatch, tmp_path):
 
 @pytest.mark.slow
 def test_ray_collection_writes_the_local_bytes(ray_instance, tmp_path):
-    from susie_bench.data.collect import CollectConfig, collect_split
+    from susie_bench.collection.calvin import CollectConfig, collect_split
     from test_data import SMALL, assert_same_files
 
     collect_split(tmp_path / "local", CollectConfig(**SMALL), progress=False)

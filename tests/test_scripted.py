@@ -7,9 +7,9 @@ import numpy as np
 import pytest
 
 import susie_bench  # noqa: F401
-from susie_bench.envs.calvin import layout as L
+from susie_bench.envs.calvin import geometry as L
 from susie_bench.agents.registry import make_agent
-from susie_bench.agents.scripted import (
+from susie_bench.experts.calvin import (
     PreconditionError,
     ScriptedAgent,
     feasible_tasks,
@@ -206,7 +206,7 @@ def test_scripted_agent_through_the_harness():
 
 
 def test_oracle_goal_restores_the_env_exactly():
-    from susie_bench.tasks.calvin.oracle import oracle_goal
+    from susie_bench.experts.calvin.oracle import oracle_goal
 
     state, tasks = eval_sequences(1000)[0]
     envs, observations = [], []

@@ -19,7 +19,7 @@ sys.path.insert(0, str(Path(__file__).parent))  # the fakes live in test_evaluat
 import test_evaluation as fakes  # noqa: E402
 
 from susie_bench.agents.random_agent import RandomAgent  # noqa: E402
-from susie_bench.agents.scripted import ScriptedAgent  # noqa: E402
+from susie_bench.experts.calvin import ScriptedAgent  # noqa: E402
 from susie_bench.cli import main  # noqa: E402
 from susie_bench.evaluation import TABLE_3_TASKS, RunConfigError, evaluate_single_task  # noqa: E402
 from susie_bench.evaluation.protocols import (  # noqa: E402
@@ -116,6 +116,15 @@ def test_an_episode_is_the_same_whatever_else_the_run_holds():
                      if key[0] == "turn_on_led"}
     other_seed = by_task_and_episode(run_single_task("random", tasks=("turn_on_led",), seed=1).chains)
     assert [c["env_seed"] for c in other_seed.values()] != [c["env_seed"] for c in alone.values()]
+
+
+def test_an_options_object_gives_the_keywords_run():
+    from susie_bench.evaluation import EvalOptions
+
+    tasks = ("turn_on_led",)
+    keywords = run_single_task("random", tasks=tasks, seed=3)
+    options = run_single_task("random", tasks=tasks, options=EvalOptions(seed=3, progress=False))
+    assert options.chains == keywords.chains and options.results["seed"] == 3
 
 
 def test_every_start_lets_its_task_run():

@@ -19,7 +19,7 @@ from test_policy import write_dataset  # noqa: E402
 from susie_bench.cli import main as cli  # noqa: E402
 from susie_bench.models.checkpoint import CheckpointError  # noqa: E402
 from susie_bench.models.subgoal import SubgoalConfig, SubgoalModel, guide, named_config  # noqa: E402
-from susie_bench.tasks.calvin import language  # noqa: E402
+from susie_bench import text_encoder  # noqa: E402
 from susie_bench.training import subgoal as trainer  # noqa: E402
 
 SIZE = 32  # the tiny config's image side
@@ -38,7 +38,7 @@ def fake_tokens(sentences):
 def no_minilm(tmp_path, monkeypatch):
     """Every model here encodes text with :func:`fake_tokens` (through embed_tokens's cache)."""
     monkeypatch.setenv("SUSIE_BENCH_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(language, "_encode_tokens", fake_tokens)
+    monkeypatch.setattr(text_encoder, "_encode_tokens", fake_tokens)
 
 
 def tiny_model(seed: int = 0, **overrides) -> SubgoalModel:
@@ -350,24 +350,24 @@ def test_token_embeddings_are_cached_per_sentence(monkeypatch):
         encoded.append(list(sentences))
         return fake_tokens(sentences)
 
-    monkeypatch.setattr(language, "_encode_tokens", counting)
-    first = language.embed_tokens(["open the drawer", "", "open the drawer"])
+    monkeypatch.setattr(text_encoder, "_encode_tokens", counting)
+    first = text_encoder.embed_tokens(["open the drawer", "", "open the drawer"])
     assert [t.shape for t in first] == [(5, 384), (2, 384), (5, 384)] and encoded == [["", "open the drawer"]]
-    again = language.embed_tokens(["open the drawer", "turn on the led"])
+    again = text_encoder.embed_tokens(["open the drawer", "turn on the led"])
     assert encoded[1:] == [["turn on the led"]]
     np.testing.assert_array_equal(again[0], first[0])
     with pytest.raises(TypeError):
-        language.embed_tokens("open the drawer")
+        text_encoder.embed_tokens("open the drawer")
 
 
 @pytest.mark.slow  # loads the bundled MiniLM (several seconds)
 def test_minilm_token_embeddings_pool_to_the_sentence_embedding(tmp_path, monkeypatch):
     monkeypatch.undo()
     monkeypatch.setenv("SUSIE_BENCH_CACHE", str(tmp_path))
-    tokens = language.embed_tokens(["open the drawer", ""])
+    tokens = text_encoder.embed_tokens(["open the drawer", ""])
     assert tokens[1].shape == (2, 384)
     pooled = tokens[0].mean(0) / np.linalg.norm(tokens[0].mean(0))
-    assert float(pooled @ language.embed(["open the drawer"])[0]) > 0.999
+    assert float(pooled @ text_encoder.embed(["open the drawer"])[0]) > 0.999
 
 
 # -- the trainer ----------------------------------------------------------------------------------
@@ -420,8 +420,9 @@ def test_resume_refuses_changed_settings_and_a_used_directory(data, tmp_path):
 
 def test_train_subgoal_command(data, ip2p_init, tmp_path, capsys):
     assert cli(["train", "subgoal", "--data", str(data), "--config", "tiny", "--steps", "2", "--batch-size", "2",
-                "--num-workers", "0", "--out", str(tmp_path / "run"), "--no-progress"]) == 0
+                "--num-workers", "0", "--out", str(tmp_path / "run"), "--no-progress", "--no-samples"]) == 0
     assert "model:" in capsys.readouterr().out
+    assert (tmp_path / "run" / "loss.png").is_file() and not (tmp_path / "run" / "samples.png").exists()
     assert cli(["train", "subgoal", "--data", str(data), "--config", "ip2p", "--init", str(tmp_path / "nowhere"),
                 "--out", str(tmp_path / "r2"), "--no-progress"]) == 2
     err = capsys.readouterr().err

@@ -21,13 +21,13 @@ from susie_bench.models.checkpoint import CheckpointError  # noqa: E402
 from susie_bench.models.diffusion_policy import DiffusionPolicy  # noqa: E402
 from susie_bench.models.diffusion_policy import named_config as policy_config  # noqa: E402
 from susie_bench.models.subgoal import SubgoalModel, named_config  # noqa: E402
-from susie_bench.tasks.calvin import language  # noqa: E402
+from susie_bench import text_encoder  # noqa: E402
 
 
 @pytest.fixture(autouse=True)
 def no_minilm(tmp_path, monkeypatch):
     monkeypatch.setenv("SUSIE_BENCH_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(language, "_encode_tokens", fake_tokens)
+    monkeypatch.setattr(text_encoder, "_encode_tokens", fake_tokens)
 
 
 @pytest.fixture(scope="module")

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 import susie_bench  # noqa: F401  (registers the ids)
-from susie_bench.agents.scripted import ScriptedAgent, feasible_tasks
+from susie_bench.experts.calvin import ScriptedAgent, feasible_tasks
 from susie_bench.tasks import CALVIN_TASK_ENV_ID, CALVIN_TASK_MAX_EPISODE_STEPS
 from susie_bench.tasks.calvin import applicable, get_task
 from susie_bench.tasks.calvin.task_env import (

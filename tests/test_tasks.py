@@ -11,22 +11,21 @@ import sys
 import numpy as np
 import pytest
 
-from susie_bench.envs.calvin import layout as L
-from susie_bench.envs.calvin.layout import BLOCK_NAMES, BLOCK_REST_Z, SCENES
+from susie_bench.envs.calvin import geometry as L
+from susie_bench.envs.calvin.geometry import BLOCK_NAMES, BLOCK_REST_Z, SCENES
 from susie_bench.envs.calvin.transforms import euler_to_quat
 from susie_bench.tasks.calvin import (
-    EMBEDDING_DIM,
     TASKS,
     TASKS_BY_NAME,
     applicable,
     apply,
-    embed,
     initial_obs,
     instructions,
     normalize,
     task_from_instruction,
 )
-from susie_bench.tasks.calvin import language
+from susie_bench import text_encoder
+from susie_bench.text_encoder import EMBEDDING_DIM, embed
 from susie_bench.tasks.calvin.success import (
     LiftBlock,
     MoveJoint,
@@ -443,7 +442,7 @@ def test_embed_caches_each_sentence_once(tmp_path, monkeypatch):
         encoded.append(list(sentences))
         return np.stack([np.full(EMBEDDING_DIM, len(s), dtype=np.float32) for s in sentences])
 
-    monkeypatch.setattr(language, "_encode", fake_encode)
+    monkeypatch.setattr(text_encoder, "_encode", fake_encode)
     first = embed(["open drawer", "led on", "open drawer"])
     assert first.shape == (3, EMBEDDING_DIM) and first.dtype == np.float32
     assert encoded == [["led on", "open drawer"]]
@@ -471,7 +470,7 @@ def test_embed_with_the_bundled_encoder(tmp_path, monkeypatch):
     def no_encoding(sentences):
         raise AssertionError(f"encoded {sentences} again")
 
-    monkeypatch.setattr(language, "_encode", no_encoding)
+    monkeypatch.setattr(text_encoder, "_encode", no_encoding)
     np.testing.assert_array_equal(embed(sentences), vectors)
 
 
@@ -483,14 +482,14 @@ def test_embeddings_do_not_depend_on_the_batch_or_the_thread_count(tmp_path, mon
     torch = pytest.importorskip("torch")
     sentences = [s for task in TASKS[:6] for s in task.instructions_train[:3]]  # 18, of varied length
     monkeypatch.setenv("SUSIE_BENCH_CACHE", str(tmp_path / "together"))
-    together, tokens_together = embed(sentences), language.embed_tokens(sentences)
+    together, tokens_together = embed(sentences), text_encoder.embed_tokens(sentences)
     threads = torch.get_num_threads()
     try:
         torch.set_num_threads(1 if threads > 1 else 2)
         for k, sentence in enumerate(sentences):
             monkeypatch.setenv("SUSIE_BENCH_CACHE", str(tmp_path / f"alone{k}"))
             np.testing.assert_array_equal(embed([sentence])[0], together[k], err_msg=sentence)
-            np.testing.assert_array_equal(language.embed_tokens([sentence])[0], tokens_together[k], err_msg=sentence)
+            np.testing.assert_array_equal(text_encoder.embed_tokens([sentence])[0], tokens_together[k], err_msg=sentence)
         assert torch.get_num_threads() == (1 if threads > 1 else 2)  # encoding leaves the setting as it was
     finally:
         torch.set_num_threads(threads)

@@ -22,7 +22,7 @@ from susie_bench.models.checkpoint import CheckpointError  # noqa: E402
 from susie_bench.models.inverse_dynamics import InverseDynamicsModel  # noqa: E402
 from susie_bench.models.inverse_dynamics import named_config as dynamics_config  # noqa: E402
 from susie_bench.models.video import VideoConfig, VideoModel, named_config  # noqa: E402
-from susie_bench.tasks.calvin import language  # noqa: E402
+from susie_bench import text_encoder  # noqa: E402
 from susie_bench.training import unipi as trainer  # noqa: E402
 
 SIZE = 16  # the tiny configs' image side
@@ -41,7 +41,7 @@ def fake_sentences(sentences):
 @pytest.fixture(autouse=True)
 def no_minilm(tmp_path, monkeypatch):
     monkeypatch.setenv("SUSIE_BENCH_CACHE", str(tmp_path / "cache"))
-    monkeypatch.setattr(language, "_encode", fake_sentences)
+    monkeypatch.setattr(text_encoder, "_encode", fake_sentences)
 
 
 @pytest.fixture(scope="module")
@@ -123,7 +123,7 @@ def test_video_round_trip_and_clear_errors(tmp_path):
     assert loaded.config == model.config and loaded.meta == {"step": 7}
     assert torch.equal(loaded.sample(batch["video"][:, 0], batch["lang_emb"], generators(2)),
                        model.sample(batch["video"][:, 0], batch["lang_emb"], generators(2)))
-    from susie_bench.models.checkpoint import export_model_dir
+    from susie_bench.models.export import export_model_dir
 
     exported = VideoModel.from_pretrained(export_model_dir(path, tmp_path / "shipped"))  # fp16 on disk
     assert exported.meta["exported_dtype"] == "float16" and next(exported.parameters()).dtype == torch.float32

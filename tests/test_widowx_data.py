@@ -15,13 +15,14 @@ import numpy as np
 import pytest
 
 from susie_bench.cli import main
-from susie_bench.data import layout
-from susie_bench.data.bridge_collect import BridgeConfig, OutputDirError, collect, replay
+from susie_bench.data import calvin_format
+from susie_bench.collection.bridge import BridgeConfig, OutputDirError, collect, replay
 from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
-from susie_bench.envs.widowx import scenes, training
+from susie_bench.envs.widowx import training_scenes
 from susie_bench.envs.widowx.env import WidowXEnv
-from susie_bench.tasks import bridge
-from susie_bench.tasks.calvin import embed
+from susie_bench.tasks.widowx import bridge
+from susie_bench.text_encoder import embed
+from susie_bench.envs.widowx.scene import SCENE_A, SCENE_B, SCENE_C, build_spec
 
 sys.path.insert(0, str(Path(__file__).parent))
 from conftest import kill_when  # noqa: E402
@@ -52,31 +53,31 @@ def _textures(spec: mujoco.MjSpec) -> dict[str, bytes]:
 
 
 def test_training_scenes_hold_none_of_scene_b_and_c_novelties():
-    held_out = set(training.HELD_OUT_OBJECTS)
+    held_out = set(training_scenes.HELD_OUT_OBJECTS)
     assert {"ceramic_bowl", "toothpaste", "crayon"} <= held_out
     # scene B's and C's own textures (their tables, curtain, cloth, the wooden bowl's grain)
     novel = {}
-    for scene in (scenes.SCENE_B, scenes.SCENE_C):
-        own = _textures(scenes.build_spec(scene))
+    for scene in (SCENE_B, SCENE_C):
+        own = _textures(build_spec(scene))
         novel.update({name: data for name, data in own.items()
-                      if name not in _textures(scenes.build_spec(scenes.SCENE_A))})
+                      if name not in _textures(build_spec(SCENE_A))})
     assert {"table_wood_texture", "curtain_texture", "gingham_texture"} <= set(novel)
-    b_wood = np.array(training.HELD_OUT_TEXTURES["B table"][1])
+    b_wood = np.array(training_scenes.HELD_OUT_TEXTURES["B table"][1])
     kinds = set()
-    for k in range(training.SCENE_COUNT):
-        scene = training.training_scene(k)
+    for k in range(training_scenes.SCENE_COUNT):
+        scene = training_scenes.training_scene(k)
         assert not set(scene.objects) & held_out, (scene.name, scene.objects)
-        assert set(scene.objects) <= set(training.TRAINING_OBJECTS)
-        looks = training.scene_looks(k)
+        assert set(scene.objects) <= set(training_scenes.TRAINING_OBJECTS)
+        looks = training_scenes.scene_looks(k)
         for role, kind, colour in looks.textures:
             kinds.add(kind)
-            assert kind in training.TEXTURE_KINDS and kind not in ("stripes", "gingham"), (scene.name, role, kind)
+            assert kind in training_scenes.TEXTURE_KINDS and kind not in ("stripes", "gingham"), (scene.name, role, kind)
             if kind == "wood":
-                assert np.linalg.norm(np.array(colour) - b_wood) >= training.MIN_COLOUR_DISTANCE, (scene.name, colour)
-        spec = scenes.build_spec(scene)
+                assert np.linalg.norm(np.array(colour) - b_wood) >= training_scenes.MIN_COLOUR_DISTANCE, (scene.name, colour)
+        spec = build_spec(scene)
         assert not set(_textures(spec).values()) & set(novel.values()), scene.name
         assert not {body.name for body in spec.bodies} & held_out
-    kinds_of_scenes = {training.training_scene(k).description.split()[0] for k in range(training.SCENE_COUNT)}
+    kinds_of_scenes = {training_scenes.training_scene(k).description.split()[0] for k in range(training_scenes.SCENE_COUNT)}
     assert {"toy", "counter", "wooden"} <= kinds_of_scenes and len(kinds) >= 4
 
 
@@ -120,13 +121,13 @@ def test_robot_round_trip(robot_split):
     for record, ann in zip(records, ds.annotations):
         assert (ann.start, ann.end, ann.instruction, ann.task) == (
             record["start"], record["end"], record["instruction"], record["family"])
-        task = next(t for t in bridge.all_tasks(training.training_scene(int(record["scene"].split("-")[1])))
+        task = next(t for t in bridge.all_tasks(training_scenes.training_scene(int(record["scene"].split("-")[1])))
                     if t.name == record["task"])
         assert record["instruction"] in bridge.phrasings(task)
     frame = ds.frame(records[0]["start"] + 1, keys=None)
     assert {k: (v.shape, v.dtype) for k, v in frame.items()} == {
         "rgb_static": ((48, 48, 3), np.uint8), "robot_obs": ((14,), np.float64),
-        "scene_obs": ((7 * len(training.training_scene(int(records[0]["scene"].split("-")[1])).objects),),
+        "scene_obs": ((7 * len(training_scenes.training_scene(int(records[0]["scene"].split("-")[1])).objects),),
                       np.float64),
         "actions": ((7,), np.float32)}
     episode = ds.episode(0, keys=("actions",))["actions"]
@@ -158,7 +159,7 @@ def test_two_workers_and_a_resume_after_sigkill_give_identical_bytes(robot_split
     env = {**os.environ, "PYTHONPATH": str(REPO)}
     process = subprocess.Popen([sys.executable, "-m", "susie_bench.cli", *args], env=env, cwd=tmp_path,
                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    manifest = out / "training" / layout.MANIFEST_FILE
+    manifest = out / "training" / calvin_format.MANIFEST_FILE
     kill_when(process, lambda: manifest.exists() and len(json.loads(manifest.read_text())["trajectories"]) >= 1,
               "collection", timeout=120)
     stored = json.loads(manifest.read_text())
@@ -197,7 +198,7 @@ def test_video_clips_have_captions_and_no_actions(video_split):
 def test_video_clips_may_show_the_objects_the_robot_data_lacks():
     from susie_bench.envs.widowx import hand
 
-    assert set(training.HELD_OUT_OBJECTS) <= set(hand.NAMES)
+    assert set(training_scenes.HELD_OUT_OBJECTS) <= set(hand.NAMES)
     assert {"toothpaste", "crayon"} <= set(hand.HELD) and "ceramic_bowl" in hand.CONTAINERS
 
 
@@ -218,9 +219,9 @@ def test_bad_input_is_refused(tmp_path, capsys, robot_split):
     from susie_bench.data.bridge_dataset import split_kind
 
     (tmp_path / "calvin" / "training").mkdir(parents=True)
-    (tmp_path / "calvin" / "training" / layout.MANIFEST_FILE).write_text(json.dumps({"format": "calvin"}))
+    (tmp_path / "calvin" / "training" / calvin_format.MANIFEST_FILE).write_text(json.dumps({"format": "calvin"}))
     with pytest.raises(DatasetError, match="not WidowX data"):
         split_kind(tmp_path / "calvin")
     with pytest.raises(ValueError, match="integer >= 0"):
-        training.training_scene(-1)
+        training_scenes.training_scene(-1)
     assert embed(["x"]).shape == (1, 384)  # the collector embeds its instructions with the bundled encoder

@@ -11,8 +11,9 @@ import pytest
 import susie_bench
 from susie_bench.envs import WIDOWX_ENV_IDS, widowx_env_id
 from susie_bench.envs.calvin.transforms import euler_to_mat, rotation_error
-from susie_bench.envs.widowx import placement, robot, scenes
+from susie_bench.envs.widowx import placement, robot
 from susie_bench.envs.widowx.env import ACTION_HIGH, LEASH, WidowXEnv
+from susie_bench.envs.widowx.scene import CAMERA_FOVY_DEG, SCENE_B, TABLETOP_CAMERA
 
 gym.register_envs(susie_bench)
 
@@ -114,7 +115,7 @@ def test_actions_are_clipped_and_the_commanded_pose_is_leashed(env_b):
     # (the leash holds when the command is set; the hand may then move back a little)
     lead = np.linalg.norm(info["robot"]["target_pos"] - info["robot"]["ee_pos"])
     assert lead <= LEASH[0] + 0.005
-    assert info["robot"]["target_pos"][2] >= scenes.SCENE_B.workspace_low[2] - 1e-9
+    assert info["robot"]["target_pos"][2] >= SCENE_B.workspace_low[2] - 1e-9
 
 
 def test_gripper_lifts_and_holds_the_bell_pepper(env_b):
@@ -175,7 +176,7 @@ def test_a_random_start_whose_objects_overlap_is_redrawn(env_b):
 def test_reset_with_a_layout_places_and_settles_the_objects(env_b):
     layout = _layout_b((0.33, -0.05))
     obs, info = env_b.reset(options={"layout": layout})
-    for i, name in enumerate(scenes.SCENE_B.objects):
+    for i, name in enumerate(SCENE_B.objects):
         pos = info["objects"][name]["pos"]
         np.testing.assert_allclose(pos[:2], layout[name][:2], atol=3e-3)
         assert np.abs(info["objects"][name]["lin_vel"]).max() < 0.02
@@ -204,7 +205,7 @@ def test_registered_ids_make_envs_that_pass_gymnasiums_checker(scene):
 
 
 def test_camera_image_is_bridges_view_at_the_asked_size():
-    assert scenes.CAMERA_FOVY_DEG == pytest.approx(42.1, abs=0.05)
+    assert CAMERA_FOVY_DEG == pytest.approx(42.1, abs=0.05)
     env = gym.make("susie_bench/WidowXTabletopC-v0", render_mode="rgb_array")
     obs, _ = env.reset(seed=0)
     image = obs["rgb_static"]
@@ -222,7 +223,7 @@ def test_camera_image_is_bridges_view_at_the_asked_size():
     obs, _ = env.reset(options={"layout": clear_of_the_centre})
     assert obs["rgb_static"].shape == (120, 160, 3) and obs["depth_static"].shape == (120, 160)
     # the optical axis meets the table (z = 0) where SimplerEnv's calibration puts it
-    eye, forward = np.array(scenes.TABLETOP_CAMERA.eye), np.array(scenes.TABLETOP_CAMERA.forward)
+    eye, forward = np.array(TABLETOP_CAMERA.eye), np.array(TABLETOP_CAMERA.forward)
     forward /= np.linalg.norm(forward)
     assert obs["depth_static"][59:61, 79:81].mean() == pytest.approx(-eye[2] / forward[2], abs=0.01)
     env.close()

@@ -7,11 +7,11 @@ import numpy as np
 import pytest
 
 from susie_bench.agents import InstructionRefused, make_agent
-from susie_bench.agents.scripted import ScriptedAgent
-from susie_bench.agents.widowx_expert import ExpertRefused, WidowXExpert, run_task
+from susie_bench.experts.calvin import ScriptedAgent
+from susie_bench.experts.widowx import ExpertRefused, WidowXExpert, run_task
 from susie_bench.envs.widowx.env import WidowXEnv
 from susie_bench.evaluation import evaluate_single_task
-from susie_bench.tasks import bridge
+from susie_bench.tasks.widowx import bridge
 from susie_bench.tasks.widowx import TASKS, TASKS_BY_NAME, TRIAL_STEPS, trial_layout
 
 

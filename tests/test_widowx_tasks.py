@@ -9,11 +9,12 @@ import json
 import numpy as np
 import pytest
 
-from susie_bench.envs.widowx import objects, scenes
+from susie_bench.envs.widowx import objects
 from susie_bench.envs.widowx.env import WidowXEnv
 from susie_bench.envs.widowx.objects import OBJECTS
 from susie_bench.tasks import widowx as W
 from susie_bench.tasks.widowx.success import IN_WINDOW, MAX_TILT, ON_WINDOW, XY_TOLERANCE, MovedPast, PlacedIn
+from susie_bench.envs.widowx.scene import POT_IN_RACK, SCENE_A, SCENE_C, TABLE_TOP_LINE_X, WOODEN_BOWL_LEFT
 
 PLACE_TASKS = [task for task in W.TASKS if isinstance(task.success_test, PlacedIn)]
 EPS = 1e-4
@@ -86,8 +87,8 @@ def _bowl_info(x, y=0.0, quat=None, contacts=("table",), grasped=False):
 
 def test_bowl_to_top_boundaries():
     test = W.TASKS_BY_NAME["bowl_to_top"].success_test
-    assert isinstance(test, MovedPast) and test.line_x == scenes.TABLE_TOP_LINE_X
-    line, (y0, y1) = test.line_x, scenes.SCENE_C.table.y
+    assert isinstance(test, MovedPast) and test.line_x == TABLE_TOP_LINE_X
+    line, (y0, y1) = test.line_x, SCENE_C.table.y
     assert test({}, _bowl_info(line + EPS))
     assert not test({}, _bowl_info(line - EPS))
     assert test({}, _bowl_info(line + 0.05, y1 - EPS)) and not test({}, _bowl_info(line + 0.05, y1 + EPS))
@@ -130,7 +131,7 @@ def test_trials_follow_the_papers_conditions():
     for task in ("eggplant_on_plate", "carrot_on_plate", "eggplant_in_pot"):
         for k in range(10):
             layout = W.trial_layout(task, k)
-            assert layout["pot"][:2] == scenes.POT_IN_RACK[:2]  # the pot stays in the rack
+            assert layout["pot"][:2] == POT_IN_RACK[:2]  # the pot stays in the rack
             assert layout["eggplant"][2] < 0  # in the sink, below the counter
             in_pot = task == "carrot_on_plate" and k in W.CARROT_IN_POT_TRIALS
             carrot_to_pot = np.linalg.norm(np.subtract(layout["carrot"][:2], layout["pot"][:2]))
@@ -148,7 +149,7 @@ def test_trials_follow_the_papers_conditions():
     for task in ("toothpaste_in_bowl", "crayon_in_bowl", "spoon_in_bowl"):
         for k in range(10):
             layout = W.trial_layout(task, k)
-            assert layout["wooden_bowl"][:2] == scenes.WOODEN_BOWL_LEFT  # stays on the left
+            assert layout["wooden_bowl"][:2] == WOODEN_BOWL_LEFT  # stays on the left
             for name in ("toothpaste", "crayon", "spoon"):
                 assert abs(layout[name][3]) <= np.pi / 4  # up to 45 deg from vertical
     bowl_y = [W.trial_layout("bowl_to_top", k)["wooden_bowl"][:2] for k in range(10)]
@@ -178,7 +179,7 @@ def test_trial_placements_are_valid_and_settle(scene):
 
 def test_initial_obs_refuses_a_start_of_another_scene():
     start = W.trial_start("eggplant_on_plate", 0)
-    assert set(W.initial_obs(start, "A")["layout"]) == set(scenes.SCENE_A.objects)
+    assert set(W.initial_obs(start, "A")["layout"]) == set(SCENE_A.objects)
     with pytest.raises(ValueError, match="not scene B's"):
         W.initial_obs(start, "B")
     with pytest.raises(ValueError, match="belong"):

@@ -96,15 +96,14 @@ from typing import Protocol, runtime_checkable
 import numpy as np
 
 from susie_bench.envs.calvin.env import OBS_MODES
+from susie_bench.tasks.instructions import InstructionRefused
+
+__all__ = ["Agent", "BatchAgent", "InstructionRefused", "Observation", "agent_obs_mode", "check_agent",
+           "is_batch_agent", "DEFAULT_OBS_MODE", "DEFAULT_BATCH_SIZE"]
 
 Observation = dict[str, np.ndarray]
 DEFAULT_OBS_MODE = "rgb"
 DEFAULT_BATCH_SIZE = 8
-
-
-class InstructionRefused(Exception):
-    """Raised by an agent's ``reset`` when it cannot do the instruction from the current state;
-    the harness scores the instruction as failed and records the message."""
 
 
 @runtime_checkable

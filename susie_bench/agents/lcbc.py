@@ -9,7 +9,7 @@ import torch
 
 from susie_bench.agents.base import Observation
 from susie_bench.agents.policy_agent import DiffusionPolicyAgent
-from susie_bench.tasks.calvin.language import embed
+from susie_bench.text_encoder import embed
 
 
 class LCBCAgent(DiffusionPolicyAgent):

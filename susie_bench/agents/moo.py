@@ -21,7 +21,7 @@ from susie_bench.agents.detection import GroundTruthDetector, PerturbedDetector,
 from susie_bench.agents.policy_agent import DiffusionPolicyAgent
 from susie_bench.envs.calvin.segmentation import STATIC_IMAGE_SIZE
 from susie_bench.tasks.calvin.entities import extract_entities
-from susie_bench.tasks.calvin.language import embed
+from susie_bench.text_encoder import embed
 
 
 class MOOAgent(DiffusionPolicyAgent):

@@ -13,7 +13,7 @@ from susie_bench.agents.base import InstructionRefused, Observation
 from susie_bench.agents.policy_agent import DiffusionPolicyAgent
 from susie_bench.models.preprocess import frames_to_batch
 from susie_bench.tasks.calvin.language import task_from_instruction
-from susie_bench.tasks.calvin.oracle import PreconditionError, oracle_goal
+from susie_bench.experts.calvin.oracle import PreconditionError, oracle_goal
 
 
 class OracleGCBCAgent(DiffusionPolicyAgent):

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import warnings
 from importlib.metadata import entry_points
 from typing import Any
 
@@ -13,7 +14,7 @@ ENTRY_POINT_GROUP = "susie_bench.agents"
 # that a source checkout that was never pip-installed (no entry-point metadata) still finds them.
 BUILTIN_AGENTS: dict[str, str] = {
     "random": "susie_bench.agents.random_agent:RandomAgent",
-    "scripted": "susie_bench.agents.scripted:ScriptedAgent",
+    "scripted": "susie_bench.experts.calvin:ScriptedAgent",
     "lcbc": "susie_bench.agents.lcbc:LCBCAgent",
     "oracle-gcbc": "susie_bench.agents.oracle_gcbc:OracleGCBCAgent",
     "moo": "susie_bench.agents.moo:MOOAgent",
@@ -29,11 +30,24 @@ def available_agents() -> dict[str, str]:
     agents = dict(BUILTIN_AGENTS)
     for ep in entry_points(group=ENTRY_POINT_GROUP):
         if ep.name in agents and agents[ep.name] != ep.value:
+            # An install whose metadata predates a move names an agent by its old path, which
+            # still imports (with a warning) the same class: keep the first path.
+            if _same_object(ep.value, agents[ep.name]):
+                continue
             raise RuntimeError(
                 f"two agents are registered as {ep.name!r}: {agents[ep.name]} and {ep.value}"
             )
         agents[ep.name] = ep.value
     return agents
+
+
+def _same_object(target: str, other: str) -> bool:
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", DeprecationWarning)
+        try:
+            return load_object(target) is load_object(other)
+        except (ImportError, AttributeError, ValueError):
+            return False
 
 
 def load_object(target: str) -> Any:

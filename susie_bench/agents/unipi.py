@@ -104,7 +104,7 @@ class UniPiAgent:
         self._slot(slot)["generator"].manual_seed(int(seed))
 
     def reset(self, instruction: str, slot: int = 0) -> None:
-        from susie_bench.tasks.calvin.language import embed  # MiniLM, loaded on first use
+        from susie_bench.text_encoder import embed  # MiniLM, loaded on first use
 
         state = self._slot(slot)
         state.update(instruction=instruction, lang_emb=torch.from_numpy(embed([instruction])[0].copy()),

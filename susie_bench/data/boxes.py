@@ -35,18 +35,19 @@ from pathlib import Path
 
 import numpy as np
 
-from susie_bench.data import layout
+from susie_bench.data import calvin_format
 from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
 from susie_bench.envs.calvin.env import CalvinEnv
-from susie_bench.envs.calvin.layout import BLOCK_NAMES, BUTTON_TRAVEL, DRAWER_TRAVEL, SWITCH_TRAVEL, SceneLayout
+from susie_bench.envs.calvin.geometry import BLOCK_NAMES, BUTTON_TRAVEL, DRAWER_TRAVEL, SWITCH_TRAVEL, SceneLayout
 from susie_bench.envs.calvin.robot import FINGER_TRAVEL
 from susie_bench.envs.calvin.segmentation import STATIC_IMAGE_SIZE, Box, EntityLocator
+from susie_bench.files import write_bytes_atomic
 from susie_bench.tasks.calvin.entities import Entities, extract_entities
 
 BOXES_VERSION = 1  # bump when the entity table, the block rules or the file format change
 NO_BOX = -1
-INDEX_FILES = (layout.EP_START_END_FILE, layout.SCENE_INFO_FILE, f"{layout.LANG_DIR}/{layout.LANG_FILE}")
-SCENE_LETTERS = {name: letter for letter, name in layout.SCENE_NAMES.items()}  # "calvin_scene_D" -> "D"
+INDEX_FILES = (calvin_format.EP_START_END_FILE, calvin_format.SCENE_INFO_FILE, f"{calvin_format.LANG_DIR}/{calvin_format.LANG_FILE}")
+SCENE_LETTERS = {name: letter for letter, name in calvin_format.SCENE_NAMES.items()}  # "calvin_scene_D" -> "D"
 
 
 def boxes_path(split_dir: str | os.PathLike, size: int) -> Path:
@@ -89,9 +90,7 @@ def _box_of(row: np.ndarray) -> Box | None:
 def _save_atomically(path: Path, arrays: dict[str, np.ndarray]) -> None:
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    tmp.write_bytes(buffer.getvalue())
-    os.replace(tmp, path)
+    write_bytes_atomic(path, buffer.getvalue())
 
 
 @dataclass
@@ -235,7 +234,7 @@ class _SceneLocators:
 def _frame_scene(ds: CalvinDataset, frame_id: int) -> str:
     name = ds.scene_of(frame_id)
     if name not in SCENE_LETTERS:
-        raise DatasetError(f"{ds.dir}: frame {frame_id} lies in no known scene of {layout.SCENE_INFO_FILE} "
+        raise DatasetError(f"{ds.dir}: frame {frame_id} lies in no known scene of {calvin_format.SCENE_INFO_FILE} "
                            f"({ds.scene_info}); its boxes need the scene")
     return SCENE_LETTERS[name]
 

@@ -1,4 +1,4 @@
-"""The WidowX data (:mod:`susie_bench.data.bridge_collect`) as torch training samples.
+"""The WidowX data (:mod:`susie_bench.collection.bridge`) as torch training samples.
 
     from susie_bench.data.bridge_dataset import bridge_dataset
     robot = bridge_dataset("data/bridge")            # rgb_static, goal_rgb_static, actions (4, 7), robot_obs, ...
@@ -22,15 +22,15 @@ import os
 from pathlib import Path
 from typing import Any
 
-from susie_bench.data import layout
+from susie_bench.data import calvin_format
 from susie_bench.data.calvin_dataset import DatasetError
 
 SUBGOAL_K_RANGE = (11, 14)  # SuSIE on BridgeData and Something-Something: k in [11, 14)
 
 
 def split_kind(root: str | os.PathLike, split: str = "training") -> str:
-    """``"robot"`` or ``"video"``: what :mod:`susie_bench.data.bridge_collect` recorded there."""
-    path = Path(root) / split / layout.MANIFEST_FILE
+    """``"robot"`` or ``"video"``: what :mod:`susie_bench.collection.bridge` recorded there."""
+    path = Path(root) / split / calvin_format.MANIFEST_FILE
     try:
         manifest = json.loads(path.read_text())
     except (OSError, json.JSONDecodeError) as e:

@@ -6,7 +6,7 @@
     ds.annotations[0]                     # Annotation(start, end, task, instruction, embedding)
     ds.window(0)                          # the frames of a language window, stacked
 
-The data contract is CALVIN's files and nothing else (see :mod:`susie_bench.data.layout`):
+The data contract is CALVIN's files and nothing else (see :mod:`susie_bench.data.calvin_format`):
 ``ep_start_end_ids.npy`` gives inclusive frame ranges, frame indices are global (a split's ids
 need not start at 0 or be contiguous across recordings), and ``scene_obs`` lists the blocks in
 whatever order the files were written with: :meth:`CalvinDataset.block_order` says which.
@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from susie_bench.data import layout
+from susie_bench.data import calvin_format
 
 # What every CALVIN frame has; depth and CALVIN's tactile images are read only when asked for.
 DEFAULT_KEYS = ("actions", "rel_actions", "robot_obs", "scene_obs", "rgb_static", "rgb_gripper")
@@ -70,12 +70,12 @@ class CalvinDataset:
         self.split = split
         self.dir = self.root / split
         if not self.dir.is_dir():
-            raise DatasetError(f"{self.dir}: no such split directory (expected {layout.SPLITS})")
+            raise DatasetError(f"{self.dir}: no such split directory (expected {calvin_format.SPLITS})")
         self.manifest = self._read_manifest(allow_incomplete)
 
-        ids = np.asarray(_load_npy(self.dir / layout.EP_START_END_FILE, pickled=False))
+        ids = np.asarray(_load_npy(self.dir / calvin_format.EP_START_END_FILE, pickled=False))
         if ids.ndim != 2 or ids.shape[1] != 2 or not np.issubdtype(ids.dtype, np.integer) or np.any(ids[:, 1] < ids[:, 0]):
-            raise DatasetError(f"{self.dir / layout.EP_START_END_FILE}: expected int (n, 2) inclusive [start, end] rows, "
+            raise DatasetError(f"{self.dir / calvin_format.EP_START_END_FILE}: expected int (n, 2) inclusive [start, end] rows, "
                                f"got {ids.dtype} {ids.shape}")
         self.episodes: list[tuple[int, int]] = [(int(s), int(e)) for s, e in ids]
         self.frame_ids = np.concatenate([np.arange(s, e + 1) for s, e in self.episodes]) if self.episodes \
@@ -84,7 +84,7 @@ class CalvinDataset:
         order = np.argsort(ids[:, 0]) if len(ids) else np.zeros(0, dtype=np.int64)
         self._starts, self._order = ids[order, 0], order
 
-        scene_path = self.dir / layout.SCENE_INFO_FILE
+        scene_path = self.dir / calvin_format.SCENE_INFO_FILE
         self.scene_info: dict[str, list[int]] = (
             {str(k): [int(v[0]), int(v[1])] for k, v in _load_npy(scene_path, pickled=True).items()}
             if scene_path.exists() else {}
@@ -93,7 +93,7 @@ class CalvinDataset:
 
     # -- index files -----------------------------------------------------------------------
     def _read_manifest(self, allow_incomplete: bool) -> dict[str, Any] | None:
-        path = self.dir / layout.MANIFEST_FILE
+        path = self.dir / calvin_format.MANIFEST_FILE
         if not path.exists():
             return None  # CALVIN's own data has no manifest
         try:
@@ -106,7 +106,7 @@ class CalvinDataset:
         return manifest
 
     def _read_annotations(self) -> list[Annotation]:
-        path = self.dir / layout.LANG_DIR / layout.LANG_FILE
+        path = self.dir / calvin_format.LANG_DIR / calvin_format.LANG_FILE
         if not path.exists():
             return []
         lang = _load_npy(path, pickled=True)
@@ -127,10 +127,10 @@ class CalvinDataset:
         collections, the collection settings and episode records (deterministic, unlike file
         times). Training records it beside every checkpoint."""
         digest = hashlib.sha256()
-        for name in (layout.EP_START_END_FILE, layout.SCENE_INFO_FILE, f"{layout.LANG_DIR}/{layout.LANG_FILE}"):
+        for name in (calvin_format.EP_START_END_FILE, calvin_format.SCENE_INFO_FILE, f"{calvin_format.LANG_DIR}/{calvin_format.LANG_FILE}"):
             path = self.dir / name
             digest.update(name.encode() + (path.read_bytes() if path.exists() else b"-"))
-        manifest = self.dir / layout.MANIFEST_FILE
+        manifest = self.dir / calvin_format.MANIFEST_FILE
         if manifest.exists():
             stored = json.loads(manifest.read_text())
             digest.update(json.dumps([stored.get("config"), stored.get("episodes")], sort_keys=True).encode())
@@ -157,15 +157,15 @@ class CalvinDataset:
         """The colours of scene_obs's three block poses (6-11, 12-17, 18-23) at ``frame_id``:
         red, blue, pink for our data (the manifest says so), else CALVIN's order per scene."""
         if self.manifest is not None:
-            return tuple(self.manifest.get("block_order", layout.OUR_BLOCK_ORDER))
+            return tuple(self.manifest.get("block_order", calvin_format.OUR_BLOCK_ORDER))
         scene = self.scene_of(frame_id)
-        if scene not in layout.CALVIN_BLOCK_ORDER:
+        if scene not in calvin_format.CALVIN_BLOCK_ORDER:
             raise DatasetError(f"{self.dir}: frame {frame_id} is in no known scene ({self.scene_info}); block order unknown")
-        return layout.CALVIN_BLOCK_ORDER[scene]
+        return calvin_format.CALVIN_BLOCK_ORDER[scene]
 
     # -- frames ----------------------------------------------------------------------------
     def frame_path(self, frame_id: int) -> Path:
-        return layout.frame_path(self.dir, frame_id)
+        return calvin_format.frame_path(self.dir, frame_id)
 
     def frame(self, frame_id: int, keys: Sequence[str] | None = DEFAULT_KEYS) -> dict[str, np.ndarray]:
         """The arrays of one frame (``keys=None``: every key in the file)."""

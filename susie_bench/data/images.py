@@ -10,6 +10,8 @@ from __future__ import annotations
 import cv2
 import numpy as np
 
+from susie_bench.files import atomic_path
+
 
 def resize_rgb(image: np.ndarray, size: int) -> np.ndarray:
     """A square uint8 ``(H, W, 3)`` image (or a stack ``(..., H, W, 3)``) resized to
@@ -71,13 +73,7 @@ def _put_text(canvas: np.ndarray, text: str, origin: tuple[int, int], width: int
 
 
 def write_png(path, image: np.ndarray) -> None:
-    """An RGB uint8 image as a PNG, written to a temporary name and renamed into place."""
-    import os
-    from pathlib import Path
-
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.png")
-    if not cv2.imwrite(str(tmp), cv2.cvtColor(np.asarray(image, dtype=np.uint8), cv2.COLOR_RGB2BGR)):
-        raise OSError(f"cannot write {tmp}")
-    os.replace(tmp, path)
+    """An RGB uint8 image as a PNG, written atomically."""
+    with atomic_path(path, suffix=".png") as tmp:
+        if not cv2.imwrite(str(tmp), cv2.cvtColor(np.asarray(image, dtype=np.uint8), cv2.COLOR_RGB2BGR)):
+            raise OSError(f"cannot write {tmp}")

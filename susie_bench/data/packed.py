@@ -18,14 +18,14 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
-from susie_bench.data import layout
+from susie_bench.data import calvin_format
 from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
+from susie_bench.files import atomic_path
 
 PACK_VERSION = 1
 PACK_DIR = ".packed"
@@ -33,7 +33,7 @@ PACK_DIR = ".packed"
 
 def fingerprint(ds: CalvinDataset, keys: Sequence[str]) -> str:
     digest = hashlib.sha256(f"pack v{PACK_VERSION} keys={list(keys)}\n".encode())
-    for name in (layout.EP_START_END_FILE, layout.SCENE_INFO_FILE, f"{layout.LANG_DIR}/{layout.LANG_FILE}"):
+    for name in (calvin_format.EP_START_END_FILE, calvin_format.SCENE_INFO_FILE, f"{calvin_format.LANG_DIR}/{calvin_format.LANG_FILE}"):
         path = ds.dir / name
         digest.update(name.encode() + (path.read_bytes() if path.exists() else b"-"))
     for frame_id in ds.frame_ids:
@@ -100,25 +100,23 @@ def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike
 
     from tqdm import tqdm
 
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    first = ds.frame(int(ds.frame_ids[0]), keys)
-    arrays = {key: np.lib.format.open_memmap(tmp / f"{key}.npy", mode="w+", dtype=first[key].dtype,
-                                             shape=(len(ds), *first[key].shape)) for key in keys}
-    for row, frame_id in enumerate(tqdm(ds.frame_ids, desc=f"packing {ds.dir}", unit="frame", disable=not progress)):
-        frame = ds.frame(int(frame_id), keys)
-        for key in keys:
-            if frame[key].shape != arrays[key].shape[1:]:
-                raise DatasetError(f"{ds.frame_path(int(frame_id))}: {key} has shape {frame[key].shape}, "
-                                   f"the split's first frame {arrays[key].shape[1:]}")
-            arrays[key][row] = frame[key]
-    for array in arrays.values():
-        array.flush()
-    del arrays
-    np.save(tmp / "frame_ids.npy", ds.frame_ids)
-    meta = {"version": PACK_VERSION, "fingerprint": expected, "keys": keys, "frames": len(ds)}
-    (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
-    shutil.rmtree(path, ignore_errors=True)  # a stale cache; os.replace needs the name free
-    os.replace(tmp, path)
+    with atomic_path(path) as tmp:  # replaces a stale cache
+        tmp.mkdir()
+        first = ds.frame(int(ds.frame_ids[0]), keys)
+        arrays = {key: np.lib.format.open_memmap(tmp / f"{key}.npy", mode="w+", dtype=first[key].dtype,
+                                                 shape=(len(ds), *first[key].shape)) for key in keys}
+        for row, frame_id in enumerate(tqdm(ds.frame_ids, desc=f"packing {ds.dir}", unit="frame",
+                                            disable=not progress)):
+            frame = ds.frame(int(frame_id), keys)
+            for key in keys:
+                if frame[key].shape != arrays[key].shape[1:]:
+                    raise DatasetError(f"{ds.frame_path(int(frame_id))}: {key} has shape {frame[key].shape}, "
+                                       f"the split's first frame {arrays[key].shape[1:]}")
+                arrays[key][row] = frame[key]
+        for array in arrays.values():
+            array.flush()
+        del arrays
+        np.save(tmp / "frame_ids.npy", ds.frame_ids)
+        meta = {"version": PACK_VERSION, "fingerprint": expected, "keys": keys, "frames": len(ds)}
+        (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
     return PackedFrames(path)

@@ -18,7 +18,7 @@ One sample is built around a frame ``i`` of a recording ``[start, end]``:
 - ``robot_obs`` float32 (15,) at ``i``, and ``goal_robot_obs`` at ``j`` when there are goal
   images (what the policy's state-prediction loss regresses), ``frame_id``.
 
-Data without actions (video clips, :mod:`susie_bench.data.bridge_collect`): ``action_key=None``
+Data without actions (video clips, :mod:`susie_bench.collection.bridge`): ``action_key=None``
 and ``state_key=None`` leave ``actions`` and ``robot_obs`` out of the samples (``has_actions``
 says which kind a sample is); the rest, the (frame, instruction, goal frame) triple a subgoal
 model trains on, is the same. The WidowX data stores its actions under ``"actions"`` (BridgeData's
@@ -50,11 +50,11 @@ from torch.utils.data import Dataset
 
 from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
 from susie_bench.data.images import resize_rgb
-from susie_bench.data.layout import LANG_DIR, LANG_FILE
+from susie_bench.data.calvin_format import LANG_DIR, LANG_FILE
 from susie_bench.data.packed import build_packed
+from susie_bench.text_encoder import EMBEDDING_DIM
 
 ACTION_KEY = "rel_actions"
-EMBEDDING_DIM = 384
 
 
 class CalvinTrainingDataset(Dataset):

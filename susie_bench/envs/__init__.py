@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import importlib
+
 import gymnasium as gym
 
 CALVIN_SCENES = ("A", "B", "C", "D")
@@ -57,3 +59,31 @@ def register_envs() -> None:
         if env_id not in gym.registry:
             gym.register(id=env_id, entry_point=WIDOWX_ENTRY_POINT, kwargs={"scene": scene},
                          max_episode_steps=WIDOWX_MAX_EPISODE_STEPS)
+
+
+def resolve_env_id(env: str) -> str:
+    """A gymnasium id (``"module:Id"`` imports the module first), a CALVIN scene alias
+    (``"calvin-D"``, ``"D"``) or a WidowX scene alias (``"widowx-A"``) -> the id to ``gym.make``."""
+    module, _, name = env.rpartition(":")
+    if module:
+        importlib.import_module(module)
+    if name in gym.registry:
+        return env
+    for alias in (widowx_env_id, calvin_env_id) if env.lower().startswith("widowx") else (calvin_env_id,):
+        try:
+            return alias(env)
+        except ValueError:
+            pass
+    raise ValueError(
+        f"unknown env {env!r}: neither a registered gymnasium id, a CALVIN scene (calvin-A, calvin-B, "
+        "calvin-C, calvin-D) nor a WidowX scene (widowx-A, widowx-B, widowx-C)"
+    )
+
+
+def env_scene(env_id: str) -> str:
+    """The CALVIN scene an env id was registered with (its ``scene`` kwarg)."""
+    spec = gym.spec(env_id.rpartition(":")[2])
+    scene = spec.kwargs.get("scene")
+    if scene is None:
+        raise ValueError(f"env {env_id!r} has no 'scene' kwarg; needed to lay out chain starts")
+    return scene

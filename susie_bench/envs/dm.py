@@ -28,7 +28,7 @@ import numpy as np
 from dm_env import specs
 from gymnasium import spaces
 
-from susie_bench.envs import calvin_env_id
+from susie_bench.envs import calvin_env_id, register_envs
 
 
 def _box_spec(box: spaces.Box, name: str) -> specs.Array:
@@ -105,7 +105,6 @@ def CalvinDmEnv(scene: str = "D", seed: int | None = None, max_episode_steps: in
     """CALVIN scene ``scene`` (``"A"``-``"D"``) as a ``dm_env.Environment``; ``env_kwargs`` go to
     :class:`~susie_bench.envs.calvin.env.CalvinEnv` (``obs_mode``, ``action_mode``, image sizes...),
     ``max_episode_steps`` overrides the registered step limit."""
-    import susie_bench  # noqa: F401  (registers the env ids)
-
+    register_envs()  # gym.make needs the ids, whether or not susie_bench itself was imported
     limit = {} if max_episode_steps is None else {"max_episode_steps": max_episode_steps}
     return to_dm_env(gym.make(calvin_env_id(scene), **limit, **env_kwargs), seed=seed)

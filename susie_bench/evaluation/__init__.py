@@ -18,7 +18,7 @@ tasks, 10 fixed trials each, 120 steps per trial (SuSIE's Tables 2-4).
 
 from susie_bench.evaluation.chains import CHAIN_SEED_RULE, ChainSeeds
 from susie_bench.evaluation.errors import AgentBuildError, AgentError, EvaluationError, RunConfigError, WorkerError
-from susie_bench.evaluation.harness import EvaluationResult, evaluate, evaluate_single_task, resolve_env_id
+from susie_bench.evaluation.harness import EvalOptions, EvaluationResult, evaluate, evaluate_single_task, resolve_env_id
 from susie_bench.evaluation.protocols import TABLE_3_TASKS
 from susie_bench.evaluation.metrics import summarize
 from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE
@@ -30,6 +30,7 @@ __all__ = [
     "AgentBuildError",
     "AgentError",
     "ChainSeeds",
+    "EvalOptions",
     "EvaluationError",
     "EvaluationResult",
     "RunConfigError",

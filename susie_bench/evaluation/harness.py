@@ -1,12 +1,13 @@
 """``evaluate()``: CALVIN's long-horizon evaluation of one agent, resumable and parallel;
-``evaluate_single_task()``: the per-task protocol of SuSIE's Table 3 on the same machinery."""
+``evaluate_single_task()``: the per-task protocol of SuSIE's Table 3 on the same machinery.
+How either run is carried out and recorded (seed, workers, run directory, videos, ...) is one
+frozen :class:`EvalOptions`."""
 
 from __future__ import annotations
 
 import dataclasses
 import datetime
 import hashlib
-import importlib
 import inspect
 import json
 import logging
@@ -25,7 +26,7 @@ from tqdm.auto import tqdm
 
 from susie_bench.agents.base import DEFAULT_BATCH_SIZE, agent_obs_mode, check_agent, is_batch_agent
 from susie_bench.agents.registry import agent_target, load_agent_class
-from susie_bench.envs import calvin_env_id, widowx_env_id
+from susie_bench.envs import env_scene, resolve_env_id
 from susie_bench.evaluation.backends import ChainBackend, LocalBackend, make_backend
 from susie_bench.evaluation.chains import ChainJob, ChainSettings, default_task_suite, load_task_suite
 from susie_bench.evaluation.errors import AgentError, RunConfigError
@@ -73,34 +74,6 @@ class EvaluationResult:
 
 
 # -- resolving the run's settings ----------------------------------------------------------------
-def resolve_env_id(env: str) -> str:
-    """A gymnasium id (``"module:Id"`` imports the module first), a CALVIN scene alias
-    (``"calvin-D"``, ``"D"``) or a WidowX scene alias (``"widowx-A"``) -> the id to ``gym.make``."""
-    module, _, name = env.rpartition(":")
-    if module:
-        importlib.import_module(module)
-    if name in gym.registry:
-        return env
-    for alias in (widowx_env_id, calvin_env_id) if env.lower().startswith("widowx") else (calvin_env_id,):
-        try:
-            return alias(env)
-        except ValueError:
-            pass
-    raise ValueError(
-        f"unknown env {env!r}: neither a registered gymnasium id, a CALVIN scene (calvin-A, calvin-B, "
-        "calvin-C, calvin-D) nor a WidowX scene (widowx-A, widowx-B, widowx-C)"
-    )
-
-
-def env_scene(env_id: str) -> str:
-    """The CALVIN scene an env id was registered with (its ``scene`` kwarg)."""
-    spec = gym.spec(env_id.rpartition(":")[2])
-    scene = spec.kwargs.get("scene")
-    if scene is None:
-        raise ValueError(f"env {env_id!r} has no 'scene' kwarg; the harness needs it to lay out chain starts")
-    return scene
-
-
 def _load_instructions(suite: Any, which: str) -> tuple[dict[str, list[str]], dict[str, str]]:
     """The phrasings per task and how results.json names them (set name and content hash)."""
     phrasings = {task: list(sentences) for task, sentences in sorted(suite.instructions(which).items())}
@@ -155,6 +128,85 @@ def _now() -> str:
 RunProtocol = ChainedProtocol | SingleTaskProtocol
 
 
+@dataclass(frozen=True)
+class EvalOptions:
+    """How a run is carried out and recorded, whichever its protocol: what :func:`evaluate` and
+    :func:`evaluate_single_task` take besides the agent, the env and the protocol's own numbers.
+    Either takes it as ``options=`` and each field by keyword too (a keyword wins over
+    ``options``'s field): ``evaluate(agent, "calvin-D", 10, seed=3)`` is
+    ``evaluate(agent, "calvin-D", 10, options=EvalOptions(seed=3))``.
+
+    Attributes:
+        seed: the run seed; every chain's randomness derives from (seed, chain index).
+        workers: processes that run chains (default 1); with ``backend="ray"``, the most Ray
+            tasks in flight at once (default: as many as the cluster's CPUs run). The numbers
+            do not depend on it.
+        backend: ``"local"`` (processes on this machine), ``"ray"`` (tasks on a Ray cluster,
+            see :mod:`susie_bench.evaluation.backends`) or a backend object; the numbers do
+            not depend on it.
+        address: the Ray cluster to join (``None``: start a local loopback-only instance).
+        agent_kwargs: the arguments of an agent given by name or ``"module:Class"`` (one is
+            built per worker).
+        out_dir: where ``results.json``, ``chains.jsonl`` and ``videos/`` go; ``None`` keeps
+            the run in memory. Must be empty or missing unless ``resume``.
+        resume: continue the run in ``out_dir`` (same settings), skipping its finished chains.
+        instructions: ``"eval"`` (one held-out phrasing per task), ``"train"`` (a paraphrase
+            drawn per instruction) or the path of an instruction file.
+        video: film the first ``video`` chains into ``out_dir/videos/chain_XXXX.mp4`` (a
+            single-task run: the first ``video`` episodes of every task, ``TASK_XXXX.mp4``).
+        batch_size: lockstep slots for an agent with ``act_batch`` (default: its
+            ``batch_size`` attribute, else 8).
+        task_suite: the module that defines tasks and chains (default: the env's; CALVIN's for
+            the CALVIN scenes, which alone have chains).
+        progress: show a progress bar with the running success rates.
+        command: the command line that started the run, recorded in ``results.json``
+            (``susie-bench run`` passes its own).
+        subgoals: for an agent with the ``new_subgoal`` hook (SuSIE), draw the first
+            ``subgoals`` chains' (single-task: every task's first episodes') subgoals into
+            ``out_dir/subgoals/`` (one PNG per instruction: current frame | subgoal | frame
+            reached 20 steps later; see :mod:`susie_bench.evaluation.subgoals`).
+        plans: for an agent with the ``new_plan`` hook (UniPi), film the first ``plans``
+            chains' (single-task: every task's first episodes') video plans into
+            ``out_dir/plans/`` (one mp4 per instruction: each generated clip beside the real
+            frames of the same steps; see :mod:`susie_bench.evaluation.plans`).
+        threads: each local worker's thread pools (torch's, OpenMP's, BLAS's, Mesa's
+            rasteriser's); default: its share of the cores (all of them for one worker, which
+            runs in this process), each of several workers pinned to cores of its own. An
+            agent's own ``threads`` argument overrides torch's. Recorded in ``results.json``
+            as ``threads_per_worker`` and kept by ``resume``: a network's rounding can depend
+            on its thread count, so the numbers do not depend on ``workers`` at equal threads.
+    """
+
+    seed: int = 0
+    workers: int | None = None
+    backend: str | ChainBackend = "local"
+    address: str | None = None
+    agent_kwargs: Mapping[str, Any] | None = None
+    out_dir: str | os.PathLike | None = None
+    resume: bool = False
+    instructions: str = "eval"
+    video: int = 0
+    batch_size: int | None = None
+    task_suite: str | None = None
+    progress: bool = True
+    command: str | None = None
+    subgoals: int = 0
+    plans: int = 0
+    threads: int | None = None
+
+    @classmethod
+    def of(cls, options: EvalOptions | None, settings: Mapping[str, Any]) -> EvalOptions:
+        """``options`` (default: the defaults) with the fields named in ``settings`` replaced;
+        TypeError names a keyword that is no field."""
+        if options is not None and not isinstance(options, EvalOptions):
+            raise TypeError(f"options must be an EvalOptions, got {type(options).__name__}")
+        unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(cls)})
+        if unknown:
+            raise TypeError(f"unexpected keyword argument{'s' * (len(unknown) > 1)} {', '.join(map(repr, unknown))} "
+                            f"(the options are EvalOptions' fields)")
+        return dataclasses.replace(options or cls(), **settings)
+
+
 @dataclass
 class _Plan:
     protocol: RunProtocol
@@ -165,12 +217,13 @@ class _Plan:
     run_settings: dict[str, Any]  # what results.json records (--resume checks protocol.resume_keys)
 
 
-def _plan(
-    protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, backend: ChainBackend,
-    agent_kwargs: Mapping[str, Any] | None, instructions: str, video: int, video_dir: Path | None,
-    batch_size: int | None, task_suite: str | None, subgoals: int = 0, subgoal_dir: Path | None = None,
-    plans: int = 0, plan_dir: Path | None = None,
-) -> _Plan:
+def _plan(protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, backend: ChainBackend, options: EvalOptions,
+          run_dir: RunDirectory | None) -> _Plan:
+    seed, video, subgoals, plans, batch_size = (options.seed, options.video, options.subgoals, options.plans,
+                                                options.batch_size)
+    video_dir = run_dir.videos_path if run_dir else None
+    subgoal_dir = run_dir.path / SUBGOALS_DIR if run_dir else None
+    plan_dir = run_dir.path / PLANS_DIR if run_dir else None
     for name, value, minimum in (("ep_len", ep_len, 1), ("seed", seed, 0), ("video", video, 0),
                                  ("subgoals", subgoals, 0), ("plans", plans, 0)):
         if not isinstance(value, (int, np.integer)) or isinstance(value, bool) or value < minimum:
@@ -191,7 +244,7 @@ def _plan(
 
     if isinstance(agent, str):
         agent_cls = load_agent_class(agent)
-        kwargs = dict(agent_kwargs or {})
+        kwargs = dict(options.agent_kwargs or {})
         try:
             inspect.signature(agent_cls).bind(**kwargs)
         except TypeError as e:
@@ -211,7 +264,7 @@ def _plan(
         recipe = AgentRecipe(name=agent, kwargs=kwargs)
         model_dirs = agent_cls.model_dirs(**kwargs) if hasattr(agent_cls, "model_dirs") else {}
     else:
-        if agent_kwargs:
+        if options.agent_kwargs:
             raise ValueError("agent_kwargs only apply to an agent given by name")
         check_agent(agent)
         if backend.sends_agent:
@@ -244,9 +297,9 @@ def _plan(
     else:
         batch_size = 1
 
-    env_id, task_suite, suite = _resolve_suite(env_id, task_suite)
+    env_id, task_suite, suite = _resolve_suite(env_id, options.task_suite)
     scene = env_scene(env_id)
-    phrasings, instruction_meta = _load_instructions(suite, instructions)
+    phrasings, instruction_meta = _load_instructions(suite, options.instructions)
     jobs = protocol.jobs(suite, phrasings, seed, video, scene)
     if subgoals:  # the first `subgoals` chains (single-task: episodes of each task), named like their videos
         jobs = [dataclasses.replace(job, subgoal_name=_job_stem(job)) if _job_number(job) < subgoals else job
@@ -281,29 +334,8 @@ def _resolve_suite(env_id: str, task_suite: str | None) -> tuple[str, str, Any]:
 
 
 # -- the run -------------------------------------------------------------------------------------
-def evaluate(
-    agent: Any,
-    env_id: str,
-    num_chains: int,
-    ep_len: int = CHAINED_EP_LEN,
-    seed: int = 0,
-    workers: int | None = None,
-    *,
-    backend: str | ChainBackend = "local",
-    address: str | None = None,
-    agent_kwargs: Mapping[str, Any] | None = None,
-    out_dir: str | os.PathLike | None = None,
-    resume: bool = False,
-    instructions: str = "eval",
-    video: int = 0,
-    batch_size: int | None = None,
-    task_suite: str | None = None,
-    progress: bool = True,
-    command: str | None = None,
-    subgoals: int = 0,
-    plans: int = 0,
-    threads: int | None = None,
-) -> EvaluationResult:
+def evaluate(agent: Any, env_id: str, num_chains: int, ep_len: int = CHAINED_EP_LEN, *,
+             options: EvalOptions | None = None, **settings: Any) -> EvaluationResult:
     """Run CALVIN's long-horizon evaluation: ``num_chains`` chains of 5 instructions each.
 
     Args:
@@ -312,78 +344,21 @@ def evaluate(
         env_id: ``"calvin-D"`` (any scene alias) or a registered gymnasium id.
         num_chains: how many of CALVIN's evaluation chains (CALVIN's sampling for that count).
         ep_len: steps allowed per instruction (CALVIN and SuSIE: 360).
-        seed: the run seed; every chain's randomness derives from (seed, chain index).
-        workers: processes that run chains (default 1); with ``backend="ray"``, the most Ray
-            tasks in flight at once (default: as many as the cluster's CPUs run). The numbers
-            do not depend on it.
-        backend: ``"local"`` (processes on this machine), ``"ray"`` (tasks on a Ray cluster,
-            see :mod:`susie_bench.evaluation.backends`) or a backend object; the numbers do
-            not depend on it.
-        address: the Ray cluster to join (``None``: start a local loopback-only instance).
-        threads: each local worker's thread pools (torch's, OpenMP's, BLAS's, Mesa's
-            rasteriser's); default: its share of the cores (all of them for one worker, which
-            runs in this process), each of several workers pinned to cores of its own. An
-            agent's own ``threads`` argument overrides torch's. Recorded in ``results.json``
-            as ``threads_per_worker`` and kept by ``resume``: a network's rounding can depend
-            on its thread count, so the numbers do not depend on ``workers`` at equal threads.
-        out_dir: where ``results.json``, ``chains.jsonl`` and ``videos/`` go; ``None`` keeps
-            the run in memory. Must be empty or missing unless ``resume``.
-        resume: continue the run in ``out_dir`` (same settings), skipping its finished chains.
-        instructions: ``"eval"`` (one held-out phrasing per task), ``"train"`` (a paraphrase
-            drawn per instruction) or the path of an instruction file.
-        video: film the first ``video`` chains into ``out_dir/videos/chain_XXXX.mp4``.
-        batch_size: lockstep slots for an agent with ``act_batch`` (default: its
-            ``batch_size`` attribute, else 8).
-        task_suite: the module that defines tasks and chains (default: the env's; CALVIN's for
-            the CALVIN scenes, which alone have chains).
-        progress: show a progress bar with the running 1/5..5/5 success rates.
-        command: the command line that started the run, recorded in ``results.json``
-            (``susie-bench run`` passes its own).
-        subgoals: for an agent with the ``new_subgoal`` hook (SuSIE), draw the first
-            ``subgoals`` chains' subgoals into ``out_dir/subgoals/`` (one PNG per instruction:
-            current frame | subgoal | frame reached 20 steps later; see
-            :mod:`susie_bench.evaluation.subgoals`).
-        plans: for an agent with the ``new_plan`` hook (UniPi), film the first ``plans``
-            chains' video plans into ``out_dir/plans/`` (one mp4 per instruction: each
-            generated clip beside the real frames of the same steps; see
-            :mod:`susie_bench.evaluation.plans`).
+        options: how the run is carried out and recorded (:class:`EvalOptions`: seed, workers,
+            backend, ``out_dir``, ``resume``, videos, ...; default: its defaults).
+        **settings: any of :class:`EvalOptions`' fields by keyword (``seed=3``,
+            ``out_dir="results/x"``), over ``options``'s.
 
     Returns the metrics (CALVIN's ``avg_seq_len``, ``chain_sr``, ``task_info``) with the run's
     metadata, and the chain records. Raises :class:`AgentError` when the agent fails (the run
     is then left incomplete and resumable), :class:`RunConfigError` for bad settings.
     """
-    return _evaluate(
-        ChainedProtocol(num_chains), agent, env_id, ep_len, seed, workers, backend=backend, address=address,
-        agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions, video=video,
-        batch_size=batch_size, task_suite=task_suite, progress=progress, command=command, subgoals=subgoals,
-        plans=plans, threads=threads,
-    )
+    return _evaluate(ChainedProtocol(num_chains), agent, env_id, ep_len, EvalOptions.of(options, settings))
 
 
-def evaluate_single_task(
-    agent: Any,
-    env_id: str,
-    episodes: int | None = None,
-    tasks: Sequence[str] | None = None,
-    ep_len: int | None = None,
-    seed: int = 0,
-    workers: int | None = None,
-    *,
-    backend: str | ChainBackend = "local",
-    address: str | None = None,
-    agent_kwargs: Mapping[str, Any] | None = None,
-    out_dir: str | os.PathLike | None = None,
-    resume: bool = False,
-    instructions: str = "eval",
-    video: int = 0,
-    batch_size: int | None = None,
-    task_suite: str | None = None,
-    progress: bool = True,
-    command: str | None = None,
-    subgoals: int = 0,
-    plans: int = 0,
-    threads: int | None = None,
-) -> EvaluationResult:
+def evaluate_single_task(agent: Any, env_id: str, episodes: int | None = None, tasks: Sequence[str] | None = None,
+                         ep_len: int | None = None, *, options: EvalOptions | None = None,
+                         **settings: Any) -> EvaluationResult:
     """Run the single-task protocol: ``episodes`` episodes of each task (SuSIE's Table 3 in
     CALVIN; the real-world Tables 2-4 in the WidowX scenes).
 
@@ -401,21 +376,18 @@ def evaluate_single_task(
             default: the scene's tasks).
         ep_len: steps allowed per episode (CALVIN default: the paper's Table 3 budget, 144;
             WidowX: the trial budget, 120).
-        video: film the first ``video`` episodes of every task into
-            ``out_dir/videos/TASK_XXXX.mp4``.
-        subgoals: draw the subgoals of every task's first ``subgoals`` episodes (see
-            :func:`evaluate`).
-        plans: film the video plans of every task's first ``plans`` episodes (see
-            :func:`evaluate`).
+        options, **settings: as :func:`evaluate`'s (:class:`EvalOptions`); ``video``,
+            ``subgoals`` and ``plans`` count every task's first episodes.
 
     The other arguments are :func:`evaluate`'s. ``results.json`` holds ``success_rates`` and
     ``task_info`` per task, ``average_success_rate`` and the run's metadata; ``chains.jsonl``
     one record per episode.
     """
+    options = EvalOptions.of(options, settings)
     if isinstance(tasks, str):  # tuple("open_drawer") would be its letters
         raise RunConfigError(f"tasks must be a sequence of task names, not the string {tasks!r}")
     try:
-        env_id, task_suite, suite = _resolve_suite(env_id, task_suite)
+        env_id, task_suite, suite = _resolve_suite(env_id, options.task_suite)
         if hasattr(suite, "trial_start"):  # fixed trials (the WidowX scenes)
             tasks = tuple(tasks) if tasks is not None else tuple(suite.scene_tasks(env_scene(env_id)))
             episodes = episodes if episodes is not None else suite.TRIALS_PER_TASK
@@ -428,12 +400,7 @@ def evaluate_single_task(
             ep_len = ep_len if ep_len is not None else SINGLE_TASK_EP_LEN
     except (ValueError, TypeError, ImportError, gym.error.Error) as e:
         raise RunConfigError(str(e)) from e
-    return _evaluate(
-        protocol, agent, env_id, ep_len, seed, workers, backend=backend,
-        address=address, agent_kwargs=agent_kwargs, out_dir=out_dir, resume=resume, instructions=instructions,
-        video=video, batch_size=batch_size, task_suite=task_suite, progress=progress, command=command,
-        subgoals=subgoals, plans=plans, threads=threads,
-    )
+    return _evaluate(protocol, agent, env_id, ep_len, dataclasses.replace(options, task_suite=task_suite))
 
 
 def _job_number(job: ChainJob) -> int:
@@ -445,26 +412,19 @@ def _job_stem(job: ChainJob) -> str:
     return f"{job.tasks[0]}_{job.episode:04d}" if job.episode is not None else f"chain_{job.index:04d}"
 
 
-def _evaluate(
-    protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, seed: int, workers: int | None, *,
-    backend: str | ChainBackend, address: str | None, agent_kwargs: Mapping[str, Any] | None,
-    out_dir: str | os.PathLike | None, resume: bool, instructions: str, video: int, batch_size: int | None,
-    task_suite: str | None, progress: bool, command: str | None, subgoals: int = 0, plans: int = 0,
-    threads: int | None = None,
-) -> EvaluationResult:
+def _evaluate(protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, options: EvalOptions) -> EvaluationResult:
     """Either protocol's run: plan its jobs, step them on the backend, write the run directory."""
-    run_dir = RunDirectory(out_dir) if out_dir is not None else None
+    workers = options.workers
+    run_dir = RunDirectory(options.out_dir) if options.out_dir is not None else None
     try:
         if workers is not None and (not isinstance(workers, (int, np.integer)) or isinstance(workers, bool)
                                     or workers < 1):
             raise ValueError(f"workers must be an integer >= 1, got {workers!r}")
-        if resume and threads is None and run_dir is not None and backend == "local":
+        threads = options.threads
+        if options.resume and threads is None and run_dir is not None and options.backend == "local":
             threads = run_dir.stored_setting("threads_per_worker")  # a resume keeps the run's threads
-        chain_backend = make_backend(backend, workers, address, threads)
-        plan = _plan(protocol, agent, env_id, ep_len, seed, chain_backend, agent_kwargs, instructions, video,
-                     run_dir.videos_path if run_dir else None, batch_size, task_suite, subgoals,
-                     run_dir.path / SUBGOALS_DIR if run_dir else None, plans,
-                     run_dir.path / PLANS_DIR if run_dir else None)
+        chain_backend = make_backend(options.backend, workers, options.address, threads)
+        plan = _plan(protocol, agent, env_id, ep_len, chain_backend, options, run_dir)
     except (ValueError, TypeError, ImportError, OSError, gym.error.Error) as e:
         if isinstance(e, RunConfigError):
             raise
@@ -472,17 +432,17 @@ def _evaluate(
 
     records: dict[int, dict[str, Any]] = {}
     started_at, elapsed_before = _now(), 0.0
-    commands = {"command": command}
+    commands = {"command": options.command}
     if run_dir is not None:
-        if resume and run_dir.check_resumable():
+        if options.resume and run_dir.check_resumable():
             stored, old_records = run_dir.load_for_resume(plan.run_settings, protocol.resume_keys)
             for record in old_records:
                 _check_stored_record(record, plan.jobs, run_dir)
                 if record["status"] in SCORED_STATUSES:
                     records[record["chain"]] = record
             started_at, elapsed_before = stored["started_at"], stored["elapsed_s"]
-            commands = _commands_after_resume(stored, command)
-            _note_videos_of_finished_jobs(plan, video, records, run_dir)
+            commands = _commands_after_resume(stored, options.command)
+            _note_videos_of_finished_jobs(plan, options.video, records, run_dir)
             if stored.get("source_sha256") != source_fingerprint():
                 logger.warning(
                     "susie_bench's sources changed since this run started (git revision %s, now %s); "
@@ -491,12 +451,12 @@ def _evaluate(
                 )
         else:
             run_dir.create()
-            if resume:
+            if options.resume:
                 logger.warning("no run in %s to resume; starting a new one", run_dir.path)
 
     session_start = time.monotonic()
     provenance = {
-        "seeds": {"run": seed, **protocol.seed_rules},  # each chain record has its seeds too
+        "seeds": {"run": options.seed, **protocol.seed_rules},  # each chain record has its seeds too
         "versions": _versions(),
         **git_revision(),
         "source_sha256": source_fingerprint(),
@@ -524,7 +484,7 @@ def _evaluate(
 
     todo = [job for job in plan.jobs if job.index not in records]
     save()
-    bar = tqdm(total=protocol.num_jobs, initial=len(records), unit=protocol.unit, disable=not progress,
+    bar = tqdm(total=protocol.num_jobs, initial=len(records), unit=protocol.unit, disable=not options.progress,
                desc=f"{plan.agent_label} on {plan.settings.env_id}", dynamic_ncols=True)
     # The agent is built only now that the run is known to go ahead (it may load a model).
     source = chain_backend.chains(plan.recipe, plan.settings, todo)

@@ -15,6 +15,7 @@ from pathlib import Path
 from typing import Any
 
 from susie_bench.evaluation.errors import RunConfigError
+from susie_bench.files import atomic_path, write_json_atomic
 
 RESULTS_FILE = "results.json"
 CHAINS_FILE = "chains.jsonl"
@@ -32,16 +33,6 @@ UNCHECKED_WHEN_ABSENT = ("agent_checkpoints", "threads_per_worker")
 
 class RunDirError(RunConfigError):
     """The output directory cannot be used as asked (not empty, or a run that does not match)."""
-
-
-def write_json_atomic(path: Path, obj: Any) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w") as f:
-        json.dump(obj, f, indent=2)
-        f.write("\n")
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
 
 
 def _normalised(obj: Any) -> Any:
@@ -200,13 +191,9 @@ class RunDirectory:
 
     def rewrite_chains(self, records: Iterable[Mapping[str, Any]]) -> None:
         """Replace chains.jsonl by ``records`` (the final file: one record per chain, in order)."""
-        tmp = self.chains_path.with_name(self.chains_path.name + ".tmp")
-        with open(tmp, "w") as f:
+        with atomic_path(self.chains_path, fsync=True) as tmp, open(tmp, "w") as f:
             for record in records:
                 f.write(json.dumps(record) + "\n")
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, self.chains_path)
 
     def write_results(self, results: Mapping[str, Any]) -> None:
         write_json_atomic(self.results_path, results)

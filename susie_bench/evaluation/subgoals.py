@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from susie_bench.data.images import labelled_grid, write_png
+from susie_bench.envs import env_scene, resolve_env_id
 
 SUBGOALS_DIR = "subgoals"
 REACHED_AFTER = 20  # SuSIE's k on CALVIN: a subgoal shows the scene this many steps ahead
@@ -86,7 +87,6 @@ def task_grid(checkpoint: str | os.PathLike, env_id: str = "calvin-D", out: str 
     import gymnasium as gym
     import torch
 
-    from susie_bench.evaluation.harness import env_scene, resolve_env_id
     from susie_bench.models.preprocess import frames_to_batch
     from susie_bench.models.subgoal import SubgoalModel
     from susie_bench.tasks import calvin

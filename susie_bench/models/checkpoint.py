@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from pathlib import Path
 from typing import Any
 
 import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
+
+from susie_bench.files import atomic_path
 
 FORMAT_VERSION = 1
 CONFIG_FILE, WEIGHTS_FILE, META_FILE = "config.json", "model.safetensors", "meta.json"
@@ -35,19 +36,14 @@ def write_json(path: Path, data: Any) -> None:
 def save_model_dir(path: str | os.PathLike, kind: str, config: dict[str, Any], state_dict: dict[str, torch.Tensor],
                    meta: dict[str, Any], dtype: torch.dtype | None = None) -> Path:
     """Write a model directory atomically; ``dtype`` (e.g. float16) casts floating weights."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
     tensors = {k: (v.to(dtype) if dtype is not None and v.is_floating_point() else v).detach().cpu().contiguous()
                for k, v in state_dict.items()}
-    save_file(tensors, tmp / WEIGHTS_FILE)
-    write_json(tmp / CONFIG_FILE, {"kind": kind, "format_version": FORMAT_VERSION, "config": config})
-    write_json(tmp / META_FILE, meta)
-    if path.exists():
-        shutil.rmtree(path)
-    os.replace(tmp, path)
-    return path
+    with atomic_path(path) as tmp:
+        tmp.mkdir()
+        save_file(tensors, tmp / WEIGHTS_FILE)
+        write_json(tmp / CONFIG_FILE, {"kind": kind, "format_version": FORMAT_VERSION, "config": config})
+        write_json(tmp / META_FILE, meta)
+    return Path(path)
 
 
 def read_model_config(path: str | os.PathLike, kind: str) -> dict[str, Any]:
@@ -55,7 +51,7 @@ def read_model_config(path: str | os.PathLike, kind: str) -> dict[str, Any]:
     path = Path(path)
     if not path.is_dir():
         raise CheckpointError(f"{path}: no such model directory")
-    header = _read_json(path / CONFIG_FILE)
+    header = read_json_object(path / CONFIG_FILE)
     if header.get("kind") != kind:
         raise CheckpointError(f"{path / CONFIG_FILE}: holds a {header.get('kind')!r} model, expected {kind!r}")
     if header.get("format_version") != FORMAT_VERSION:
@@ -69,7 +65,7 @@ def read_model_config(path: str | os.PathLike, kind: str) -> dict[str, Any]:
 def read_meta(path: str | os.PathLike) -> dict[str, Any]:
     """The model directory's meta.json ({} if it has none)."""
     meta = Path(path) / META_FILE
-    return _read_json(meta) if meta.exists() else {}
+    return read_json_object(meta) if meta.exists() else {}
 
 
 def load_model_dir(path: str | os.PathLike, kind: str) -> tuple[dict[str, Any], dict[str, torch.Tensor], dict[str, Any]]:
@@ -108,7 +104,7 @@ def load_module(path: str | os.PathLike, kind: str, config_cls: Any, build: Any,
     return model.to(device).eval()
 
 
-def _read_json(path: Path) -> dict[str, Any]:
+def read_json_object(path: Path) -> dict[str, Any]:
     try:
         data = json.loads(path.read_text())
     except FileNotFoundError:
@@ -118,21 +114,3 @@ def _read_json(path: Path) -> dict[str, Any]:
     if not isinstance(data, dict):
         raise CheckpointError(f"{path}: expected a JSON object")
     return data
-
-
-def export_model_dir(src: str | os.PathLike, dst: str | os.PathLike, dtype: torch.dtype = torch.float16) -> Path:
-    """A copy of the model directory ``src`` at ``dst`` with its floating weights cast to
-    ``dtype`` (what ships with susie_bench: fp16 halves the size, and the models load it back
-    as float32); meta.json gains where it came from."""
-    src = Path(src)
-    header = _read_json(src / CONFIG_FILE)
-    if header.get("kind") in ("subgoal_model", "video_model"):  # diffusers' component directories
-        from susie_bench.models.subgoal import SubgoalModel
-        from susie_bench.models.video import VideoModel
-
-        model = {"subgoal_model": SubgoalModel, "video_model": VideoModel}[header["kind"]].from_pretrained(src)
-        meta = {**model.meta, "exported_from": str(src.resolve()), "exported_dtype": str(dtype).removeprefix("torch.")}
-        return model.save_pretrained(dst, meta, dtype)
-    config, state, meta = load_model_dir(src, header.get("kind"))
-    meta = {**meta, "exported_from": str(src.resolve()), "exported_dtype": str(dtype).removeprefix("torch.")}
-    return save_model_dir(dst, header["kind"], config, state, meta, dtype)

@@ -35,7 +35,7 @@ from websockets.sync.server import Server, ServerConnection, serve
 import susie_bench
 from susie_bench.agents.base import DEFAULT_BATCH_SIZE, InstructionRefused, agent_obs_mode, is_batch_agent
 from susie_bench.agents.registry import agent_target, load_agent_class, make_agent
-from susie_bench.evaluation.harness import resolve_env_id
+from susie_bench.envs import resolve_env_id
 from susie_bench.provenance import model_dir_sha256
 from susie_bench.wire import codec
 from susie_bench.wire.protocol import (

@@ -1,5 +1,6 @@
-"""What every task suite shares about naming: looking a task up by name, and its instruction
-sets (the bundled evaluation and training phrasings, or a user's JSON file)."""
+"""What every task suite shares about instructions: looking a task up by name, its instruction
+sets (the bundled evaluation and training phrasings, or a user's JSON file), and the refusal
+of an instruction by whoever is asked to follow it."""
 
 from __future__ import annotations
 
@@ -9,6 +10,13 @@ import os
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
+
+
+class InstructionRefused(Exception):
+    """Raised by an agent's ``reset`` when it cannot do the instruction from the current state;
+    the harness scores the instruction as failed and records the message. (Part of the agent
+    protocol, :mod:`susie_bench.agents.base`; defined here so that the scripted experts, which
+    sit below the agents, raise it too.)"""
 
 
 def lookup_task(tasks_by_name: Mapping[str, Any], name: str, suite: str) -> Any:

@@ -1,5 +1,6 @@
 """What every trainer shares: step-seeded batches, the Accelerate setup, the run directory
-(resume checks, atomic checkpoints, LATEST), metrics.csv and the loss-curve picture.
+(resume checks, atomic checkpoints, LATEST), metrics.csv and the loss-curve picture, and the
+training loop itself (:func:`prepare_training`, :func:`train_loop`).
 
 The habits they implement (see :mod:`susie_bench.training.policy`): a batch is a function of
 (seed, step) alone, so a resumed run ends where an uninterrupted one does; checkpoints are
@@ -14,7 +15,7 @@ import json
 import os
 import shutil
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from pathlib import Path
 from typing import Any
 
@@ -88,6 +89,66 @@ def make_accelerator(device: str, mixed_precision: str):
     # processes, so the step count and the global batch do not depend on how many there are.
     return Accelerator(cpu=not on_gpu, mixed_precision=precision,
                        dataloader_config=DataLoaderConfiguration(split_batches=True))
+
+
+# -- the loop ------------------------------------------------------------------------------------
+def prepare_training(accelerator, module, optimizer, lr_schedule, dataset, args, start_step: int):
+    """The loader of steps ``start_step .. args.steps - 1`` (:class:`StepBatchSampler`'s batches)
+    and what the training call goes through: ``module``, compiled as ``args.compile`` says and,
+    with several processes, DDP-wrapped. Returns ``(wrapped, optimizer, loader, lr_schedule)``
+    as ``accelerator.prepare`` gives them back."""
+    import torch
+    from torch.utils.data import DataLoader
+
+    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
+    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=collate,
+                        persistent_workers=args.num_workers > 0)
+    use_compile = args.compile == "yes" or (args.compile == "auto" and accelerator.device.type == "cuda")
+    return accelerator.prepare(torch.compile(module) if use_compile else module, optimizer, loader, lr_schedule)
+
+
+def train_loop(loader: Iterable[dict[str, Any]], log: TrainingLog, *, accelerator, wrapped, trained, optimizer,
+               lr_schedule, ema, seed: int, start_step: int, checkpoints: Path, validate: Callable[[], float | str],
+               checkpoint: Callable[[int], None], grad_clip: float | None = None) -> Path:
+    """Train on ``loader``'s batches (steps ``start_step`` on) and return the final model directory.
+
+    The trainer's pieces: ``wrapped(batch, generator) -> (loss, info)``, the training call (from
+    :func:`prepare_training`); ``trained``, the module that learns (gradient clipping at
+    ``grad_clip`` and the EMA follow its parameters); ``validate()``, the EMA model's
+    validation loss; ``checkpoint(step)``, which the main process calls to write the checkpoint
+    of (1-based) ``step`` and what goes with it (the loss curve, a sample picture).
+    """
+    import torch
+
+    trained.train()
+    step = start_step
+    for step, batch in enumerate(loader, start=start_step):
+        rank = accelerator.process_index
+        torch.manual_seed(seed * 1_000_003 + step + 1_000_000_007 * rank)  # dropout: a function of the step too
+        generator = step_generator(seed, step, rank, accelerator.device)
+        with accelerator.autocast():
+            loss, _ = wrapped(batch, generator)  # through the wrapper: DDP averages the gradients
+        accelerator.backward(loss)
+        if grad_clip is not None:
+            accelerator.clip_grad_norm_(trained.parameters(), grad_clip)
+        optimizer.step()
+        lr_schedule.step()
+        optimizer.zero_grad(set_to_none=True)
+        ema.step(trained.parameters())
+
+        row = log.record(step + 1, float(loss.detach()), len(batch["instruction"]) * accelerator.num_processes,
+                         lr_schedule.get_last_lr()[0])
+        if row is None:
+            continue
+        if log.checkpoint_due(step + 1):
+            row["val_loss"] = validate()
+            log.write(row)  # before the checkpoint: a resumed run drops rows past its checkpoint
+            if accelerator.is_main_process:
+                checkpoint(step + 1)
+            log.checkpointed()
+        else:
+            log.write(row)
+    return log.final_model(checkpoints, step)
 
 
 # -- the run directory ---------------------------------------------------------------------------

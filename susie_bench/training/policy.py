@@ -4,7 +4,8 @@
     accelerate launch --multi_gpu --num_processes 8 -m susie_bench.training.policy lcbc --data ... --config paper
     torchrun --nproc_per_node 2 -m susie_bench.training.policy lcbc ...   # several CPU processes (gloo)
 
-One loop, top to bottom, in :func:`main`. What makes it trustworthy:
+One run, top to bottom, in :func:`main`; its optimiser loop is the one every trainer shares
+(:func:`susie_bench.training.common.train_loop`). What makes it trustworthy:
 
 - **Exact resume.** Every batch is a function of (seed, step) alone: the sampler draws step
   ``s``'s indices and goal offsets from ``SeedSequence([seed, s])``, and augmentation, diffusion
@@ -28,12 +29,11 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import torch
-from torch.utils.data import DataLoader
 
 from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.data.moo import MooTrainingDataset
@@ -41,7 +41,6 @@ from susie_bench.data.torch_dataset import CalvinTrainingDataset
 from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.diffusion_policy import DiffusionPolicy, DiffusionPolicyConfig, named_config
 from susie_bench.provenance import git_revision
-from susie_bench.training import CONFIG_NAMES, LR_SCHEDULE_NAMES, POLICY_KINDS, add_policy_arguments
 from susie_bench.training.common import (
     KEEP_CHECKPOINTS,
     LATEST_FILE,
@@ -51,15 +50,23 @@ from susie_bench.training.common import (
     TrainingError,
     TrainingLog,
     checkpoint_meta,
-    collate,
     load_training_state,
     make_accelerator,
     open_run_dir,
     plot_loss_curve,
+    prepare_training,
     save_checkpoint,
-    step_generator,
+    train_loop,
     truncate_metrics,
     validation_loss,
+)
+from susie_bench.training.options import (
+    CONFIG_NAMES,
+    LR_SCHEDULE_NAMES,
+    POLICY_KINDS,
+    PolicyOptions,
+    add_arguments,
+    from_namespace,
 )
 
 
@@ -98,55 +105,26 @@ EMA_DECAY = 0.998  # the spec's Polyak step 0.002
 assert sorted(KINDS) == sorted(POLICY_KINDS) and sorted(TRAIN_PRESETS) == sorted(CONFIG_NAMES)
 assert sorted(LR_SCHEDULES) == sorted(LR_SCHEDULE_NAMES)
 __all__ = ["KEEP_CHECKPOINTS", "LATEST_FILE", "METRICS_FILE", "RUN_FILE", "StepBatchSampler", "TrainArgs",
-           "TrainingError", "main"]
+           "TrainingError", "main", "resolve"]
 
 
-@dataclass
-class TrainArgs:
-    kind: str
-    data: str
-    out: str
-    config: str = "cpu"
-    steps: int | None = None  # default: the config's
-    batch_size: int | None = None  # default: the config's
-    seed: int = 0
-    device: str = "auto"  # auto | cpu | cuda
-    resume: bool = False
-    num_workers: int = 1
-    checkpoint_minutes: float = 5.0
-    log_every: int = 50
-    val_batches: int = 4
-    mixed_precision: str = "auto"  # auto (bf16 on a GPU) | no | bf16 | fp16
-    compile: str = "auto"  # auto (on a GPU) | yes | no
-    paraphrases: bool = False  # draw each labelled sample's sentence among its task's phrasings
-    init_from: str | None = None  # a trained policy's model directory to start from (fine-tuning)
-    lr_schedule: str = "constant"  # constant | cosine (to zero at --steps), both after the warmup
-    progress: bool = True
-    command: list[str] = field(default_factory=lambda: list(sys.argv))
+# The trainer's settings, which are its command line (``--batch-size`` is ``batch_size``).
+TrainArgs = PolicyOptions
 
-    def resolved(self) -> TrainArgs:
-        if self.kind not in KINDS:
-            raise TrainingError(f"unknown policy kind {self.kind!r}; expected one of {sorted(KINDS)}")
-        if self.config not in TRAIN_PRESETS:
-            raise TrainingError(f"unknown config {self.config!r}; expected one of {sorted(TRAIN_PRESETS)}")
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise TrainingError(f"unknown learning-rate schedule {self.lr_schedule!r}; "
-                                f"expected one of {sorted(LR_SCHEDULES)}")
-        if self.paraphrases and not named_config(self.config, KINDS[self.kind].conditioning).uses_language:
-            raise TrainingError("--paraphrases draws instructions: only the language-conditioned policies (lcbc, moo) "
-                                "read them")
-        preset = TRAIN_PRESETS[self.config]
-        return TrainArgs(**{**asdict(self), "steps": self.steps or preset["steps"],
-                            "batch_size": self.batch_size or preset["batch_size"]})
 
-    def identity(self) -> dict[str, Any]:
-        """The settings a resumed run must share with the original (all that change numbers)."""
-        keep = ("kind", "config", "steps", "batch_size", "seed")
-        identity = {k: v for k, v in asdict(self).items() if k in keep} | {"data": str(Path(self.data).resolve())}
-        # The options added later join only when set, so runs started before them still resume.
-        optional = {"paraphrases": self.paraphrases, "lr_schedule": self.lr_schedule != "constant" and self.lr_schedule,
-                    "init_from": self.init_from and str(Path(self.init_from).resolve())}
-        return identity | {k: v for k, v in optional.items() if v}
+def resolve(args: TrainArgs) -> TrainArgs:
+    """``args`` checked, with the config's steps and batch size where they are not given."""
+    if args.kind not in KINDS:
+        raise TrainingError(f"unknown policy kind {args.kind!r}; expected one of {sorted(KINDS)}")
+    if args.config not in TRAIN_PRESETS:
+        raise TrainingError(f"unknown config {args.config!r}; expected one of {sorted(TRAIN_PRESETS)}")
+    if args.lr_schedule not in LR_SCHEDULES:
+        raise TrainingError(f"unknown learning-rate schedule {args.lr_schedule!r}; "
+                            f"expected one of {sorted(LR_SCHEDULES)}")
+    if args.paraphrases and not named_config(args.config, KINDS[args.kind].conditioning).uses_language:
+        raise TrainingError("--paraphrases draws instructions: only the language-conditioned policies (lcbc, moo) "
+                            "read them")
+    return args.with_preset(TRAIN_PRESETS[args.config])
 
 
 def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig,
@@ -158,14 +136,14 @@ def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: 
     if config.conditioning != "language_mask":
         return dataset
     from susie_bench.data.boxes import build_boxes
-    from susie_bench.tasks.calvin.language import embed
+    from susie_bench.text_encoder import embed
 
     return MooTrainingDataset(dataset, build_boxes(dataset.ds, progress=progress), config.image_size, embed)
 
 
 def main(args: TrainArgs) -> Path:
     """Train (or, with ``resume``, continue training) and return the final model directory."""
-    args = args.resolved()
+    args = resolve(args)
     kind = KINDS[args.kind]
     config = named_config(args.config, kind.conditioning)
     out = Path(args.out)
@@ -210,45 +188,23 @@ def main(args: TrainArgs) -> Path:
         truncate_metrics(out / METRICS_FILE, start_step)
     ema.to(device)
 
-    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
-    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=collate,
-                        persistent_workers=args.num_workers > 0)
-    use_compile = args.compile == "yes" or (args.compile == "auto" and device.type == "cuda")
-    # The training call goes through `model`: compiled and, with several processes, DDP-wrapped.
-    model, optimizer, loader, lr_schedule = accelerator.prepare(torch.compile(policy) if use_compile else policy,
-                                                                optimizer, loader, lr_schedule)
+    # The training call goes through `wrapped`: compiled and, with several processes, DDP-wrapped.
+    wrapped, optimizer, loader, lr_schedule = prepare_training(accelerator, policy, optimizer, lr_schedule, dataset,
+                                                               args, start_step)
 
     # -- the loop ------------------------------------------------------------------------------------
+    def checkpoint(step: int) -> None:
+        meta = checkpoint_meta(step, args.kind, args, source)
+        save_checkpoint(checkpoints, step, policy, policy, optimizer, lr_schedule, ema, meta)
+        plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
+
     log = TrainingLog(out, f"train {args.kind} ({args.config})", args.steps, start_step, args.log_every,
                       args.checkpoint_minutes, accelerator, progress)
-    model.train()
-    step = start_step
-    for step, batch in enumerate(loader, start=start_step):
-        rank = accelerator.process_index
-        torch.manual_seed(args.seed * 1_000_003 + step + 1_000_000_007 * rank)  # dropout: a function of the step too
-        generator = step_generator(args.seed, step, rank, device)
-        with accelerator.autocast():
-            loss, _ = model(batch, generator)  # through the wrapper: DDP averages the gradients
-        accelerator.backward(loss)
-        optimizer.step()
-        lr_schedule.step()
-        optimizer.zero_grad(set_to_none=True)
-        ema.step(policy.parameters())
-
-        row = log.record(step + 1, float(loss.detach()), len(batch["actions"]) * accelerator.num_processes,
-                         lr_schedule.get_last_lr()[0])
-        if row is not None and log.checkpoint_due(step + 1):
-            row["val_loss"] = validation_loss(policy, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
-                                              device)
-            log.write(row)  # before the checkpoint: a resumed run drops rows past its checkpoint
-            if accelerator.is_main_process:
-                meta = checkpoint_meta(step + 1, args.kind, args, source)
-                save_checkpoint(checkpoints, step + 1, policy, policy, optimizer, lr_schedule, ema, meta)
-                plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
-            log.checkpointed()
-        elif row is not None:
-            log.write(row)
-    return log.final_model(checkpoints, step)
+    return train_loop(loader, log, accelerator=accelerator, wrapped=wrapped, trained=policy, optimizer=optimizer,
+                      lr_schedule=lr_schedule, ema=ema, seed=args.seed, start_step=start_step, checkpoints=checkpoints,
+                      validate=lambda: validation_loss(policy, ema, val_dataset, args.batch_size, args.seed,
+                                                       args.val_batches, device),
+                      checkpoint=checkpoint)
 
 
 def load_init(path: str | os.PathLike,
@@ -267,19 +223,10 @@ def load_init(path: str | os.PathLike,
     return trained.state_dict(), record
 
 
-# -- command line ------------------------------------------------------------------------------------
-def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
-    return TrainArgs(kind=ns.kind, data=ns.data, out=ns.out, config=ns.config, steps=ns.steps, batch_size=ns.batch_size,
-                     seed=ns.seed, device=ns.device, resume=ns.resume, num_workers=ns.num_workers,
-                     checkpoint_minutes=ns.checkpoint_minutes, mixed_precision=ns.mixed_precision,
-                     compile=ns.compile, paraphrases=ns.paraphrases, init_from=ns.init_from,
-                     lr_schedule=ns.lr_schedule, progress=not ns.no_progress)
-
-
 if __name__ == "__main__":  # accelerate launch -m susie_bench.training.policy ...
     parser = argparse.ArgumentParser(prog="python -m susie_bench.training.policy")
-    add_policy_arguments(parser)
+    add_arguments(parser, TrainArgs)
     try:
-        print(main(args_from_namespace(parser.parse_args())))
+        print(main(from_namespace(TrainArgs, parser.parse_args())))
     except (TrainingError, DatasetError, CheckpointError) as e:
         sys.exit(f"error: {e}")

@@ -13,8 +13,8 @@ run continued with ``--resume`` ends with the same weights; atomic checkpoints
 ``OUT/checkpoints/<step>/{model,training_state}`` every ``--checkpoint-minutes`` and at the end,
 ``LATEST``, a refusal to resume with other settings; ``metrics.csv`` and ``loss.png`` (with the
 EMA model's validation loss); Accelerate for one CPU, one GPU (bf16 autocast) or several.
-Each checkpoint also draws ``OUT/samples.png``: fixed validation frames, the EMA model's
-subgoals for them and the true frames k steps later.
+Each checkpoint also draws ``OUT/samples.png`` (unless ``--no-samples``): fixed validation
+frames, the EMA model's subgoals for them and the true frames k steps later.
 
 Optimiser (the paper's finetuning recipe, SuSIE's code): AdamW, weight decay 0.01, gradient
 clipping at 1.0, constant learning rate after a linear warmup, EMA of the UNet with decay 0.999
@@ -26,13 +26,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader
 
 from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.data.images import labelled_grid, write_png
@@ -40,24 +38,23 @@ from susie_bench.data.torch_dataset import CalvinTrainingDataset, subgoal_pairs
 from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.subgoal import SubgoalModel, named_config
 from susie_bench.provenance import git_revision
-from susie_bench.training import SUBGOAL_CONFIG_NAMES, add_subgoal_arguments
 from susie_bench.training.common import (
     METRICS_FILE,
-    StepBatchSampler,
     TrainingError,
     TrainingLog,
     checkpoint_meta,
-    collate,
     ema_weights,
     load_training_state,
     make_accelerator,
     open_run_dir,
     plot_loss_curve,
+    prepare_training,
     save_checkpoint,
-    step_generator,
+    train_loop,
     truncate_metrics,
     validation_loss,
 )
+from susie_bench.training.options import SUBGOAL_CONFIG_NAMES, SubgoalOptions, add_arguments, from_namespace
 
 # The trainer's settings per named config (the architecture is in models.subgoal.config).
 # ip2p: the spec's (SuSIE's CALVIN config: batch 128, 40k steps; AdamW 1e-4, 800 warmup steps).
@@ -77,48 +74,22 @@ SAMPLE_PICTURE, SAMPLE_PAIRS = "samples.png", 6
 assert sorted(TRAIN_PRESETS) == sorted(SUBGOAL_CONFIG_NAMES)
 
 
-@dataclass
-class TrainArgs:
-    data: str
-    out: str
-    config: str = "cpu"
-    init: str | None = None  # ip2p: the InstructPix2Pix directory
-    steps: int | None = None  # default: the config's
-    batch_size: int | None = None  # default: the config's
-    k_min: int = 20
-    k_max: int = 21
-    seed: int = 0
-    device: str = "auto"  # auto | cpu | cuda
-    resume: bool = False
-    num_workers: int = 1
-    checkpoint_minutes: float = 10.0
-    log_every: int = 50
-    val_batches: int = 4
-    mixed_precision: str = "auto"  # auto (bf16 on a GPU) | no | bf16 | fp16
-    compile: str = "auto"  # auto (on a GPU) | yes | no
-    progress: bool = True
-    samples: bool = True  # draw samples.png at every checkpoint
-    command: list[str] = field(default_factory=lambda: list(sys.argv))
+# The trainer's settings, which are its command line (``--k-min`` is ``k_min``).
+TrainArgs = SubgoalOptions
 
-    def resolved(self) -> TrainArgs:
-        if self.config not in TRAIN_PRESETS:
-            raise TrainingError(f"unknown subgoal config {self.config!r}; expected one of {sorted(TRAIN_PRESETS)}")
-        if not 0 <= self.k_min < self.k_max:
-            raise TrainingError(f"--k-min {self.k_min} / --k-max {self.k_max}: need 0 <= k_min < k_max")
-        preset = TRAIN_PRESETS[self.config]
-        return TrainArgs(**{**asdict(self), "steps": self.steps or preset["steps"],
-                            "batch_size": self.batch_size or preset["batch_size"]})
 
-    def identity(self) -> dict[str, Any]:
-        """The settings a resumed run must share with the original (all that change numbers)."""
-        keep = ("config", "steps", "batch_size", "seed", "k_min", "k_max")
-        return {k: v for k, v in asdict(self).items() if k in keep} | {
-            "data": str(Path(self.data).resolve()), "init": str(Path(self.init).resolve()) if self.init else None}
+def resolve(args: TrainArgs) -> TrainArgs:
+    """``args`` checked, with the config's steps and batch size where they are not given."""
+    if args.config not in TRAIN_PRESETS:
+        raise TrainingError(f"unknown subgoal config {args.config!r}; expected one of {sorted(TRAIN_PRESETS)}")
+    if not 0 <= args.k_min < args.k_max:
+        raise TrainingError(f"--k-min {args.k_min} / --k-max {args.k_max}: need 0 <= k_min < k_max")
+    return args.with_preset(TRAIN_PRESETS[args.config])
 
 
 def main(args: TrainArgs) -> Path:
     """Train (or, with ``resume``, continue training) and return the final model directory."""
-    args = args.resolved()
+    args = resolve(args)
     config = named_config(args.config)
     preset = TRAIN_PRESETS[args.config]
     out = Path(args.out)
@@ -164,48 +135,25 @@ def main(args: TrainArgs) -> Path:
     model.to(device)
     ema.to(device)
 
-    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
-    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=collate,
-                        persistent_workers=args.num_workers > 0)
-    use_compile = args.compile == "yes" or (args.compile == "auto" and device.type == "cuda")
     # The training call goes through `wrapped`: compiled and, with several processes, DDP-wrapped.
-    wrapped, optimizer, loader, lr_schedule = accelerator.prepare(torch.compile(model) if use_compile else model,
-                                                                  optimizer, loader, lr_schedule)
+    wrapped, optimizer, loader, lr_schedule = prepare_training(accelerator, model, optimizer, lr_schedule, dataset,
+                                                               args, start_step)
 
-    # -- the loop ------------------------------------------------------------------------------------
+    # -- the loop (only the UNet trains) -------------------------------------------------------------
+    def checkpoint(step: int) -> None:
+        meta = checkpoint_meta(step, "subgoal", args, source)
+        save_checkpoint(checkpoints, step, model, unet, optimizer, lr_schedule, ema, meta)
+        plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"subgoal model ({args.config})")
+        if args.samples:
+            _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step)
+
     log = TrainingLog(out, f"train subgoal ({args.config})", args.steps, start_step, args.log_every,
                       args.checkpoint_minutes, accelerator, progress)
-    unet.train()
-    step = start_step
-    for step, batch in enumerate(loader, start=start_step):
-        rank = accelerator.process_index
-        torch.manual_seed(args.seed * 1_000_003 + step + 1_000_000_007 * rank)
-        generator = step_generator(args.seed, step, rank, device)
-        with accelerator.autocast():
-            loss, _ = wrapped(batch, generator)
-        accelerator.backward(loss)
-        accelerator.clip_grad_norm_(unet.parameters(), GRAD_CLIP)
-        optimizer.step()
-        lr_schedule.step()
-        optimizer.zero_grad(set_to_none=True)
-        ema.step(unet.parameters())
-
-        row = log.record(step + 1, float(loss.detach()), len(batch["instruction"]) * accelerator.num_processes,
-                         lr_schedule.get_last_lr()[0])
-        if row is not None and log.checkpoint_due(step + 1):
-            row["val_loss"] = validation_loss(model, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
-                                              device, ema_module=unet)
-            log.write(row)  # before the checkpoint: a resumed run drops rows past its checkpoint
-            if accelerator.is_main_process:
-                meta = checkpoint_meta(step + 1, "subgoal", args, source)
-                save_checkpoint(checkpoints, step + 1, model, unet, optimizer, lr_schedule, ema, meta)
-                plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"subgoal model ({args.config})")
-                if args.samples:
-                    _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step + 1)
-            log.checkpointed()
-        elif row is not None:
-            log.write(row)
-    return log.final_model(checkpoints, step)
+    return train_loop(loader, log, accelerator=accelerator, wrapped=wrapped, trained=unet, optimizer=optimizer,
+                      lr_schedule=lr_schedule, ema=ema, seed=args.seed, start_step=start_step, checkpoints=checkpoints,
+                      validate=lambda: validation_loss(model, ema, val_dataset, args.batch_size, args.seed,
+                                                       args.val_batches, device, ema_module=unet),
+                      checkpoint=checkpoint, grad_clip=GRAD_CLIP)
 
 
 @torch.no_grad()
@@ -223,18 +171,10 @@ def _sample_picture(model: SubgoalModel, ema, dataset: CalvinTrainingDataset, pa
     write_png(path, labelled_grid(rows, 160, labels, header=f"step {step}: now | generated | true"))
 
 
-# -- command line ------------------------------------------------------------------------------------
-def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
-    return TrainArgs(data=ns.data, out=ns.out, config=ns.config, init=ns.init, steps=ns.steps, batch_size=ns.batch_size,
-                     k_min=ns.k_min, k_max=ns.k_max, seed=ns.seed, device=ns.device, resume=ns.resume,
-                     num_workers=ns.num_workers, checkpoint_minutes=ns.checkpoint_minutes,
-                     mixed_precision=ns.mixed_precision, compile=ns.compile, progress=not ns.no_progress)
-
-
 if __name__ == "__main__":  # accelerate launch -m susie_bench.training.subgoal ...
     parser = argparse.ArgumentParser(prog="python -m susie_bench.training.subgoal")
-    add_subgoal_arguments(parser)
+    add_arguments(parser, TrainArgs)
     try:
-        print(main(args_from_namespace(parser.parse_args())))
+        print(main(from_namespace(TrainArgs, parser.parse_args())))
     except (TrainingError, DatasetError, CheckpointError) as e:
         sys.exit(f"error: {e}")

@@ -5,13 +5,14 @@ language-labelled windows) and the inverse dynamics model (on every frame, label
     susie-bench train inverse-dynamics --data data/abc_d --config cpu --out runs/inverse-dynamics-cpu
     accelerate launch -m susie_bench.training.unipi video --data ... --config paper --out ...
 
-One loop, top to bottom, in :func:`main`, with the habits of :mod:`susie_bench.training.policy`:
+One run, top to bottom, in :func:`main`, with the habits of :mod:`susie_bench.training.policy`:
 batches that are a function of (seed, step) alone, so ``--resume`` from the last checkpoint ends
 with the weights of an uninterrupted run; atomic checkpoints ``OUT/checkpoints/<step>/{model,
 training_state}`` every ``--checkpoint-minutes`` and at the end, and ``LATEST``; a refusal to
 resume with other settings; ``metrics.csv`` and ``loss.png`` with the EMA model's validation
 loss; Accelerate for one CPU, one GPU (bf16 autocast) or several processes. Each video-model
-checkpoint also draws ``OUT/samples.png``: fixed validation clips, true above generated.
+checkpoint also draws ``OUT/samples.png`` (unless ``--no-samples``): fixed validation clips,
+true above generated.
 
 Optimisers: the video model as the subgoal model (AdamW, weight decay 0.01, gradient clipping
 at 1.0, EMA decay 0.999), the inverse dynamics model as the policies (Adam 3e-4, EMA 0.998);
@@ -22,13 +23,11 @@ from __future__ import annotations
 
 import argparse
 import sys
-from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader
 
 from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.data.images import labelled_grid, write_png
@@ -39,24 +38,23 @@ from susie_bench.models.inverse_dynamics import named_config as inverse_dynamics
 from susie_bench.models.video import VideoModel
 from susie_bench.models.video import named_config as video_config
 from susie_bench.provenance import git_revision
-from susie_bench.training import UNIPI_CONFIG_NAMES, UNIPI_KINDS, add_unipi_arguments
 from susie_bench.training.common import (
     METRICS_FILE,
-    StepBatchSampler,
     TrainingError,
     TrainingLog,
     checkpoint_meta,
-    collate,
     ema_weights,
     load_training_state,
     make_accelerator,
     open_run_dir,
     plot_loss_curve,
+    prepare_training,
     save_checkpoint,
-    step_generator,
+    train_loop,
     truncate_metrics,
     validation_loss,
 )
+from susie_bench.training.options import UNIPI_CONFIG_NAMES, UNIPI_KINDS, UniPiOptions, add_arguments, from_namespace
 
 # The trainer's settings per model and named config (the architectures are in
 # models.video.config and models.inverse_dynamics.config). The spec gives no UniPi training
@@ -86,40 +84,17 @@ assert sorted(TRAIN_PRESETS) == sorted(UNIPI_KINDS) == sorted(OPTIMISERS)
 assert all(sorted(presets) == sorted(UNIPI_CONFIG_NAMES) for presets in TRAIN_PRESETS.values())
 
 
-@dataclass
-class TrainArgs:
-    kind: str  # video | inverse-dynamics
-    data: str
-    out: str
-    config: str = "cpu"
-    steps: int | None = None  # default: the config's
-    batch_size: int | None = None  # default: the config's
-    seed: int = 0
-    device: str = "auto"  # auto | cpu | cuda
-    resume: bool = False
-    num_workers: int = 1
-    checkpoint_minutes: float = 10.0
-    log_every: int = 50
-    val_batches: int = 4
-    mixed_precision: str = "auto"  # auto (bf16 on a GPU) | no | bf16 | fp16
-    compile: str = "auto"  # auto (on a GPU) | yes | no
-    progress: bool = True
-    samples: bool = True  # video: draw samples.png at every checkpoint
-    command: list[str] = field(default_factory=lambda: list(sys.argv))
+# The trainer's settings, which are its command line (``--batch-size`` is ``batch_size``).
+TrainArgs = UniPiOptions
 
-    def resolved(self) -> TrainArgs:
-        if self.kind not in TRAIN_PRESETS:
-            raise TrainingError(f"unknown UniPi model {self.kind!r}; expected one of {sorted(TRAIN_PRESETS)}")
-        if self.config not in TRAIN_PRESETS[self.kind]:
-            raise TrainingError(f"unknown config {self.config!r}; expected one of {sorted(TRAIN_PRESETS[self.kind])}")
-        preset = TRAIN_PRESETS[self.kind][self.config]
-        return TrainArgs(**{**asdict(self), "steps": self.steps or preset["steps"],
-                            "batch_size": self.batch_size or preset["batch_size"]})
 
-    def identity(self) -> dict[str, Any]:
-        """The settings a resumed run must share with the original (all that change numbers)."""
-        keep = ("kind", "config", "steps", "batch_size", "seed")
-        return {k: v for k, v in asdict(self).items() if k in keep} | {"data": str(Path(self.data).resolve())}
+def resolve(args: TrainArgs) -> TrainArgs:
+    """``args`` checked, with the config's steps and batch size where they are not given."""
+    if args.kind not in TRAIN_PRESETS:
+        raise TrainingError(f"unknown UniPi model {args.kind!r}; expected one of {sorted(TRAIN_PRESETS)}")
+    if args.config not in TRAIN_PRESETS[args.kind]:
+        raise TrainingError(f"unknown config {args.config!r}; expected one of {sorted(TRAIN_PRESETS[args.kind])}")
+    return args.with_preset(TRAIN_PRESETS[args.kind][args.config])
 
 
 def make_model(kind: str, config_name: str) -> VideoModel | InverseDynamicsModel:
@@ -137,7 +112,7 @@ def make_dataset(kind: str, data: str, split: str, model: VideoModel | InverseDy
 
 def main(args: TrainArgs) -> Path:
     """Train (or, with ``resume``, continue training) and return the final model directory."""
-    args = args.resolved()
+    args = resolve(args)
     preset, optimiser = TRAIN_PRESETS[args.kind][args.config], OPTIMISERS[args.kind]
     out = Path(args.out)
     checkpoints = out / "checkpoints"
@@ -176,49 +151,25 @@ def main(args: TrainArgs) -> Path:
     model.to(device)
     ema.to(device)
 
-    sampler = StepBatchSampler(len(dataset), args.batch_size, args.seed, start_step, args.steps)
-    loader = DataLoader(dataset, batch_sampler=sampler, num_workers=args.num_workers, collate_fn=collate,
-                        persistent_workers=args.num_workers > 0)
-    use_compile = args.compile == "yes" or (args.compile == "auto" and device.type == "cuda")
     # The training call goes through `wrapped`: compiled and, with several processes, DDP-wrapped.
-    wrapped, optimizer, loader, lr_schedule = accelerator.prepare(torch.compile(model) if use_compile else model,
-                                                                  optimizer, loader, lr_schedule)
+    wrapped, optimizer, loader, lr_schedule = prepare_training(accelerator, model, optimizer, lr_schedule, dataset,
+                                                               args, start_step)
 
     # -- the loop ------------------------------------------------------------------------------------
+    def checkpoint(step: int) -> None:
+        meta = checkpoint_meta(step, args.kind, args, source)
+        save_checkpoint(checkpoints, step, model, model, optimizer, lr_schedule, ema, meta)
+        plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
+        if args.kind == "video" and args.samples:
+            _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step)
+
     log = TrainingLog(out, f"train {args.kind} ({args.config})", args.steps, start_step, args.log_every,
                       args.checkpoint_minutes, accelerator, progress)
-    model.train()
-    step = start_step
-    for step, batch in enumerate(loader, start=start_step):
-        rank = accelerator.process_index
-        torch.manual_seed(args.seed * 1_000_003 + step + 1_000_000_007 * rank)
-        generator = step_generator(args.seed, step, rank, device)
-        with accelerator.autocast():
-            loss, _ = wrapped(batch, generator)
-        accelerator.backward(loss)
-        if optimiser["grad_clip"] is not None:
-            accelerator.clip_grad_norm_(model.parameters(), optimiser["grad_clip"])
-        optimizer.step()
-        lr_schedule.step()
-        optimizer.zero_grad(set_to_none=True)
-        ema.step(model.parameters())
-
-        row = log.record(step + 1, float(loss.detach()), len(batch["rgb_static"]) * accelerator.num_processes,
-                         lr_schedule.get_last_lr()[0])
-        if row is not None and log.checkpoint_due(step + 1):
-            row["val_loss"] = validation_loss(model, ema, val_dataset, args.batch_size, args.seed, args.val_batches,
-                                              device)
-            log.write(row)  # before the checkpoint: a resumed run drops rows past its checkpoint
-            if accelerator.is_main_process:
-                meta = checkpoint_meta(step + 1, args.kind, args, source)
-                save_checkpoint(checkpoints, step + 1, model, model, optimizer, lr_schedule, ema, meta)
-                plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
-                if args.kind == "video" and args.samples:
-                    _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step + 1)
-            log.checkpointed()
-        elif row is not None:
-            log.write(row)
-    return log.final_model(checkpoints, step)
+    return train_loop(loader, log, accelerator=accelerator, wrapped=wrapped, trained=model, optimizer=optimizer,
+                      lr_schedule=lr_schedule, ema=ema, seed=args.seed, start_step=start_step, checkpoints=checkpoints,
+                      validate=lambda: validation_loss(model, ema, val_dataset, args.batch_size, args.seed,
+                                                       args.val_batches, device),
+                      checkpoint=checkpoint, grad_clip=optimiser["grad_clip"])
 
 
 @torch.no_grad()
@@ -240,18 +191,10 @@ def _sample_picture(model: VideoModel, ema, dataset: VideoClips, path: Path, ste
     write_png(path, labelled_grid(rows, 96, labels, header=f"step {step}: true | generated, per clip"))
 
 
-# -- command line ------------------------------------------------------------------------------------
-def args_from_namespace(ns: argparse.Namespace) -> TrainArgs:
-    return TrainArgs(kind=ns.kind, data=ns.data, out=ns.out, config=ns.config, steps=ns.steps, batch_size=ns.batch_size,
-                     seed=ns.seed, device=ns.device, resume=ns.resume, num_workers=ns.num_workers,
-                     checkpoint_minutes=ns.checkpoint_minutes, mixed_precision=ns.mixed_precision,
-                     compile=ns.compile, progress=not ns.no_progress)
-
-
 if __name__ == "__main__":  # accelerate launch -m susie_bench.training.unipi KIND ...
     parser = argparse.ArgumentParser(prog="python -m susie_bench.training.unipi")
-    add_unipi_arguments(parser)
+    add_arguments(parser, TrainArgs)
     try:
-        print(main(args_from_namespace(parser.parse_args())))
+        print(main(from_namespace(TrainArgs, parser.parse_args())))
     except (TrainingError, DatasetError, CheckpointError) as e:
         sys.exit(f"error: {e}")

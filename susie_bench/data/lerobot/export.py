@@ -18,17 +18,17 @@ from __future__ import annotations
 
 import importlib.metadata
 import os
-import shutil
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from susie_bench.data import layout
+from susie_bench.data import calvin_format
 from susie_bench.data.calvin_dataset import CalvinDataset
 from susie_bench.data.lerobot import features as F
 from susie_bench.data.lerobot import v3
 from susie_bench.data.lerobot.v3 import LeRobotError
+from susie_bench.files import atomic_path
 
 SIDECAR_VERSION = 1
 
@@ -38,26 +38,12 @@ def check_out_dir(out: Path) -> None:
         raise LeRobotError(f"{out} is not empty; choose a new --out")
 
 
-def temporary_dir(out: Path) -> Path:
-    """A fresh directory beside ``out`` to build it in (renamed into place when complete)."""
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    return tmp
-
-
-def move_into_place(tmp: Path, out: Path) -> None:
-    if out.is_dir():
-        out.rmdir()  # empty (checked before the work began); os.replace needs the name free
-    os.replace(tmp, out)
-
-
 def _reorder_blocks(scene_obs: np.ndarray, order: tuple[str, ...]) -> np.ndarray:
     """scene_obs (frames, 24) with its block poses put in our order (red, blue, pink)."""
-    if tuple(order) == layout.OUR_BLOCK_ORDER:
+    if tuple(order) == calvin_format.OUR_BLOCK_ORDER:
         return scene_obs
     out = scene_obs.copy()
-    for slot, colour in enumerate(layout.OUR_BLOCK_ORDER):
+    for slot, colour in enumerate(calvin_format.OUR_BLOCK_ORDER):
         source = order.index(colour)
         out[:, 6 + 6 * slot:12 + 6 * slot] = scene_obs[:, 6 + 6 * source:12 + 6 * source]
     return out
@@ -114,8 +100,8 @@ def export_lerobot(root: str | os.PathLike, out: str | os.PathLike, *, split: st
     video_keys = [f for f, ft in features.items() if ft["dtype"] == "video"]
     keys = [key for key, _, _ in columns]
 
-    tmp = temporary_dir(out)
-    try:
+    with atomic_path(out) as tmp:  # out is empty, or not there (checked before the work began)
+        tmp.mkdir()
         schema = v3.data_schema(features)
         data = v3.RollingParquet(tmp, v3.DATA_PATH, schema, v3.DEFAULT_DATA_FILE_SIZE_IN_MB)
         videos = {f: v3.RollingVideo(tmp, f, fps, video_codec, crf) for f in video_keys}
@@ -196,10 +182,6 @@ def export_lerobot(root: str | os.PathLike, out: str | os.PathLike, *, split: st
             "keys": {feature: key for key, feature, _ in columns},
             "episodes": sidecar_episodes,
         })
-        move_into_place(tmp, out)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
     return out
 
 

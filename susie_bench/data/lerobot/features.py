@@ -28,7 +28,7 @@ feature has one shape.) Video clips (``"format": "video"``): ``rgb_static`` alon
 
 from __future__ import annotations
 
-from susie_bench.data import layout
+from susie_bench.data import calvin_format
 
 CALVIN_STATE_NAMES = (
     "tcp_x", "tcp_y", "tcp_z", "tcp_euler_x", "tcp_euler_y", "tcp_euler_z", "gripper_width",
@@ -36,7 +36,7 @@ CALVIN_STATE_NAMES = (
 )
 CALVIN_SCENE_NAMES = (
     "sliding_door", "drawer", "button", "switch", "lightbulb", "green_light",
-    *(f"{block}_block_{axis}" for block in layout.OUR_BLOCK_ORDER
+    *(f"{block}_block_{axis}" for block in calvin_format.OUR_BLOCK_ORDER
       for axis in ("x", "y", "z", "euler_x", "euler_y", "euler_z")),
 )
 CALVIN_ACTION_NAMES = ("dx", "dy", "dz", "droll", "dpitch", "dyaw", "gripper")
@@ -64,7 +64,7 @@ KINDS = {
         ("rel_actions", ACTION, CALVIN_ACTION_NAMES, True),
         ("actions", ABSOLUTE_ACTION, CALVIN_ABSOLUTE_ACTION_NAMES, False),
     ]),
-    "bridge": (5, "widowx", [  # BridgeData's 5 Hz (susie_bench.envs.widowx.scenes.CONTROL_PERIOD)
+    "bridge": (5, "widowx", [  # BridgeData's 5 Hz (susie_bench.envs.widowx.scene.CONTROL_PERIOD)
         ("rgb_static", STATIC, None, True),
         ("robot_obs", STATE, WIDOWX_STATE_NAMES, False),
         ("actions", ACTION, WIDOWX_ACTION_NAMES, True),

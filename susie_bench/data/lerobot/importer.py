@@ -1,4 +1,4 @@
-"""Import a LeRobotDataset v3.0 with CALVIN-like features into CALVIN's layout.
+"""Import a LeRobotDataset v3.0 with CALVIN-like features into CALVIN's calvin_format.
 
 Each LeRobot episode becomes a recording (``ep_start_end_ids.npy``) whose frame ids are the
 dataset's global ``index``; each run of equal ``task_index`` inside it becomes a language
@@ -30,7 +30,6 @@ from __future__ import annotations
 
 import json
 import os
-import shutil
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -38,16 +37,13 @@ from typing import Any
 
 import numpy as np
 
-from susie_bench.data import layout
-from susie_bench.data.collect import write_manifest
+from susie_bench.data import calvin_format
+from susie_bench.data.calvin_format import write_manifest
 from susie_bench.data.lerobot import features as F
 from susie_bench.data.lerobot import v3
-from susie_bench.data.lerobot.export import (
-    check_out_dir,
-    move_into_place,
-    temporary_dir,
-)
+from susie_bench.data.lerobot.export import check_out_dir
 from susie_bench.data.lerobot.v3 import LeRobotError
+from susie_bench.files import atomic_path
 
 MANIFEST_VERSION = 1
 MAX_FRAME_ID = 10 ** 7  # the layout's 7-digit file names
@@ -69,7 +65,7 @@ def parse_map(items: Iterable[str]) -> dict[str, str | None]:
 
 @dataclass
 class _Manifest:
-    """The imported split's ``collection.json`` (what :func:`collect.write_manifest` writes)."""
+    """The imported split's ``collection.json`` (what :func:`susie_bench.data.calvin_format.write_manifest` writes)."""
 
     body: dict[str, Any]
 
@@ -167,8 +163,8 @@ def import_lerobot(src: str | os.PathLike, out: str | os.PathLike, *, split: str
     from tqdm import tqdm
 
     src, out = Path(src), Path(out)
-    if split not in layout.SPLITS:
-        raise LeRobotError(f"unknown split {split!r}; expected one of {layout.SPLITS}")
+    if split not in calvin_format.SPLITS:
+        raise LeRobotError(f"unknown split {split!r}; expected one of {calvin_format.SPLITS}")
     check_out_dir(out)
     info = read_info(src)
     features: dict[str, dict[str, Any]] = info["features"]
@@ -208,86 +204,79 @@ def import_lerobot(src: str | os.PathLike, out: str | os.PathLike, *, split: str
     kind = sidecar["source"]["kind"] if sidecar else "calvin" if has_actions else "video"
     sidecar_tasks = {e["episode_index"]: e["task"] for e in sidecar["episodes"]} if sidecar else {}
     if embed_fn is None:
-        from susie_bench.tasks.calvin.language import embed as embed_fn
-        from susie_bench.tasks.calvin.language import require_encoder
+        from susie_bench.text_encoder import embed as embed_fn
+        from susie_bench.text_encoder import require_encoder
 
         require_encoder(sorted(set(tasks.values())))
     order = [k for k in F.OUR_KEYS if k in keys_of.values()]  # a frame's keys in our collectors' order
     feature_of = {k: f for f, k in keys_of.items()}
 
-    split_dir_tmp = temporary_dir(out)
-    split_dir = split_dir_tmp / split
-    split_dir.mkdir()
-    data = _DataFiles(src, info["data_path"],
-                      ["episode_index", "frame_index", "timestamp", "index", "task_index",
-                       *(f for f in keys_of if f not in video_keys)])
-    cursors = {f: v3.VideoCursor() for f in video_keys}
-    ranges, windows, records = [], [], {}
-    bar = tqdm(total=sum(int(e["length"]) for e in episodes), unit="frame", disable=not progress,
-               desc=f"import {src.name}", dynamic_ncols=True)
-    try:
-        for ep in episodes:
-            e = int(ep["episode_index"])
-            rows = data.episode(int(ep["data/chunk_index"]), int(ep["data/file_index"]), e)
-            order_in_ep = np.argsort(rows["frame_index"], kind="stable")
-            rows = {c: a[order_in_ep] for c, a in rows.items()}
-            ids = rows["index"].astype(np.int64)
-            if len(ids) != int(ep["length"]) or np.any(np.diff(ids) != 1):
-                raise LeRobotError(f"{src}: episode {e} has {len(ids)} rows (length {ep['length']}), "
-                                   "global indices not consecutive")
-            if ids[0] < 0 or ids[-1] >= MAX_FRAME_ID:
-                raise LeRobotError(f"{src}: frame index {ids[-1]} does not fit CALVIN's 7-digit frame names")
-            for position, frame_id in enumerate(ids):
-                arrays: dict[str, np.ndarray] = {}
-                for key in order:
-                    feature = feature_of[key]
-                    if feature in cursors:
-                        path = src / info["video_path"].format(
-                            video_key=feature, chunk_index=int(ep[f"videos/{feature}/chunk_index"]),
-                            file_index=int(ep[f"videos/{feature}/file_index"]))
-                        t = float(ep[f"videos/{feature}/from_timestamp"]) + float(rows["timestamp"][position])
-                        arrays[key] = cursors[feature].frame_at(path, t)
-                    else:
-                        arrays[key] = rows[feature][position]
-                layout.save_frame(layout.frame_path(split_dir, int(frame_id)), arrays, compress=compress)
-                bar.update(1)
-            ranges.append((int(ids[0]), int(ids[-1])))
-            task_index = rows["task_index"].astype(np.int64)
-            cuts = [0, *(np.flatnonzero(np.diff(task_index)) + 1), len(ids)]
-            for a, b in zip(cuts[:-1], cuts[1:]):
-                if int(task_index[a]) not in tasks:
-                    raise LeRobotError(f"{src}: task_index {task_index[a]} of episode {e} is not in tasks.parquet")
-                text = tasks[int(task_index[a])]
-                name = sidecar_tasks.get(e) if len(cuts) == 2 and e in sidecar_tasks else _task_name(text)
-                windows.append((int(ids[a]), int(ids[b - 1]), text, name))
-            records[f"{e:07d}"] = {"episode_index": e, "start": int(ids[0]), "end": int(ids[-1]),
-                                   "tasks": list(ep.get("tasks") or [])}
-    except BaseException:
-        shutil.rmtree(split_dir_tmp, ignore_errors=True)
-        raise
-    finally:
-        bar.close()
-        for cursor in cursors.values():
-            cursor.close()
+    # out is empty, or not there (checked before the work began)
+    with atomic_path(out) as split_dir_tmp:
+        split_dir = split_dir_tmp / split
+        split_dir.mkdir(parents=True)
+        data = _DataFiles(src, info["data_path"],
+                          ["episode_index", "frame_index", "timestamp", "index", "task_index",
+                           *(f for f in keys_of if f not in video_keys)])
+        cursors = {f: v3.VideoCursor() for f in video_keys}
+        ranges, windows, records = [], [], {}
+        bar = tqdm(total=sum(int(e["length"]) for e in episodes), unit="frame", disable=not progress,
+                   desc=f"import {src.name}", dynamic_ncols=True)
+        try:
+            for ep in episodes:
+                e = int(ep["episode_index"])
+                rows = data.episode(int(ep["data/chunk_index"]), int(ep["data/file_index"]), e)
+                order_in_ep = np.argsort(rows["frame_index"], kind="stable")
+                rows = {c: a[order_in_ep] for c, a in rows.items()}
+                ids = rows["index"].astype(np.int64)
+                if len(ids) != int(ep["length"]) or np.any(np.diff(ids) != 1):
+                    raise LeRobotError(f"{src}: episode {e} has {len(ids)} rows (length {ep['length']}), "
+                                       "global indices not consecutive")
+                if ids[0] < 0 or ids[-1] >= MAX_FRAME_ID:
+                    raise LeRobotError(f"{src}: frame index {ids[-1]} does not fit CALVIN's 7-digit frame names")
+                for position, frame_id in enumerate(ids):
+                    arrays: dict[str, np.ndarray] = {}
+                    for key in order:
+                        feature = feature_of[key]
+                        if feature in cursors:
+                            path = src / info["video_path"].format(
+                                video_key=feature, chunk_index=int(ep[f"videos/{feature}/chunk_index"]),
+                                file_index=int(ep[f"videos/{feature}/file_index"]))
+                            t = float(ep[f"videos/{feature}/from_timestamp"]) + float(rows["timestamp"][position])
+                            arrays[key] = cursors[feature].frame_at(path, t)
+                        else:
+                            arrays[key] = rows[feature][position]
+                    calvin_format.save_frame(calvin_format.frame_path(split_dir, int(frame_id)), arrays, compress=compress)
+                    bar.update(1)
+                ranges.append((int(ids[0]), int(ids[-1])))
+                task_index = rows["task_index"].astype(np.int64)
+                cuts = [0, *(np.flatnonzero(np.diff(task_index)) + 1), len(ids)]
+                for a, b in zip(cuts[:-1], cuts[1:]):
+                    if int(task_index[a]) not in tasks:
+                        raise LeRobotError(f"{src}: task_index {task_index[a]} of episode {e} is not in tasks.parquet")
+                    text = tasks[int(task_index[a])]
+                    name = sidecar_tasks.get(e) if len(cuts) == 2 and e in sidecar_tasks else _task_name(text)
+                    windows.append((int(ids[a]), int(ids[b - 1]), text, name))
+                records[f"{e:07d}"] = {"episode_index": e, "start": int(ids[0]), "end": int(ids[-1]),
+                                       "tasks": list(ep.get("tasks") or [])}
+        finally:
+            bar.close()
+            for cursor in cursors.values():
+                cursor.close()
 
-    try:
         sentences = [w[2] for w in windows]
         embeddings = embed_fn(sentences) if sentences else np.zeros((0, 384), np.float32)
-        lang = layout.language_annotations([(w[0], w[1]) for w in windows], sentences, [w[3] for w in windows],
+        lang = calvin_format.language_annotations([(w[0], w[1]) for w in windows], sentences, [w[3] for w in windows],
                                            embeddings)
-        layout.save_npy(split_dir / layout.LANG_DIR / layout.LANG_FILE, lang)
-        layout.save_npy(split_dir / layout.EP_START_END_FILE, np.array(ranges, dtype=np.int64).reshape(-1, 2))
+        calvin_format.save_npy(split_dir / calvin_format.LANG_DIR / calvin_format.LANG_FILE, lang)
+        calvin_format.save_npy(split_dir / calvin_format.EP_START_END_FILE, np.array(ranges, dtype=np.int64).reshape(-1, 2))
         write_manifest(split_dir, _Manifest({
             "format": kind, "version": MANIFEST_VERSION, "complete": True,
             "actions": has_actions,
-            "block_order": list(layout.OUR_BLOCK_ORDER),
+            "block_order": list(calvin_format.OUR_BLOCK_ORDER),
             "config": {"imported_from": str(src), "codebase_version": info["codebase_version"], "fps": info["fps"],
                        "robot_type": info.get("robot_type"), "map": keys_of, "compress": compress,
                        "source": sidecar["source"] if sidecar else None},
             "frames_done": int(sum(b - a + 1 for a, b in ranges)), "episodes": records,
         }))
-        move_into_place(split_dir_tmp, out)
-    except BaseException:
-        shutil.rmtree(split_dir_tmp, ignore_errors=True)
-        raise
     return out / split

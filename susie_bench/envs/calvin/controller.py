@@ -8,7 +8,7 @@ import math
 import mujoco
 import numpy as np
 
-from susie_bench.envs.calvin import layout as L
+from susie_bench.envs.calvin import geometry as L
 from susie_bench.envs.calvin import robot
 from susie_bench.envs.calvin.scene import CalvinModel
 

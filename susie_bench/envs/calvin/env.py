@@ -72,7 +72,7 @@ import mujoco
 import numpy as np
 from gymnasium import spaces
 
-from susie_bench.envs.calvin import furniture, layout as L, robot
+from susie_bench.envs.calvin import furniture, geometry as L, robot
 from susie_bench.envs.calvin.controller import CartesianController
 from susie_bench.envs.calvin.transforms import (
     euler_to_mat, euler_to_quat, mat_to_euler, rotation_error, rotvec_to_mat,

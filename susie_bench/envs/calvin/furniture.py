@@ -1,7 +1,7 @@
 """The CALVIN play table as composable MjSpec parts: desk with drawer, cabinet with shelf and
 sliding door, button + LED, switch + lightbulb, the three blocks, the floor.
 
-Each ``add_*`` function adds one part for a :class:`~susie_bench.envs.calvin.layout.SceneLayout`.
+Each ``add_*`` function adds one part for a :class:`~susie_bench.envs.calvin.geometry.SceneLayout`.
 Geoms are named so that contacts get CALVIN's labels (:func:`contact_label`): the desk and the
 cabinet around the shelf are one "table" (CALVIN's base link), the shelf plank is the "slider",
 every part of the drawer is the "drawer"; any other furniture is "furniture".
@@ -12,8 +12,8 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from susie_bench.envs.calvin import layout as L
-from susie_bench.envs.calvin.layout import SceneLayout, Wood
+from susie_bench.envs.calvin import geometry as L
+from susie_bench.envs.calvin.geometry import SceneLayout, Wood
 
 # Collision bits: 1 fixed world, 2 robot, 4 blocks, 8 moving furniture. Moving furniture slides
 # inside fixed furniture without colliding with it; blocks collide with everything.

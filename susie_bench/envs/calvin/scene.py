@@ -12,8 +12,8 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
-from susie_bench.envs.calvin import furniture, layout as L, robot
-from susie_bench.envs.calvin.layout import SceneLayout
+from susie_bench.envs.calvin import furniture, geometry as L, robot
+from susie_bench.envs.calvin.geometry import SceneLayout
 from susie_bench.envs.calvin.transforms import camera_xyaxes
 
 CONTROL_HZ = 30

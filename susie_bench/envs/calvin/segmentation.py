@@ -35,7 +35,7 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from susie_bench.envs.calvin import furniture, layout as L, robot
+from susie_bench.envs.calvin import furniture, geometry as L, robot
 from susie_bench.envs.calvin.scene import STATIC_CAMERA
 from susie_bench.envs.rendering import SegmentationRenderer
 

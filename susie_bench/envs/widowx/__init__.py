@@ -3,5 +3,5 @@
 ``robot`` (the arm, from the Interbotix wx250s kinematics), ``controller`` (Cartesian IK),
 ``objects`` and ``furniture`` (the parts), ``scenes`` (scenes A, B and C, their camera),
 ``placement`` (where objects start), ``env`` (:class:`~susie_bench.envs.widowx.env.WidowXEnv`),
-``training`` (the bridge-like training scenes), ``hand`` (the video-only clips of a hand).
+``training_scenes`` (the bridge-like training scenes), ``hand`` (the video-only clips of a hand).
 """

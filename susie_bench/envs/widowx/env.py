@@ -1,8 +1,8 @@
 """``WidowXEnv``: one of the SuSIE paper's real-world WidowX scenes (A, B or C), or one of the
-bridge-like training scenes (``"bridge-<k>"``, :mod:`susie_bench.envs.widowx.training`), as a
+bridge-like training scenes (``"bridge-<k>"``, :mod:`susie_bench.envs.widowx.training_scenes`), as a
 gymnasium environment.
 
-Actions, BridgeData's convention (7-d, 5 Hz control, physics at ``scenes.PHYSICS_TIMESTEP``):
+Actions, BridgeData's convention (7-d, 5 Hz control, physics at ``scene.PHYSICS_TIMESTEP``):
 
 * ``action[0:3]``: end-effector position change, metres, world (= robot base) axes;
 * ``action[3:6]``: end-effector rotation change (roll, pitch, yaw) in radians: the rotation
@@ -63,9 +63,10 @@ from gymnasium import spaces
 from susie_bench.envs.calvin.transforms import euler_to_mat, mat_to_euler, rotation_error, rotvec_to_mat
 from susie_bench.envs.base import MujocoRobotEnv, image_size_hw
 from susie_bench.envs.physics import instability_count
-from susie_bench.envs.widowx import placement, robot, scenes
+from susie_bench.envs.widowx import placement, robot
 from susie_bench.envs.widowx.controller import CartesianController
-from susie_bench.envs.widowx.scenes import CAMERA, ROBOT_LABEL, SUBSTEPS, WidowXModel
+from susie_bench.envs.widowx.scene import CAMERA, ROBOT_LABEL, SCENES, SUBSTEPS, SceneLayout, WidowXModel
+from susie_bench.envs.widowx.training_scenes import training_scene
 
 ACTION_LOW = np.array([-0.05, -0.05, -0.05, -0.25, -0.25, -0.25, 0.0], dtype=np.float32)
 ACTION_HIGH = np.array([0.05, 0.05, 0.05, 0.25, 0.25, 0.25, 1.0], dtype=np.float32)
@@ -77,8 +78,29 @@ MAX_PENETRATION = 0.004  # m an object may sink into anything when a layout is p
 _ACTION_LOW, _ACTION_HIGH = ACTION_LOW.astype(np.float64), ACTION_HIGH.astype(np.float64)
 
 
+def get_scene(scene: str | SceneLayout) -> SceneLayout:
+    """A scene by name: ``"A"``, ``"B"``, ``"C"`` (the paper's) or ``"bridge-<k>"`` (the
+    bridge-like training scenes, :mod:`susie_bench.envs.widowx.training_scenes`); a
+    :class:`SceneLayout` is returned as it is."""
+    if isinstance(scene, SceneLayout):
+        return scene
+    if isinstance(scene, str) and scene in SCENES:
+        return SCENES[scene]
+    if isinstance(scene, str) and scene.startswith("bridge-"):
+        try:
+            index = int(scene.removeprefix("bridge-"))
+        except ValueError:
+            index = -1
+        if index >= 0:
+            return training_scene(index)
+    raise ValueError(f"unknown WidowX scene {scene!r}; expected one of {sorted(SCENES)} or 'bridge-<k>' "
+                     "(a bridge-like training scene)")
+
+
 class OverlapError(ValueError):
     """A layout puts an object deeper than MAX_PENETRATION into something."""
+
+
 OBS_MODES = ("rgb", "rgbd", "state")
 RESET_OPTIONS = frozenset({"layout", "state"})
 ROBOT_OBS_SIZE = 14
@@ -94,7 +116,7 @@ class WidowXEnv(MujocoRobotEnv):
 
     def __init__(
         self,
-        scene: str | scenes.SceneLayout = "A",
+        scene: str | SceneLayout = "A",
         obs_mode: str = "rgb",
         render_mode: str | None = None,
         image_size: int | tuple[int, int] = 256,
@@ -104,7 +126,7 @@ class WidowXEnv(MujocoRobotEnv):
             raise ValueError(f"unknown obs_mode {obs_mode!r}; expected one of {OBS_MODES}")
         if render_mode not in (None, *self.metadata["render_modes"]):
             raise ValueError(f"unknown render_mode {render_mode!r}; expected None or 'rgb_array'")
-        self.scene = scenes.get_scene(scene)
+        self.scene = get_scene(scene)
         self.obs_mode = obs_mode
         self.render_mode = render_mode
         self._wm = WidowXModel.build(self.scene)

@@ -11,7 +11,7 @@ banana) among them, on tables and walls of many looks, striped and checked cloth
 The hand is kinematic (MuJoCo mocap bodies, no collisions): it follows a scripted path of
 waypoints at a speed drawn per clip, and a held object follows it rigidly; put down or let go,
 the object is simulated again and falls, tips or settles by itself. Each clip is built and
-filmed from a generator seeded by the collector (:mod:`susie_bench.data.bridge_collect`) alone.
+filmed from a generator seeded by the collector (:mod:`susie_bench.collection.bridge`) alone.
 Frames are taken at 5 Hz like the robot data; a clip records no actions, only its caption,
 phrased as Something-Something's labels are ("putting carrot into bowl", "moving crayon from
 left to right"), with several phrasings per family.
@@ -26,11 +26,12 @@ import mujoco
 import numpy as np
 
 from susie_bench.envs.rendering import MultiCameraRenderer
-from susie_bench.envs.widowx import furniture, objects, placement, scenes, textures
+from susie_bench.envs.widowx import furniture, objects, placement, textures
 from susie_bench.envs.widowx.furniture import Tabletop
-from susie_bench.envs.widowx.objects import OBJECTS
-from susie_bench.envs.widowx.scenes import CAMERA, CONTROL_PERIOD, PHYSICS_TIMESTEP, Camera, Region, SceneLayout
-from susie_bench.tasks.widowx.success import half_height, rotation
+from susie_bench.envs.widowx.objects import OBJECTS, half_height, rotation
+from susie_bench.envs.widowx.scene import (CAMERA, CONTROL_PERIOD, PHYSICS_TIMESTEP, Camera, Region, SceneLayout, add_camera,
+                                            prepare_spec)
+from susie_bench.envs.widowx.training_scenes import sample_training_layout
 
 FAMILIES = ("put_in", "put_on", "move_right", "move_left", "slide_right", "slide_left", "lift")
 NAMES: dict[str, tuple[str, ...]] = {
@@ -104,7 +105,7 @@ def build_clip_scene(rng: np.random.Generator, names: tuple[str, ...]) -> tuple[
     """The spec of a clip's scene (a table, a wall, ``names`` parked away, the camera, the
     hand) and a layout that places the objects on the table."""
     spec = mujoco.MjSpec()
-    scenes._setup(spec, "video")
+    prepare_spec(spec, "video")
     key = spec.light("key")
     key.diffuse = [float(rng.uniform(0.45, 0.65))] * 3
     key.ambient = [float(rng.uniform(0.3, 0.45))] * 3
@@ -130,7 +131,7 @@ def build_clip_scene(rng: np.random.Generator, names: tuple[str, ...]) -> tuple[
     look_at = np.array([0.33, 0.02, 0.04]) + rng.uniform(-0.04, 0.04, 3)
     forward = look_at - eye
     camera = Camera(eye=tuple(float(v) for v in eye), forward=tuple(float(v) for v in forward))
-    scenes._add_camera(spec, camera)
+    add_camera(spec, camera)
     work = Region(x=(0.12, 0.52), y=(-0.3, 0.3), z=0.0)
     layout = SceneLayout(name="video", description="a hand at a table", objects=names, spawn={n: work for n in names},
                          camera=camera, workspace_low=(0.0, -0.5, -0.01), workspace_high=(0.6, 0.5, 0.5),
@@ -286,8 +287,6 @@ def record_clip(config: Any, index: int, attempt: int, seed_seq: np.random.SeedS
     names = tuple([held] + ([other] if other else []) + list(rng.choice(extras, size=int(rng.integers(0, 3)),
                                                                         replace=False)))
     spec, scene = build_clip_scene(rng, names)
-    from susie_bench.envs.widowx.training import sample_training_layout
-
     start = sample_training_layout(scene, rng)
     film = _Film(spec, scene, config.image_size, rng)
     try:

@@ -312,7 +312,7 @@ def _spoon(spec: mujoco.MjSpec, body: mujoco.MjsBody, m: ObjectModel) -> None:
     _draw(body, _ELLIPSOID, steel, size=[0.014, 0.008, 0.0026], pos=[-0.088, 0, -0.002])
 
 
-# -- objects of the bridge-like training scenes only (susie_bench.envs.widowx.training) ------------
+# -- objects of the bridge-like training scenes only (susie_bench.envs.widowx.training_scenes) ------------
 CORN = ObjectModel("corn", (0.07, 0.021, 0.021), mass=0.08, friction=0.7, footprint=0.073)
 LEMON = ObjectModel("lemon", (0.034, 0.026, 0.026), mass=0.06, friction=0.6, footprint=0.043)
 BLOCK = ObjectModel("block", (0.02, 0.02, 0.02), mass=0.03, friction=0.6, footprint=0.029)
@@ -399,3 +399,15 @@ def add_object(spec: mujoco.MjSpec, name: str, pos=(0.0, 0.0, 0.0)) -> mujoco.Mj
     body.add_freejoint(name=name)
     build(spec, body, model)
     return body
+
+
+def rotation(quat) -> np.ndarray:
+    """The 3x3 rotation matrix of a MuJoCo quaternion (w, x, y, z)."""
+    mat = np.empty(9)
+    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
+    return mat.reshape(3, 3)
+
+
+def half_height(name: str, quat) -> float:
+    """Half the world-vertical extent of ``name``'s bounding box in the orientation ``quat``."""
+    return float(np.abs(rotation(quat)[2]) @ np.asarray(OBJECTS[name].half_extents))

@@ -15,7 +15,7 @@ from collections.abc import Mapping, Sequence
 import numpy as np
 
 from susie_bench.envs.widowx.objects import OBJECTS
-from susie_bench.envs.widowx.scenes import CAMERA_RESOLUTION, Region, SceneLayout, Spot, project
+from susie_bench.envs.widowx.scene import CAMERA_RESOLUTION, Region, SceneLayout, Spot, project
 
 Placement = tuple[float, float, float, float]
 Layout = dict[str, Placement]

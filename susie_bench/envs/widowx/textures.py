@@ -11,7 +11,7 @@ import mujoco
 import numpy as np
 
 from susie_bench.envs.calvin.furniture import wood_texture
-from susie_bench.envs.calvin.layout import Wood
+from susie_bench.envs.calvin.geometry import Wood
 
 __all__ = ["Wood", "add_material", "brick_texture", "gingham_texture", "speckle_texture", "stripes_texture",
            "tile_texture", "wood_texture"]

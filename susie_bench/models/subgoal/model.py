@@ -34,7 +34,6 @@ from __future__ import annotations
 import copy
 import json
 import os
-import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -43,6 +42,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from susie_bench.files import atomic_path
 from susie_bench.models.checkpoint import (CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, read_meta,
                                           read_model_config, write_json)
 from susie_bench.models.diffusion import denoising_loss
@@ -199,28 +199,24 @@ class SubgoalModel(nn.Module):
     def save_pretrained(self, path: str | os.PathLike, meta: Mapping[str, Any], dtype: torch.dtype | None = None) -> Path:
         """Write the model directory atomically (a temporary sibling renamed into place);
         ``dtype`` (e.g. float16) casts the saved weights."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
+        with atomic_path(path) as tmp:
+            tmp.mkdir()
 
-        def save(module: nn.Module, name: str) -> None:
-            module = copy.deepcopy(module).to(dtype) if dtype is not None else module
-            module.save_pretrained(tmp / name, safe_serialization=True)
+            def save(module: nn.Module, name: str) -> None:
+                module = copy.deepcopy(module).to(dtype) if dtype is not None else module
+                module.save_pretrained(tmp / name, safe_serialization=True)
 
-        save(self.unet, "unet")
-        if self.vae is not None:
-            save(self.vae, "vae")
-        if isinstance(self.text, ClipText):
-            save(self.text.text_model, "text_encoder")
-            self.text.tokenizer.save_pretrained(tmp / "tokenizer")
-        self.sampler.save_pretrained(tmp / "scheduler")
-        write_json(tmp / CONFIG_FILE, {"kind": self.kind, "format_version": FORMAT_VERSION, "config": self.config.to_dict()})
-        write_json(tmp / META_FILE, dict(meta))
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
-        return path
+            save(self.unet, "unet")
+            if self.vae is not None:
+                save(self.vae, "vae")
+            if isinstance(self.text, ClipText):
+                save(self.text.text_model, "text_encoder")
+                self.text.tokenizer.save_pretrained(tmp / "tokenizer")
+            self.sampler.save_pretrained(tmp / "scheduler")
+            write_json(tmp / CONFIG_FILE, {"kind": self.kind, "format_version": FORMAT_VERSION,
+                                           "config": self.config.to_dict()})
+            write_json(tmp / META_FILE, dict(meta))
+        return Path(path)
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: torch.device | str = "cpu",

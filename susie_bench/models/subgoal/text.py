@@ -4,7 +4,7 @@ Both are frozen and memoise every sentence they have encoded (an evaluation or a
 meets a few hundred sentences, thousands of times each).
 
 - :class:`TokenText`: a function giving each sentence's token embeddings (the bundled MiniLM's
-  by default, :func:`susie_bench.tasks.calvin.language.embed_tokens`), padded or cut to a fixed
+  by default, :func:`susie_bench.text_encoder.embed_tokens`), padded or cut to a fixed
   length with a mask.
 - :class:`ClipText`: a CLIP tokenizer and text model (InstructPix2Pix's), padded to the
   tokenizer's length without a mask, as Stable Diffusion pipelines do.
@@ -66,7 +66,7 @@ class TokenText(TextEncoder):
         if embed_tokens is None:
             # The MiniLM encoder lives with the CALVIN instructions (one cached copy for the
             # policies' sentence embeddings and these); imported only when first needed.
-            from susie_bench.tasks.calvin.language import embed_tokens
+            from susie_bench.text_encoder import embed_tokens
         out = []
         for sentence, tokens in zip(sentences, embed_tokens(sentences)):
             tokens = torch.as_tensor(np.asarray(tokens, dtype=np.float32))

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import copy
 import os
-import shutil
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -34,6 +33,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from susie_bench.files import atomic_path
 from susie_bench.models.checkpoint import (CONFIG_FILE, FORMAT_VERSION, META_FILE, CheckpointError, read_meta,
                                           read_model_config, write_json)
 from susie_bench.models.diffusion import denoising_loss
@@ -79,19 +79,15 @@ class VideoModel(nn.Module):
     def save_pretrained(self, path: str | os.PathLike, meta: Mapping[str, Any], dtype: torch.dtype | None = None) -> Path:
         """Write the model directory atomically (a temporary sibling renamed into place);
         ``dtype`` (e.g. float16) casts the saved weights."""
-        path = Path(path)
-        tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-        shutil.rmtree(tmp, ignore_errors=True)
-        tmp.mkdir(parents=True)
         unet = copy.deepcopy(self.unet).to(dtype) if dtype is not None else self.unet
-        unet.save_pretrained(tmp / "unet", safe_serialization=True)
-        self.sampler.save_pretrained(tmp / "scheduler")
-        write_json(tmp / CONFIG_FILE, {"kind": self.kind, "format_version": FORMAT_VERSION, "config": self.config.to_dict()})
-        write_json(tmp / META_FILE, dict(meta))
-        if path.exists():
-            shutil.rmtree(path)
-        os.replace(tmp, path)
-        return path
+        with atomic_path(path) as tmp:
+            tmp.mkdir()
+            unet.save_pretrained(tmp / "unet", safe_serialization=True)
+            self.sampler.save_pretrained(tmp / "scheduler")
+            write_json(tmp / CONFIG_FILE, {"kind": self.kind, "format_version": FORMAT_VERSION,
+                                           "config": self.config.to_dict()})
+            write_json(tmp / META_FILE, dict(meta))
+        return Path(path)
 
     @classmethod
     def from_pretrained(cls, path: str | os.PathLike, device: torch.device | str = "cpu") -> VideoModel:

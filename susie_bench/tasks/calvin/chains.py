@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from susie_bench.envs.calvin.layout import BLOCK_NAMES
+from susie_bench.envs.calvin.geometry import BLOCK_NAMES
 from susie_bench.tasks.calvin.symbolic import STATE_VALUES, SymbolicState, Value
 from susie_bench.tasks.calvin.tasks import TASKS, TASKS_BY_NAME
 

@@ -6,7 +6,7 @@ from collections.abc import Mapping
 
 import numpy as np
 
-from susie_bench.envs.calvin.layout import (
+from susie_bench.envs.calvin.geometry import (
     BLOCK_NAMES,
     DRAWER_TRAVEL,
     SCENES,

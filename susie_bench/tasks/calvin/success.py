@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 
 from susie_bench.envs.calvin.transforms import mat_to_euler
-from susie_bench.envs.calvin.layout import BLOCK_NAMES
+from susie_bench.envs.calvin.geometry import BLOCK_NAMES
 
 Info = Mapping[str, Any]
 Direction = Literal["left", "right"]

@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Union
 
-from susie_bench.envs.calvin.layout import BLOCK_NAMES
+from susie_bench.envs.calvin.geometry import BLOCK_NAMES
 
 Value = Union[int, str]
 SymbolicState = dict[str, Value]

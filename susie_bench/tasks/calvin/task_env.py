@@ -38,7 +38,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from susie_bench.envs.calvin import layout as L, robot
+from susie_bench.envs.calvin import geometry as L, robot
 from susie_bench.envs.calvin.env import CalvinEnv
 from susie_bench.tasks.calvin.chains import initial_states
 from susie_bench.tasks.calvin.start import initial_obs, scene_layout
@@ -115,7 +115,7 @@ class CalvinTaskEnv(gym.Env):
         self.instruction = self.task.instruction_eval
         self.instruction_embedding: np.ndarray | None = None
         if embed_instruction:
-            from susie_bench.tasks.calvin.language import embed  # imports torch on first use
+            from susie_bench.text_encoder import embed  # imports torch on first use
 
             self.instruction_embedding = embed([self.instruction])[0]
         self._start_info: dict[str, Any] | None = None

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from importlib import resources
 from itertools import permutations
 
-from susie_bench.envs.calvin.layout import BLOCK_NAMES
+from susie_bench.envs.calvin.geometry import BLOCK_NAMES
 from susie_bench.tasks.calvin.success import (
     Info,
     LiftBlock,

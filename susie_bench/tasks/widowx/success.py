@@ -31,28 +31,16 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
-import mujoco
 import numpy as np
 
 from susie_bench.envs.widowx.furniture import SCENERY_LABELS, TABLE
-from susie_bench.envs.widowx.objects import OBJECTS
+from susie_bench.envs.widowx.objects import OBJECTS, half_height, rotation
 
 Info = Mapping[str, Any]
 XY_TOLERANCE = 0.003  # m beyond the half diagonal (SimplerEnv's)
 ON_WINDOW = 0.02  # m between X's bottom and a plate's top
 IN_WINDOW = 0.06  # m between X's bottom and a deep container's floor
 MAX_TILT = np.radians(30.0)  # a container (or the moved bowl) must stand this upright
-
-
-def rotation(quat) -> np.ndarray:
-    mat = np.empty(9)
-    mujoco.mju_quat2Mat(mat, np.asarray(quat, dtype=float))
-    return mat.reshape(3, 3)
-
-
-def half_height(name: str, quat) -> float:
-    """Half the world-vertical extent of ``name``'s bounding box in the orientation ``quat``."""
-    return float(np.abs(rotation(quat)[2]) @ np.asarray(OBJECTS[name].half_extents))
 
 
 def upright(quat) -> bool:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-from susie_bench.envs.widowx.scenes import SCENE_C, TABLE_TOP_LINE_X
+from susie_bench.envs.widowx.scene import SCENE_C, TABLE_TOP_LINE_X
 from susie_bench.tasks.instructions import instruction_sets, lookup_task
 from susie_bench.tasks.widowx.success import Info, MovedPast, PlacedIn
 

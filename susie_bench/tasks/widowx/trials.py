@@ -36,7 +36,7 @@ import numpy as np
 from susie_bench.envs.widowx import placement
 from susie_bench.envs.widowx.objects import OBJECTS
 from susie_bench.envs.widowx.placement import Layout
-from susie_bench.envs.widowx.scenes import SCENE_A, SCENE_B, SCENE_C, SCENES, Region
+from susie_bench.envs.widowx.scene import SCENE_A, SCENE_B, SCENE_C, SCENES, Region
 from susie_bench.tasks.widowx.tasks import TASKS_BY_NAME, get_task, scene_tasks
 
 TRIALS_PER_TASK = 10

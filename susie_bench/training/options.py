@@ -1,0 +1,181 @@
+"""The trainers' settings: one dataclass per trainer that *is* its command line.
+
+Each field is a flag, ``batch_size`` -> ``--batch-size``, whose help, choices and default are the
+field's (:func:`option`); :func:`add_arguments` builds a parser from a class and
+:func:`from_namespace` the instance from what it parsed. The flags come in field order, the
+positional ``kind`` first and the loop's settings (``group="loop"``) last, after the trainer's
+own. A switch that is on by default is turned off by ``--no-NAME`` (``progress`` ->
+``--no-progress``; its help describes that flag). A field with ``cli=False`` (``log_every``,
+``val_batches``, ``command``) has no flag: Python callers (the tests) set it.
+
+:class:`TrainOptions` holds what every trainer shares; :class:`PolicyOptions`,
+:class:`SubgoalOptions` and :class:`UniPiOptions` are the trainers' (their modules call them
+``TrainArgs``). This module is torch-free: ``susie-bench`` builds its parser from it without
+importing a trainer.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import typing
+from collections.abc import Collection, Mapping, Sequence
+from dataclasses import MISSING, Field, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Any, TypeVar
+
+POLICY_KINDS = ("gcbc", "lcbc", "moo", "oracle-gcbc")
+CONFIG_NAMES = ("cpu", "paper", "tiny")
+LR_SCHEDULE_NAMES = ("constant", "cosine")
+SUBGOAL_CONFIG_NAMES = ("cpu", "ip2p", "tiny")
+UNIPI_KINDS = ("video", "inverse-dynamics")
+UNIPI_CONFIG_NAMES = ("cpu", "paper", "tiny")
+
+Options = TypeVar("Options", bound="TrainOptions")
+
+
+def option(default: Any = MISSING, *, help: str | None = None, choices: Sequence[str] | None = None,
+           metavar: str | None = None, group: str = "run", positional: bool = False, cli: bool = True,
+           default_factory: Any = MISSING) -> Any:
+    """A dataclass field that is also a command-line argument (see the module's docstring);
+    ``help`` may name the default as ``%(default)g`` (argparse fills it in)."""
+    metadata = {"help": help, "choices": choices, "metavar": metavar, "group": group, "positional": positional,
+                "cli": cli}
+    return field(default=default, default_factory=default_factory, metadata=metadata)
+
+
+def _checkpoint_minutes(default: float) -> Any:
+    return option(default, group="loop", help="minutes between checkpoints (default %(default)g)")
+
+
+@dataclass(kw_only=True)
+class TrainOptions:
+    """What every trainer takes: the data, the run directory, the named config and the loop's settings."""
+
+    data: str = option(help="dataset root in CALVIN's layout")
+    out: str = option(help="run directory (new, or the run to --resume)")
+    config: str = option("cpu", help="named config")
+    steps: int | None = option(None, help="optimiser steps (default: the config's)")
+    batch_size: int | None = option(None, help="samples per step (default: the config's)")
+    seed: int = option(0, group="loop")
+    device: str = option("auto", choices=("auto", "cpu", "cuda"), group="loop")
+    resume: bool = option(False, group="loop", help="continue the run in --out from its last checkpoint")
+    num_workers: int = option(1, group="loop", help="DataLoader worker processes (default 1)")
+    checkpoint_minutes: float = _checkpoint_minutes(10.0)
+    log_every: int = option(50, cli=False, help="steps per metrics.csv row (a checkpoint falls on a row)")
+    val_batches: int = option(4, cli=False, help="validation batches per checkpoint")
+    mixed_precision: str = option("auto", choices=("auto", "no", "bf16", "fp16"), group="loop",
+                                  help="auto: bf16 autocast on a GPU, none on the CPU")
+    compile: str = option("auto", choices=("auto", "yes", "no"), group="loop", help="torch.compile (auto: on a GPU)")
+    progress: bool = option(True, group="loop", help="no progress bar")
+    command: list[str] = option(default_factory=lambda: list(sys.argv), cli=False,
+                                help="the command that ran the training, recorded in its checkpoints")
+
+    def with_preset(self: Options, preset: Mapping[str, Any]) -> Options:
+        """These settings with the named config's ``preset`` steps and batch size where they are not given."""
+        return replace(self, steps=self.steps or preset["steps"],
+                       batch_size=self.batch_size or preset["batch_size"])
+
+    def _identity(self, keep: Collection[str]) -> dict[str, Any]:
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name in keep} | {
+            "data": str(Path(self.data).resolve())}
+
+
+@dataclass(kw_only=True)
+class PolicyOptions(TrainOptions):
+    """``susie-bench train {gcbc,lcbc,moo,oracle-gcbc}``: a diffusion policy (:mod:`susie_bench.training.policy`)."""
+
+    kind: str = option(positional=True, choices=POLICY_KINDS,
+                       help="lcbc (language), gcbc (goal images 0-24 steps ahead, SuSIE's low level), "
+                            "oracle-gcbc (goals up to 70 steps ahead), moo (language + object mask)")
+    data: str = option(help="dataset root in CALVIN's layout (DATA/training, DATA/validation)")
+    config: str = option("cpu", choices=CONFIG_NAMES,
+                         help="named config: cpu (2 cores, about 2 hours, default), paper (the spec's, for a GPU), "
+                              "tiny (tests)")
+    checkpoint_minutes: float = _checkpoint_minutes(5.0)
+    paraphrases: bool = option(False, help="lcbc, moo: draw each sample's instruction among every sentence the data "
+                                           "has for its task, not only its window's own")
+    init_from: str | None = option(None, metavar="DIR",
+                                   help="start from this trained policy's weights (a model directory of the same "
+                                        "config), e.g. a shipped checkpoint, to fine-tune it")
+    lr_schedule: str = option("constant", choices=LR_SCHEDULE_NAMES,
+                              help="learning rate after the warmup: constant (default) or cosine decay to zero at "
+                                   "--steps")
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (all that change numbers)."""
+        identity = self._identity(("kind", "config", "steps", "batch_size", "seed"))
+        # The options added later join only when set, so runs started before them still resume.
+        optional = {"paraphrases": self.paraphrases, "lr_schedule": self.lr_schedule != "constant" and self.lr_schedule,
+                    "init_from": self.init_from and str(Path(self.init_from).resolve())}
+        return identity | {k: v for k, v in optional.items() if v}
+
+
+@dataclass(kw_only=True)
+class SubgoalOptions(TrainOptions):
+    """``susie-bench train subgoal``: SuSIE's image-editing subgoal model (:mod:`susie_bench.training.subgoal`)."""
+
+    data: str = option(help="dataset root in CALVIN's layout, with language annotations")
+    config: str = option("cpu", choices=SUBGOAL_CONFIG_NAMES,
+                         help="cpu (from scratch, pixel space, 96 px, 2 cores; default), ip2p (finetune an "
+                              "InstructPix2Pix model from --init at 256 px, for a GPU), tiny (tests)")
+    init: str | None = option(None, metavar="DIR",
+                              help="with --config ip2p: an InstructPix2Pix model in diffusers' format (unet/, vae/, "
+                                   "text_encoder/, tokenizer/, scheduler/, as the pipeline's save_pretrained writes "
+                                   "it)")
+    k_min: int = option(20, help="the target frame is k steps ahead, k >= K_MIN (default 20)")
+    k_max: int = option(21, help="... and k < K_MAX (default 21: CALVIN's k = 20)")
+    samples: bool = option(True, help="no samples.png at the checkpoints (drawing it runs the sampler: minutes on a "
+                                      "CPU with --config ip2p)")
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (all that change numbers)."""
+        return self._identity(("config", "steps", "batch_size", "seed", "k_min", "k_max")) | {
+            "init": str(Path(self.init).resolve()) if self.init else None}
+
+
+@dataclass(kw_only=True)
+class UniPiOptions(TrainOptions):
+    """``susie-bench train {video,inverse-dynamics}``: UniPi's two models (:mod:`susie_bench.training.unipi`)."""
+
+    kind: str = option(positional=True, choices=UNIPI_KINDS, help="video (the video model) or inverse-dynamics")
+    data: str = option(help="dataset root in CALVIN's layout (the video model needs language annotations)")
+    config: str = option("cpu", choices=UNIPI_CONFIG_NAMES,
+                         help="cpu (2 cores, default), paper (the UniPi paper's sizes, for a GPU), tiny (tests)")
+    samples: bool = option(True, help="video: no samples.png at the checkpoints")
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (all that change numbers)."""
+        return self._identity(("kind", "config", "steps", "batch_size", "seed"))
+
+
+# -- the command line ------------------------------------------------------------------------------
+def add_arguments(parser: argparse.ArgumentParser, options: type[TrainOptions], skip: Collection[str] = ()) -> None:
+    """One argument of ``parser`` per field of ``options`` (but those in ``skip`` and those
+    with ``cli=False``): the positional ones first, the loop's settings last."""
+    types = typing.get_type_hints(options)
+    chosen = [f for f in fields(options) if f.metadata["cli"] and f.name not in skip]
+    for f in sorted(chosen, key=lambda f: (not f.metadata["positional"], f.metadata["group"] == "loop")):
+        flags, kwargs = _argument(f, types[f.name])
+        parser.add_argument(*flags, **{k: v for k, v in kwargs.items() if v is not None})
+
+
+def _argument(f: Field, annotation: Any) -> tuple[list[str], dict[str, Any]]:
+    """The names and keyword arguments of ``f``'s ``add_argument``."""
+    help_, choices, metavar = f.metadata["help"], f.metadata["choices"], f.metadata["metavar"]
+    if f.metadata["positional"]:
+        return [f.name], dict(choices=choices, help=help_)
+    flag = "--" + f.name.replace("_", "-")
+    kind = next((t for t in typing.get_args(annotation) if t is not type(None)), annotation)  # X | None -> X
+    if kind is bool:  # a switch: --name turns it on, or --no-name off
+        return ([flag], dict(action="store_true", help=help_)) if not f.default else (
+            ["--no-" + flag[2:]], dict(action="store_false", dest=f.name, help=help_))
+    required = f.default is MISSING and f.default_factory is MISSING
+    return [flag], dict(required=required or None, default=None if required else f.default,
+                        type=kind if kind in (int, float) else None, choices=choices, metavar=metavar, help=help_)
+
+
+def from_namespace(options: type[Options], namespace: argparse.Namespace) -> Options:
+    """``options`` from what a parser built by :func:`add_arguments` parsed (the fields without
+    a flag keep their defaults; ``kind`` may come from the subcommand's name)."""
+    return options(**{f.name: getattr(namespace, f.name) for f in fields(options) if f.metadata["cli"]})
