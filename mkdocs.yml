@@ -9,7 +9,6 @@ strict: true
 
 # The render scripts live in docs/ for now; they are code, not pages.
 exclude_docs: |
-  render_*.py
   __pycache__/
 
 theme:

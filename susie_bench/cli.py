@@ -35,7 +35,7 @@ import sys
 from collections.abc import Sequence
 from typing import Any
 
-from susie_bench.evaluation.chains import DEFAULT_TASK_SUITE
+from susie_bench.evaluation.chain_runner import DEFAULT_TASK_SUITE
 from susie_bench.evaluation.protocols import CHAINED_EP_LEN, PROTOCOLS, SINGLE_TASK_EP_LEN, TABLE_3_TASKS
 from susie_bench.tasks.widowx.trials import TRIAL_STEPS as WIDOWX_TRIAL_STEPS, TRIALS_PER_TASK as WIDOWX_TRIALS
 
@@ -522,7 +522,7 @@ def _env_has_fixed_trials(env: str, task_suite: str | None) -> bool:
     """Whether the env's task suite fixes its trials (the WidowX scenes): then single-task is its
     protocol and the suite supplies the defaults."""
     from susie_bench.evaluation import resolve_env_id
-    from susie_bench.evaluation.chains import default_task_suite, load_task_suite
+    from susie_bench.evaluation.chain_runner import default_task_suite, load_task_suite
 
     try:
         env_id = resolve_env_id(env)
@@ -668,14 +668,14 @@ def _export(args: argparse.Namespace) -> int:
 
 
 def _tasks(args: argparse.Namespace) -> int:
-    from susie_bench.evaluation.chains import load_task_suite
+    from susie_bench.evaluation.chain_runner import load_task_suite
 
     try:
         if args.task_suite is not None:
             suite_name = args.task_suite
         elif args.env is not None:
             from susie_bench.evaluation import resolve_env_id
-            from susie_bench.evaluation.chains import default_task_suite
+            from susie_bench.evaluation.chain_runner import default_task_suite
 
             suite_name = default_task_suite(resolve_env_id(args.env))
         else:

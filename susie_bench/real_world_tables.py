@@ -21,7 +21,7 @@ import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
-from susie_bench.evaluation.chains import WIDOWX_TASK_SUITE
+from susie_bench.evaluation.chain_runner import WIDOWX_TASK_SUITE
 from susie_bench.tables import (PAPER_SOURCE, PROTOCOL_SINGLE_TASK, _latex_escape, method_label, read_results,
                                 results_protocol, simulator_note)
 from susie_bench.tasks.widowx.tasks import SCENE_NAMES, TASKS, TASKS_BY_NAME, scene_tasks

@@ -328,7 +328,7 @@ def check_command(tokens: list[str], scripts: list[tuple[Path, list[str]]]) -> N
             parse_cli(["train", *TRAINING_MODULES[args[1]], *args[2:]], partial)
             return
         script = ROOT / args[0]
-        assert args[0].startswith(("benchmarks/", "docs/")) and script.is_file(), f"no script {args[0]}"
+        assert args[0].startswith(("benchmarks/", "scripts/")) and script.is_file(), f"no script {args[0]}"
         scripts.append((script, args[1:]))
         return
     if program in EXTERNAL_PROGRAMS or program.endswith("/bin/pip"):

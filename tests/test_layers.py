@@ -24,6 +24,7 @@ MOVED = {
     "susie_bench.envs.widowx.scenes": "susie_bench.envs.widowx.scene",
     "susie_bench.envs.widowx.training": "susie_bench.envs.widowx.training_scenes",
     "susie_bench.tasks.bridge": "susie_bench.tasks.widowx.bridge",
+    "susie_bench.evaluation.chains": "susie_bench.evaluation.chain_runner",
 }
 
 

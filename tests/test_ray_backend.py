@@ -134,7 +134,7 @@ def pickle_this_module_by_value(ray_instance):
 
 
 def doomed_agent(tmp_path: Path, chain: int) -> DiesOnceAgent:
-    from susie_bench.evaluation.chains import ChainSeeds
+    from susie_bench.evaluation.chain_runner import ChainSeeds
 
     return DiesOnceAgent(str(tmp_path / "died"), ChainSeeds.derive(0, chain).agent)
 

@@ -9,7 +9,7 @@ import pytest
 
 from susie_bench import cli
 from susie_bench.evaluation import RunConfigError, evaluate, evaluate_single_task, resolve_env_id
-from susie_bench.evaluation.chains import WIDOWX_TASK_SUITE, default_task_suite
+from susie_bench.evaluation.chain_runner import WIDOWX_TASK_SUITE, default_task_suite
 from susie_bench.real_world_tables import PAPER_TABLE_2, our_columns, real_world_tables
 from susie_bench.tasks import widowx as W
 

@@ -16,7 +16,7 @@ per task (``success_rates``, ``task_info``, ``average_success_rate``).
 tasks, 10 fixed trials each, 120 steps per trial (SuSIE's Tables 2-4).
 """
 
-from susie_bench.evaluation.chains import CHAIN_SEED_RULE, ChainSeeds
+from susie_bench.evaluation.chain_runner import CHAIN_SEED_RULE, ChainSeeds
 from susie_bench.evaluation.errors import AgentBuildError, AgentError, EvaluationError, RunConfigError, WorkerError
 from susie_bench.evaluation.harness import EvalOptions, EvaluationResult, evaluate, evaluate_single_task, resolve_env_id
 from susie_bench.evaluation.protocols import TABLE_3_TASKS

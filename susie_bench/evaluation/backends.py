@@ -21,7 +21,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
-from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
+from susie_bench.evaluation.chain_runner import ChainJob, ChainSettings, ChainStepper
 from susie_bench.evaluation.errors import WorkerError
 from susie_bench.evaluation.workers import AgentRecipe, run_in_workers
 from susie_bench.processes import limit_threads, limited_threads, threads_per_worker

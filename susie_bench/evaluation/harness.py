@@ -28,7 +28,7 @@ from susie_bench.agents.base import DEFAULT_BATCH_SIZE, agent_obs_mode, check_ag
 from susie_bench.agents.registry import agent_target, load_agent_class
 from susie_bench.envs import env_scene, resolve_env_id
 from susie_bench.evaluation.backends import ChainBackend, LocalBackend, make_backend
-from susie_bench.evaluation.chains import ChainJob, ChainSettings, default_task_suite, load_task_suite
+from susie_bench.evaluation.chain_runner import ChainJob, ChainSettings, default_task_suite, load_task_suite
 from susie_bench.evaluation.errors import AgentError, RunConfigError
 from susie_bench.evaluation.metrics import SCORED_STATUSES
 from susie_bench.evaluation.protocols import (
@@ -327,7 +327,7 @@ def _plan(protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, backend: 
 
 def _resolve_suite(env_id: str, task_suite: str | None) -> tuple[str, str, Any]:
     """(env id, task suite name, the suite): the suite named, or the env's own by default
-    (:func:`~susie_bench.evaluation.chains.default_task_suite`)."""
+    (:func:`~susie_bench.evaluation.chain_runner.default_task_suite`)."""
     env_id = resolve_env_id(env_id)
     task_suite = task_suite if task_suite is not None else default_task_suite(env_id)
     return env_id, task_suite, load_task_suite(task_suite)

@@ -1,6 +1,6 @@
 """The evaluation protocols: which chains a run steps, and how its records become results.
 
-Both protocols run on the same machinery (:class:`~susie_bench.evaluation.chains.ChainStepper`,
+Both protocols run on the same machinery (:class:`~susie_bench.evaluation.chain_runner.ChainStepper`,
 the backends, the run directory); a protocol only decides the jobs and the summary.
 
 * ``chains`` (:class:`ChainedProtocol`, the default): CALVIN's long-horizon evaluation, its
@@ -24,7 +24,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from susie_bench.evaluation.chains import CHAIN_SEED_RULE, ChainJob
+from susie_bench.evaluation.chain_runner import CHAIN_SEED_RULE, ChainJob
 from susie_bench.evaluation.metrics import format_rates, format_task_rates, summarize, summarize_single_task
 from susie_bench.evaluation.rundir import RESUME_KEYS
 

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 from typing import Any
 
 from susie_bench.agents.registry import make_agent
-from susie_bench.evaluation.chains import ChainJob, ChainSettings, ChainStepper
+from susie_bench.evaluation.chain_runner import ChainJob, ChainSettings, ChainStepper
 from susie_bench.evaluation.errors import AgentBuildError, WorkerError
 from susie_bench.processes import parent_gone, spawn_context, stream_messages, worker_processes
 

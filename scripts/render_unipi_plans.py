@@ -1,8 +1,8 @@
-"""Render the README's still of UniPi's plans: from each of a run's first plan films
+"""Render the docs' still of UniPi's plans: from each of a run's first plan films
 (``susie-bench run --agent unipi ... --plans K`` writes them to ``OUT/plans/``), a few evenly
 spaced moments side by side, the generated clip on the left of each, the real frames on the right.
 
-    python docs/render_unipi_plans.py leaderboard/unipi-cpu-ABC-D [--films 3] [--moments 4] [--out docs]
+    python scripts/render_unipi_plans.py leaderboard/unipi-cpu-ABC-D [--films 3] [--moments 4] [--out docs]
 """
 
 from __future__ import annotations
@@ -33,7 +33,7 @@ def main() -> None:
     parser.add_argument("run", type=Path, help="a run directory with plans/*.mp4")
     parser.add_argument("--films", type=int, default=3, help="how many films, the first by name (default 3)")
     parser.add_argument("--moments", type=int, default=4, help="moments per film, evenly spaced (default 4)")
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent)
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs")
     args = parser.parse_args()
     films = sorted((args.run / "plans").glob("*.mp4"))[:args.films]
     if not films:

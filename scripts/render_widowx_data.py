@@ -1,7 +1,7 @@
-"""Render the README's pictures of the WidowX training data: the 16 bridge-like training scenes
+"""Render the docs' pictures of the WidowX training data: the 16 bridge-like training scenes
 (each at ``reset(seed=0)``, through its camera, 128 x 128) and five frames of three video clips.
 
-    python docs/render_widowx_data.py [--out docs]
+    python scripts/render_widowx_data.py [--out docs]
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ from susie_bench.envs.widowx.training_scenes import SCENE_COUNT
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent)
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs")
     args = parser.parse_args()
     images = []
     for k in range(SCENE_COUNT):

@@ -1,7 +1,7 @@
-"""Render the README's pictures of the WidowX scenes: each scene at trial 0 of its first task,
+"""Render the docs' pictures of the WidowX scenes: each scene at trial 0 of its first task,
 the robot at home, through the BridgeData camera at half its 640 x 480 resolution.
 
-    python docs/render_widowx_scenes.py [--out docs]
+    python scripts/render_widowx_scenes.py [--out docs]
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from susie_bench.tasks import widowx
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=Path(__file__).parent)
+    parser.add_argument("--out", type=Path, default=Path(__file__).resolve().parents[1] / "docs")
     args = parser.parse_args()
     for scene, env_id in WIDOWX_ENV_IDS.items():
         env = gym.make(env_id, obs_mode="state", render_mode="rgb_array", render_size=(240, 320))
