@@ -5,7 +5,10 @@
 
 Collection runs the scripted expert (``--expert`` another module with its interface) and
 writes CALVIN's layout into a temporary directory; the two-worker run records the same
-episodes, so the ratio is a like-for-like speed-up. Reading draws shuffled batches of what the
+episodes, so the ratio is a like-for-like speed-up. Each worker count records ``--frames`` and
+then twice as many: besides the whole run's rate, the rate of the extra frames (``N / (t(2N) -
+t(N))``) leaves out what a collection pays once (starting the workers, building the envs,
+writing the index files), which is what a long collection runs at. Reading draws shuffled batches of what the
 SuSIE policy trains on (both images, a 4-action chunk, a goal image) through a DataLoader in
 the main process.
 """
@@ -28,10 +31,10 @@ from susie_bench.tasks.calvin import instructions
 from susie_bench.text_encoder import embed
 
 
-def collection_rate(root: Path, config: CollectConfig, workers: int) -> float:
+def collection_seconds(root: Path, config: CollectConfig, workers: int) -> float:
     start = time.perf_counter()
     collect_split(root, config, workers=workers, progress=False)
-    return config.frames / (time.perf_counter() - start)
+    return time.perf_counter() - start
 
 
 def read_rate(root: Path, cache: bool, batch_size: int, batches: int) -> float:
@@ -60,22 +63,27 @@ def main() -> None:
     parser.add_argument("--expert", default=DEFAULT_EXPERT)
     args = parser.parse_args()
 
-    config = CollectConfig(split="training", parts=((parse_scene(args.env), args.frames),),
-                           episode_len=args.episode_len, expert=args.expert)
+    scene = parse_scene(args.env)
+    configs = [CollectConfig(split="training", parts=((scene, frames),), episode_len=args.episode_len,
+                             expert=args.expert) for frames in (args.frames, 2 * args.frames)]
     tmp = Path(tempfile.mkdtemp(prefix="susie-data-bench-"))
     try:
         # Embed every training paraphrase first (cached on disk) so that neither timing
         # includes loading the sentence encoder.
         embed([s for sentences in instructions("train").values() for s in sentences])
-        one = collection_rate(tmp / "w1", config, workers=1)
-        two = collection_rate(tmp / "w2", config, workers=2)
-        npz = read_rate(tmp / "w1", cache=False, batch_size=args.batch_size, batches=args.batches)
-        packed = read_rate(tmp / "w1", cache=True, batch_size=args.batch_size, batches=args.batches)
+        seconds = {(workers, k): collection_seconds(tmp / f"w{workers}-{k}", config, workers)
+                   for k, config in enumerate(configs) for workers in (1, 2)}
+        npz = read_rate(tmp / "w1-0", cache=False, batch_size=args.batch_size, batches=args.batches)
+        packed = read_rate(tmp / "w1-0", cache=True, batch_size=args.batch_size, batches=args.batches)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
-    print(f"collection, {args.env}, both cameras, {args.frames} frames in episodes of {args.episode_len}:")
-    print(f"  1 worker : {one:8.1f} frames/s")
-    print(f"  2 workers: {two:8.1f} frames/s  ({two / one:.2f}x)")
+    whole = {w: args.frames / seconds[(w, 0)] for w in (1, 2)}
+    extra = {w: args.frames / (seconds[(w, 1)] - seconds[(w, 0)]) for w in (1, 2)}
+    print(f"collection, {args.env}, both cameras, episodes of {args.episode_len} frames:")
+    print(f"  {args.frames} frames, whole run : 1 worker {whole[1]:7.1f} frames/s, 2 workers {whole[2]:7.1f} "
+          f"({whole[2] / whole[1]:.2f}x)")
+    print(f"  the next {args.frames} frames : 1 worker {extra[1]:7.1f} frames/s, 2 workers {extra[2]:7.1f} "
+          f"({extra[2] / extra[1]:.2f}x)")
     print(f"training samples (2 images + goal + 4 actions), batch {args.batch_size}:")
     print(f"  per-frame npz : {npz:8.1f} samples/s")
     print(f"  packed cache  : {packed:8.1f} samples/s  ({packed / npz:.1f}x)")

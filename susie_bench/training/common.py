@@ -12,7 +12,6 @@ from __future__ import annotations
 
 import csv
 import json
-import os
 import shutil
 import time
 from collections.abc import Callable, Iterable, Iterator, Mapping
@@ -20,6 +19,8 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
+from susie_bench.files import atomic_path, write_text_atomic
 
 METRICS_FILE, RUN_FILE, LATEST_FILE = "metrics.csv", "run.json", "LATEST"
 METRIC_FIELDS = ("step", "loss", "lr", "samples_per_s", "val_loss", "elapsed_s")
@@ -170,7 +171,7 @@ def open_run_dir(out: Path, run: Mapping[str, Any], resume: bool, accelerator) -
     accelerator.wait_for_everyone()  # every process has checked the directory before any writes to it
     if accelerator.is_main_process:
         out.mkdir(parents=True, exist_ok=True)
-        (out / RUN_FILE).write_text(json.dumps(run, indent=1, sort_keys=True) + "\n")
+        write_text_atomic(out / RUN_FILE, json.dumps(run, indent=1, sort_keys=True) + "\n")
     return latest if resume else None
 
 
@@ -178,16 +179,11 @@ def write_checkpoint(checkpoints: Path, step: int, write: Callable[[Path], None]
     """``checkpoints/<step>/``: ``write(tmp)`` fills a temporary directory, which is renamed into
     place; then LATEST names it and the oldest beyond KEEP_CHECKPOINTS go."""
     name = f"{step:07d}"
-    tmp = checkpoints / f".{name}.{os.getpid()}.tmp"
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
-    write(tmp)
     final = checkpoints / name
-    shutil.rmtree(final, ignore_errors=True)
-    os.replace(tmp, final)
-    latest_tmp = checkpoints / f".{LATEST_FILE}.tmp"
-    latest_tmp.write_text(name + "\n")
-    os.replace(latest_tmp, checkpoints / LATEST_FILE)
+    with atomic_path(final) as tmp:
+        tmp.mkdir()
+        write(tmp)
+    write_text_atomic(checkpoints / LATEST_FILE, name + "\n")
     for old in sorted(p for p in checkpoints.iterdir() if p.is_dir() and p.name.isdigit())[:-KEEP_CHECKPOINTS]:
         shutil.rmtree(old)
     return final
@@ -320,12 +316,10 @@ def truncate_metrics(path: Path, step: int) -> None:
         return
     with open(path, newline="") as f:
         rows = [r for r in csv.DictReader(f) if int(r["step"]) <= step]
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "w", newline="") as f:
+    with atomic_path(path) as tmp, open(tmp, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=list(METRIC_FIELDS))
         writer.writeheader()
         writer.writerows(rows)
-    os.replace(tmp, path)
 
 
 def plot_loss_curve(metrics_csv: Path, png: Path, title: str) -> None:
@@ -354,10 +348,9 @@ def plot_loss_curve(metrics_csv: Path, png: Path, title: str) -> None:
     ax.legend()
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    tmp = png.with_name(f".{png.name}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp)
+    with atomic_path(png, suffix=".png") as tmp:
+        fig.savefig(tmp)
     plt.close(fig)
-    os.replace(tmp, png)
 
 
 # -- EMA and validation --------------------------------------------------------------------------

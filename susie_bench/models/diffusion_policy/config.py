@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from dataclasses import dataclass
 from typing import Any
+
+from susie_bench.models.config import ModelConfig
 
 CONDITIONINGS = ("goal", "language", "language_mask")
 
 
 @dataclass(frozen=True)
-class DiffusionPolicyConfig:
+class DiffusionPolicyConfig(ModelConfig):
     """Architecture and sampling of the SuSIE policy family.
 
     ``conditioning``: ``"goal"`` stacks the goal image on the observation's channels (SuSIE's
@@ -76,17 +76,6 @@ class DiffusionPolicyConfig:
     @property
     def image_channels(self) -> int:
         return {"goal": 6, "language": 3, "language_mask": 4}[self.conditioning]
-
-    def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> DiffusionPolicyConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown DiffusionPolicyConfig fields {unknown}")
-        return cls(**data)
 
 
 # Named configs: the architecture; the trainer's matching settings are in training.policy.

@@ -2,14 +2,14 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from dataclasses import dataclass
 from typing import Any
 
+from susie_bench.models.config import ModelConfig
+
 
 @dataclass(frozen=True)
-class InverseDynamicsConfig:
+class InverseDynamicsConfig(ModelConfig):
     """UniPi's inverse dynamics pi(a_t | s_t, s_t+1): a ResNet (GroupNorm,
     :class:`~susie_bench.models.encoders.ResNetEncoder`) over the two frames stacked on the
     channels, an MLP of ``mlp_layers`` x ``mlp_width``, and a Gaussian head (mean and log standard
@@ -45,17 +45,6 @@ class InverseDynamicsConfig:
         low, high = self.log_std_range
         if not low < high:
             raise ValueError(f"log_std_range must be (low, high) with low < high, got {self.log_std_range}")
-
-    def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> InverseDynamicsConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown InverseDynamicsConfig fields {unknown}")
-        return cls(**data)
 
 
 # Named configs; the trainer's matching settings are in training.unipi.TRAIN_PRESETS["inverse-dynamics"].

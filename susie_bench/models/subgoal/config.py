@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from dataclasses import dataclass
 from typing import Any
+
+from susie_bench.models.config import ModelConfig
 
 SPACES = ("pixel", "latent")
 PREDICTION_TYPES = ("epsilon", "v_prediction", "sample")
@@ -13,7 +13,7 @@ TEXT_ENCODERS = ("minilm", "clip")
 
 
 @dataclass(frozen=True)
-class SubgoalConfig:
+class SubgoalConfig(ModelConfig):
     """Architecture, training noise and sampling defaults of SuSIE's image-editing model
     (InstructPix2Pix's: a ``UNet2DConditionModel`` denoising the future frame with the current
     frame's encoding stacked on its input channels and the instruction through cross-attention).
@@ -105,17 +105,6 @@ class SubgoalConfig:
     def sample_channels(self) -> int:
         """Channels of what the UNet denoises (pixel space: 3 * patch_size**2)."""
         return 3 * self.patch_size ** 2 if self.space == "pixel" else 4
-
-    def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> SubgoalConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown SubgoalConfig fields {unknown}")
-        return cls(**data)
 
 
 # Named configs; the trainer's matching settings (steps, batch, learning rate) are in

@@ -2,16 +2,16 @@
 
 from __future__ import annotations
 
-import dataclasses
-import json
 from dataclasses import dataclass
 from typing import Any
+
+from susie_bench.models.config import ModelConfig
 
 PREDICTION_TYPES = ("epsilon", "v_prediction", "sample")
 
 
 @dataclass(frozen=True)
-class VideoConfig:
+class VideoConfig(ModelConfig):
     """Architecture, training noise and sampling defaults of UniPi's video model: a factorised
     space-time UNet (diffusers' ``UNet3DConditionModel``: 2D convolutions and attention over
     each frame, 1D convolutions and attention across frames) that denoises ``frames`` frames,
@@ -85,17 +85,6 @@ class VideoConfig:
     def sample_channels(self) -> int:
         """Channels of one frame as the UNet sees it (3 * patch_size**2)."""
         return 3 * self.patch_size ** 2
-
-    def to_dict(self) -> dict[str, Any]:
-        return json.loads(json.dumps(dataclasses.asdict(self)))
-
-    @classmethod
-    def from_dict(cls, data: dict[str, Any]) -> VideoConfig:
-        known = {f.name for f in dataclasses.fields(cls)}
-        unknown = sorted(set(data) - known)
-        if unknown:
-            raise ValueError(f"unknown VideoConfig fields {unknown}")
-        return cls(**data)
 
 
 # Named configs; the trainer's matching settings (steps, batch, learning rate) are in
