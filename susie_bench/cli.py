@@ -614,12 +614,11 @@ def _train(args: argparse.Namespace) -> int:
     from susie_bench.training import options_from_namespace
 
     try:
-        if args.kind == "subgoal":
-            from susie_bench.training.subgoal import main as train_main
-        elif args.kind in ("video", "inverse-dynamics"):
-            from susie_bench.training.unipi import main as train_main
-        else:
-            from susie_bench.training.policy import main as train_main
+        import importlib
+
+        from susie_bench.training import TRAINER_MODULES
+
+        train_main = importlib.import_module(TRAINER_MODULES[args.kind]).main
         from susie_bench.data.calvin_dataset import DatasetError
         from susie_bench.models.checkpoint import CheckpointError
         from susie_bench.training.common import TrainingError

@@ -22,6 +22,9 @@ BUILTIN_AGENTS: dict[str, str] = {
     "unipi": "susie_bench.agents.unipi:UniPiAgent",
     "remote": "susie_bench.agents.remote:RemoteAgent",
     "lerobot": "susie_bench.agents.lerobot_policy:LeRobotPolicyAgent",
+    "feature-lcbc": "susie_bench.agents.feature_policy:FeatureLCBCAgent",
+    "feature-oracle-gcbc": "susie_bench.agents.feature_policy:FeatureOracleGCBCAgent",
+    "feature-susie": "susie_bench.agents.feature_policy:FeatureSusieAgent",
 }
 
 

@@ -30,6 +30,11 @@ LR_SCHEDULE_NAMES = ("constant", "cosine")
 SUBGOAL_CONFIG_NAMES = ("cpu", "ip2p", "tiny")
 UNIPI_KINDS = ("video", "inverse-dynamics")
 UNIPI_CONFIG_NAMES = ("cpu", "paper", "tiny")
+STATE_ENCODER_CONFIG_NAMES = ("cpu", "paper", "tiny")
+FEATURE_POLICY_KINDS = ("gcbc", "lcbc", "oracle-gcbc")
+FEATURE_POLICY_CONFIG_NAMES = ("cpu", "paper", "tiny")
+FEATURE_HEADS = ("regression", "gmm")
+FEATURE_COND_MODES = ("concat", "film")
 
 Options = TypeVar("Options", bound="TrainOptions")
 
@@ -147,6 +152,66 @@ class UniPiOptions(TrainOptions):
     def identity(self) -> dict[str, Any]:
         """The settings a resumed run must share with the original (all that change numbers)."""
         return self._identity(("kind", "config", "steps", "batch_size", "seed"))
+
+
+@dataclass(kw_only=True)
+class StateEncoderOptions(TrainOptions):
+    """``susie-bench train state-encoder``: the frozen encoder of the feature policies
+    (:mod:`susie_bench.training.state_encoder`)."""
+
+    data: str = option(help="dataset root in CALVIN's layout (DATA/training; DATA/validation for the R^2)")
+    config: str = option("cpu", choices=STATE_ENCODER_CONFIG_NAMES,
+                         help="cpu (2 cores, default), paper (larger, for a GPU), tiny (tests)")
+    angles: str | None = option(None, choices=("sincos", "raw"),
+                                help="euler angles regressed as sin/cos (the configs' default) or as they are")
+    trunk: str | None = option(None, choices=("separate", "shared"),
+                               help="a network per camera (the configs' default) or one for both")
+    static_size: int | None = option(None, help="the static camera's side in pixels (default: the config's)")
+    pack_dir: str | None = option(None, metavar="DIR",
+                                  help="where the packed frames go: DIR/training, DIR/validation (default "
+                                       "DATA/SPLIT/.packed-state)")
+    checkpoint_minutes: float = _checkpoint_minutes(5.0)
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (all that change numbers)."""
+        return self._identity(("config", "steps", "batch_size", "seed", "angles", "trunk", "static_size"))
+
+
+@dataclass(kw_only=True)
+class FeaturePolicyOptions(TrainOptions):
+    """``susie-bench train feature-policy KIND``: a policy head on cached state-encoder
+    features (:mod:`susie_bench.training.feature_policy`). The kind is ``policy_kind``: ``kind``
+    is the ``train`` subcommand's own name (``feature-policy``)."""
+
+    policy_kind: str = option(positional=True, choices=FEATURE_POLICY_KINDS,
+                       help="lcbc (language), gcbc (goal images 0-24 steps ahead, SuSIE's low level), "
+                            "oracle-gcbc (goals up to 70 steps ahead)")
+    encoder: str = option(metavar="RUN_OR_MODEL_DIR",
+                          help="the trained state encoder: its model directory, or its run directory (the last "
+                               "checkpoint's model)")
+    data: str = option(help="dataset root in CALVIN's layout (DATA/training, DATA/validation)")
+    config: str = option("cpu", choices=FEATURE_POLICY_CONFIG_NAMES, help="named config: cpu (default), paper, tiny")
+    head: str | None = option(None, choices=FEATURE_HEADS,
+                              help="regression (deterministic, the configs' default) or gmm (a Gaussian mixture, "
+                                   "sampled when acting)")
+    cond_mode: str | None = option(None, choices=FEATURE_COND_MODES,
+                                   help="the condition concatenated to the input (default) or also by FiLM")
+    paraphrases: bool = option(False, help="lcbc: draw each sample's instruction among every sentence the data has "
+                                           "for its task, not only its window's own")
+    feature_cache: str | None = option(None, metavar="DIR",
+                                       help="where feature caches go (default $SUSIE_BENCH_CACHE/features, else "
+                                            "~/.cache/susie_bench/features)")
+    pack_dir: str | None = option(None, metavar="DIR",
+                                  help="where the packed frames that a cache is built from go (default "
+                                       "DATA/SPLIT/.packed-state)")
+    num_workers: int = option(0, group="loop", help="DataLoader worker processes (default 0: the features are "
+                                                    "in memory)")
+    checkpoint_minutes: float = _checkpoint_minutes(2.0)
+
+    def identity(self) -> dict[str, Any]:
+        """The settings a resumed run must share with the original (all that change numbers)."""
+        return self._identity(("policy_kind", "config", "steps", "batch_size", "seed", "head", "cond_mode",
+                               "paraphrases")) | {"encoder": str(Path(self.encoder).resolve())}
 
 
 # -- the command line ------------------------------------------------------------------------------
