@@ -34,6 +34,16 @@ from susie_bench.training.policy import KINDS  # noqa: E402
 STATIC, GRIPPER = 32, 16  # the tiny encoder's sizes
 
 
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: these networks are tiny, and on a busy 2-core machine two threads
+    waiting on each other made a step of the tiny head 35x slower (224 ms against 6.4)."""
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(threads)
+
+
 def fake_embed(sentences):
     """Sentence embeddings without MiniLM: a vector per sentence from its hash."""
     return np.stack([np.mean(fake_tokens([s])[0], axis=0) for s in sentences]).astype(np.float32)
@@ -120,7 +130,7 @@ def test_the_encoder_fits_the_state_of_a_few_frames(trunk):
     batch = {"rgb_static": torch.randint(0, 256, (8, 3, STATIC, STATIC), dtype=torch.uint8, generator=g),
              "rgb_gripper": torch.randint(0, 256, (8, 3, GRIPPER, GRIPPER), dtype=torch.uint8, generator=g),
              "robot_obs": torch.randn(8, 15, generator=g), "scene_obs": torch.randn(8, 24, generator=g)}
-    first, _ = model.compute_loss(batch, augment=False)
+    first = model.compute_loss(batch, augment=False)[0].detach()
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
     for step in range(60):
         loss, info = model.compute_loss(batch, torch.Generator().manual_seed(step), augment=False)

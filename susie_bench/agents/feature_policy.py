@@ -60,8 +60,10 @@ def feature_model_dirs(policy: str | os.PathLike | None, encoder: str | os.PathL
         raise CheckpointError(f"{needs} needs policy=DIR, a feature policy's model directory (`susie-bench train "
                               "feature-policy ...` writes one; none ships with susie_bench yet)")
     policy = Path(policy)
+    if not policy.is_dir():
+        raise CheckpointError(f"{policy}: no such model directory")
     if encoder is None:
-        recorded = read_meta(policy).get("encoder", {}).get("path") if policy.is_dir() else None
+        recorded = read_meta(policy).get("encoder", {}).get("path")
         if recorded is None:
             raise CheckpointError(f"{policy}: its meta.json names no state encoder; pass encoder=DIR")
         if not Path(recorded).is_dir():
