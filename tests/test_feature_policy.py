@@ -227,6 +227,10 @@ def test_each_head_fits_a_few_chunks(head):
     drawn = model.sample(batch, [torch.Generator().manual_seed(k) for k in range(16)])
     assert torch.equal(drawn, model.sample(batch, [torch.Generator().manual_seed(k) for k in range(16)]))
     assert torch.equal(drawn, chunks) == (head == "regression")  # only the mixture samples
+    if head == "gmm":  # the temperature scales each draw's deviation from its component's mean
+        at = {t: model.sample(batch, [torch.Generator().manual_seed(k) for k in range(16)], temperature=t)
+              for t in (0.0, 1.0, 2.0)}
+        torch.testing.assert_close(at[2.0] - at[0.0], 2 * (at[1.0] - at[0.0]))
 
 
 def test_samples_follow_the_policy_kinds(data, encoder, tmp_path):

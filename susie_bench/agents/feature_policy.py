@@ -16,8 +16,9 @@ head predicts a chunk of actions, from the features and the robot's propriocepti
 Options (``--agent-kwarg``): ``policy`` (the head's model directory; required: none ships
 yet), ``encoder`` (the state encoder's model directory; default the one the head's meta.json
 names, and either way it must be the encoder the head learned from), ``deterministic``
-(default: a regression head is deterministic anyway, a GMM head samples: false), ``threads``,
-``device``.
+(default: a regression head is deterministic anyway, a GMM head samples: false),
+``temperature`` (a GMM head's sampling: its deviations times this, default 1; 0 samples only
+the component), ``threads``, ``device``.
 """
 
 from __future__ import annotations
@@ -82,7 +83,7 @@ class FeaturePolicyAgent(DiffusionPolicyAgent):
 
     def __init__(self, policy: str | os.PathLike | None = None, encoder: str | os.PathLike | None = None,
                  device: str = "cpu", deterministic: bool | str | None = None, threads: int | None = None,
-                 checkpoint: str | os.PathLike | None = None):
+                 temperature: float = 1.0, checkpoint: str | os.PathLike | None = None):
         if threads is not None:
             torch.set_num_threads(int(threads))
         encoder = encoder if encoder is not None else getattr(self, "_encoder_option", None)
@@ -94,6 +95,9 @@ class FeaturePolicyAgent(DiffusionPolicyAgent):
             raise CheckpointError(f"{paths['policy']}/config.json: a {self.policy.config.conditioning!r}-conditioned "
                                   f"feature policy, but {type(self).__name__} needs {self.conditioning!r}")
         self.deterministic = (not self.policy.config.stochastic) if deterministic is None else _truthy(deterministic)
+        if float(temperature) < 0:
+            raise ValueError(f"temperature must be >= 0, got {temperature}")
+        self.policy.temperature = float(temperature)
         self._slots: dict[int, dict[str, Any]] = {}
 
     @classmethod
@@ -145,7 +149,8 @@ class FeatureSusieAgent(SusieAgent, FeaturePolicyAgent):
         return resolve_checkpoints("feature-susie needs a subgoal model.", subgoal=(subgoal, cls.default_subgoal)) | dirs
 
     def __init__(self, subgoal: str | os.PathLike | None = None, policy: str | os.PathLike | None = None,
-                 encoder: str | os.PathLike | None = None, deterministic: bool | str | None = None, **kwargs: Any):
+                 encoder: str | os.PathLike | None = None, deterministic: bool | str | None = None,
+                 temperature: float = 1.0, **kwargs: Any):
         # SusieAgent's __init__ resolves its model directories with self.model_dirs(subgoal=,
         # policy=) and hands the policy on to FeaturePolicyAgent's: both also get the encoder.
         self._encoder_option = encoder
@@ -154,3 +159,6 @@ class FeatureSusieAgent(SusieAgent, FeaturePolicyAgent):
             super().__init__(subgoal=subgoal, policy=policy, deterministic=deterministic, **kwargs)
         finally:
             del self.model_dirs
+        if float(temperature) < 0:
+            raise ValueError(f"temperature must be >= 0, got {temperature}")
+        self.policy.temperature = float(temperature)

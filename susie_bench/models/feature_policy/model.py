@@ -151,10 +151,12 @@ class FeaturePolicy(nn.Module):
 
     # -- acting ------------------------------------------------------------------------------------
     @torch.no_grad()
-    def sample(self, batch: Mapping[str, torch.Tensor],
-               generators: Sequence[torch.Generator] | None = None) -> torch.Tensor:
+    def sample(self, batch: Mapping[str, torch.Tensor], generators: Sequence[torch.Generator] | None = None,
+               temperature: float = 1.0) -> torch.Tensor:
         """(B, horizon, 7) chunks, the gripper as 2 p(open) - 1; ``generators`` (one per sample)
-        draw a GMM head's chunks, None (or a regression head) gives the deterministic ones."""
+        draw a GMM head's chunks (a component by its weight, then the chunk from its Gaussian
+        with the deviations times ``temperature``: 0 gives the component's mean), None (or a
+        regression head) gives the deterministic ones."""
         parts = self._split(self._outputs(batch))
         b, h = len(parts["gripper"]), self.config.horizon
         gripper = 2 * torch.sigmoid(parts["gripper"]) - 1
@@ -171,7 +173,7 @@ class FeaturePolicy(nn.Module):
             for k, g in enumerate(generators):  # each sample from its own generator
                 component = int(torch.multinomial(probs[k].cpu(), 1, generator=g))
                 eps = torch.randn(parts["means"].shape[-1], generator=g).to(probs.device)
-                chunks.append(parts["means"][k, component] + parts["stds"][k, component] * eps)
+                chunks.append(parts["means"][k, component] + temperature * parts["stds"][k, component] * eps)
             continuous = torch.stack(chunks).view(b, h, CONTINUOUS)
         return torch.cat([continuous, gripper[..., None]], dim=-1)
 
@@ -199,6 +201,7 @@ class FeatureActor(nn.Module):
             raise CheckpointError(f"the policy reads features of {p.static_dim} + {p.gripper_dim} values, the "
                                   f"encoder makes {e.feature_dim} + {e.feature_dim}")
         self.config = ActorConfig(p.conditioning, e.static_size, e.gripper_size, p.horizon, p.stochastic)
+        self.temperature = 1.0  # a GMM head's sampling temperature (FeaturePolicy.sample)
 
     @classmethod
     def from_pretrained(cls, encoder: str | os.PathLike, policy: str | os.PathLike,
@@ -224,4 +227,4 @@ class FeatureActor(nn.Module):
         else:
             cond = self.encoder.static_features(batch["goal_rgb_static"])
         inputs = {"static": static, "gripper": gripper, "robot_obs": batch["robot_obs"], "cond": cond}
-        return self.head.sample(inputs, generators)
+        return self.head.sample(inputs, generators, self.temperature)
