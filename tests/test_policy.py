@@ -584,3 +584,98 @@ def test_cosine_schedule_decays_to_zero_after_the_warmup(data, tmp_path):
     assert cosine[-1] == pytest.approx(0.0, abs=1e-12)
     with pytest.raises(trainer.TrainingError, match="learning-rate schedule 'step'"):
         trainer.main(train_args(data, tmp_path / "bad", lr_schedule="step"))
+
+
+# -- the recipe study's variants: a regression head, other sizes, no ensembling, kept checkpoints ---
+def test_a_regression_head_fits_the_chunks_and_has_nothing_to_sample(tmp_path):
+    torch.manual_seed(0)
+    config = named_config("tiny", "language", action_head="regression", horizon=2)
+    model = DiffusionPolicy(config)
+    batch = tiny_batch("language", n=6) | {"actions": torch.rand(6, 2, 7, generator=torch.Generator().manual_seed(1))}
+    optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
+    for step in range(300):
+        loss, _ = model.compute_loss(batch, torch.Generator().manual_seed(step), augment=False)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+    model.eval()
+    assert float((model.sample(batch) - batch["actions"]).abs().mean()) < 0.1
+    with pytest.raises(ValueError, match="nothing to sample"):
+        model.sample(batch, [torch.Generator() for _ in range(6)])
+    path = model.save_pretrained(tmp_path / "m", {})
+    assert json.loads((path / "config.json").read_text())["config"]["action_head"] == "regression"
+    with pytest.raises(CheckpointError, match="nothing to sample"):
+        LCBCAgent(checkpoint=path, deterministic=False)
+    LCBCAgent(checkpoint=path)
+
+
+def test_a_config_written_before_the_action_head_option_is_unchanged():
+    """The default head is not written, so the shipped configs (and run.json files) made before
+    the option stay byte for byte what they were."""
+    assert "action_head" not in named_config("cpu", "language").to_dict()
+    assert named_config("cpu", "language", action_head="regression").to_dict()["action_head"] == "regression"
+    with pytest.raises(ValueError, match="action_head"):
+        named_config("tiny", "goal", action_head="gmm")
+
+
+def test_without_ensembling_the_newest_chunks_first_action_is_taken():
+    ensemble = TemporalEnsemble(horizon=4, window=1)
+    chunks = [np.arange(4 * 7, dtype=float).reshape(4, 7) + 100 * k for k in range(3)]
+    for chunk in chunks:
+        np.testing.assert_array_equal(ensemble.add(chunk), chunk[0])
+    with pytest.raises(ValueError, match="window of 5"):
+        TemporalEnsemble(horizon=4, window=5)
+
+
+def test_architecture_options_reach_the_model_and_the_samples(data, tmp_path):
+    final = trainer.main(train_args(data, tmp_path / "run", steps=2, action_head="regression", image_size=24,
+                                    horizon=2))
+    policy = DiffusionPolicy.from_pretrained(final)
+    assert (policy.config.action_head, policy.config.image_size, policy.config.horizon) == ("regression", 24, 2)
+    agent = LCBCAgent(checkpoint=final, ensemble=False)
+    agent.reset("open the drawer")
+    action = agent.act({"rgb_static": np.zeros((SIZE, SIZE, 3), np.uint8)})
+    assert action.shape == (7,)
+    with pytest.raises(trainer.TrainingError, match="image_size"):
+        trainer.main(train_args(data, tmp_path / "bad", image_size=8))
+
+
+def test_keep_every_keeps_a_learning_curves_checkpoints(data, tmp_path):
+    trainer.main(train_args(data, tmp_path / "run", steps=6, keep_every=2, checkpoint_minutes=60.0))
+    kept = sorted(p.name for p in (tmp_path / "run" / "checkpoints").iterdir() if p.is_dir())
+    assert kept == ["0000002", "0000004", "0000006"]
+    with pytest.raises(trainer.TrainingError, match="keep-every 3"):
+        trainer.main(train_args(data, tmp_path / "bad", keep_every=3, log_every=2))
+
+
+def test_images_read_from_the_frame_files_give_the_same_samples(data, tmp_path):
+    from susie_bench.data.torch_dataset import CalvinTrainingDataset
+
+    packed = CalvinTrainingDataset(data, labelled_only=True, image_keys=("rgb_static",),
+                                   cache_dir=tmp_path / "all")
+    small = CalvinTrainingDataset(data, labelled_only=True, image_keys=("rgb_static",), pack_images=False,
+                                  cache_dir=tmp_path / "small")
+    assert small.packed.meta["keys"] == ["rel_actions", "robot_obs"]
+    for index in [(0, 1), (5, 2), (len(small) - 1, 3)]:
+        a, b = packed[index], small[index]
+        for key in ("rgb_static", "goal_rgb_static", "actions", "robot_obs"):
+            assert torch.equal(a[key], b[key]), key
+    a = trainer.main(train_args(data, tmp_path / "a", steps=3))
+    b = trainer.main(train_args(data, tmp_path / "b", steps=3, pack_images=False))
+    from safetensors.torch import load_file
+
+    wa, wb = load_file(a / "model.safetensors"), load_file(b / "model.safetensors")
+    assert all(torch.equal(wa[k], wb[k]) for k in wa)
+
+
+def test_a_pack_that_does_not_fit_the_disk_is_refused_before_it_starts(data, tmp_path, monkeypatch):
+    import shutil as shutil_module
+    from collections import namedtuple
+
+    from susie_bench.data.torch_dataset import CalvinTrainingDataset
+
+    usage = namedtuple("usage", "total used free")
+    monkeypatch.setattr(shutil_module, "disk_usage", lambda path: usage(10**6, 10**6 - 1000, 1000))
+    with pytest.raises(DatasetError, match="GB free.*--no-pack-images"):
+        CalvinTrainingDataset(data, cache_dir=tmp_path / "pack")
+    assert not (tmp_path / "pack").exists()

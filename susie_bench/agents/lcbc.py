@@ -15,7 +15,9 @@ from susie_bench.text_encoder import embed
 class LCBCAgent(DiffusionPolicyAgent):
     """``--agent lcbc``: image + instruction. Options: ``checkpoint`` (a model directory;
     default the shipped ``lcbc-cpu``), ``device``, ``deterministic`` (default true, as in
-    SuSIE's CALVIN evaluation), ``threads``."""
+    SuSIE's CALVIN evaluation; a regression head has only this), ``threads``, ``ensemble``
+    (temporal ensembling of the chunks, default true; false: each step's newest chunk's first
+    action)."""
 
     conditioning = "language"
     default_checkpoint = "lcbc-cpu"

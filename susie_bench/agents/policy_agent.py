@@ -3,7 +3,8 @@ slots, one batched forward pass, and SuSIE's temporal ensembling.
 
 Every step each slot's policy predicts a chunk of ``horizon`` actions; the executed action is
 the element-wise mean of every stored prediction that covers the current step (up to
-``horizon`` of them, made 0 .. horizon-1 steps ago), with the gripper binarised.
+``horizon`` of them, made 0 .. horizon-1 steps ago), with the gripper binarised. With
+``ensemble=False`` it is the newest chunk's first action alone.
 """
 
 from __future__ import annotations
@@ -74,12 +75,15 @@ def resolve_checkpoints(needs: str, **options: tuple[str | os.PathLike | None, s
 
 
 class TemporalEnsemble:
-    """The last ``horizon`` chunk predictions of one chain; :meth:`add` returns the action for
-    the current step."""
+    """The last ``window`` (default ``horizon``) chunk predictions of one chain; :meth:`add`
+    returns the action for the current step (``window=1``: the newest chunk's first action)."""
 
-    def __init__(self, horizon: int):
+    def __init__(self, horizon: int, window: int | None = None):
+        window = horizon if window is None else window
+        if not 1 <= window <= horizon:
+            raise ValueError(f"an ensemble window of {window} chunks, for chunks of {horizon}: expected 1 .. {horizon}")
         self.horizon = horizon
-        self.chunks: deque[np.ndarray] = deque(maxlen=horizon)  # newest last
+        self.chunks: deque[np.ndarray] = deque(maxlen=window)  # newest last
 
     def clear(self) -> None:
         self.chunks.clear()
@@ -104,7 +108,7 @@ class DiffusionPolicyAgent:
     default_checkpoint: str = ""
 
     def __init__(self, checkpoint: str | os.PathLike | None = None, device: str = "cpu", deterministic: bool = True,
-                 threads: int | None = None):
+                 threads: int | None = None, ensemble: bool = True):
         if threads is not None:
             torch.set_num_threads(int(threads))
         path = checkpoint_dir(checkpoint, self.default_checkpoint)
@@ -114,7 +118,10 @@ class DiffusionPolicyAgent:
         if self.policy.config.conditioning != self.conditioning:
             raise CheckpointError(f"{path}/config.json: a {self.policy.config.conditioning!r}-conditioned policy, "
                                   f"but {type(self).__name__} needs {self.conditioning!r}")
-        self.deterministic = deterministic
+        if not deterministic and not self.policy.config.is_diffusion:
+            raise CheckpointError(f"{path}: this policy regresses its action chunk, so there is nothing to sample; "
+                                  "leave deterministic at its default (true)")
+        self.deterministic, self.ensemble = deterministic, ensemble
         self._slots: dict[int, dict[str, Any]] = {}
 
     @classmethod
@@ -126,7 +133,8 @@ class DiffusionPolicyAgent:
     # -- per-chain state ------------------------------------------------------------------------
     def _slot(self, slot: int) -> dict[str, Any]:
         if slot not in self._slots:
-            self._slots[slot] = {"ensemble": TemporalEnsemble(self.policy.config.horizon),
+            horizon = self.policy.config.horizon
+            self._slots[slot] = {"ensemble": TemporalEnsemble(horizon, horizon if self.ensemble else 1),
                                  "generator": torch.Generator().manual_seed(slot), "instruction": None}
         return self._slots[slot]
 

@@ -44,7 +44,8 @@ class SusieAgent(DiffusionPolicyAgent):
       (default: the subgoal model's config; the cpu config's were chosen with
       ``benchmarks/subgoal_prediction.py``);
     - ``subgoal_every``: steps between subgoals (default 20, SuSIE's CALVIN setting);
-    - ``device``, ``deterministic`` (the policy's sampling, default true), ``threads``.
+    - ``device``, ``deterministic`` (the policy's sampling, default true), ``threads``,
+      ``ensemble`` (temporal ensembling of the policy's chunks, default true).
     """
 
     conditioning = "goal"
@@ -60,11 +61,12 @@ class SusieAgent(DiffusionPolicyAgent):
     def __init__(self, subgoal: str | os.PathLike | None = None, policy: str | os.PathLike | None = None,
                  device: str = "cpu", steps: int | None = None, text_guidance: float | None = None,
                  image_guidance: float | None = None, subgoal_every: int = SUBGOAL_EVERY, deterministic: bool = True,
-                 threads: int | None = None):
+                 threads: int | None = None, ensemble: bool = True):
         paths = self.model_dirs(subgoal=subgoal, policy=policy)
         if int(subgoal_every) < 1:
             raise ValueError(f"subgoal_every must be >= 1, got {subgoal_every}")
-        super().__init__(checkpoint=paths["policy"], device=device, deterministic=deterministic, threads=threads)
+        super().__init__(checkpoint=paths["policy"], device=device, deterministic=deterministic, threads=threads,
+                         ensemble=ensemble)
         self.checkpoints = {option: str(path) for option, path in paths.items()}
         self.subgoal_model = SubgoalModel.from_pretrained(paths["subgoal"], self.device)
         config = self.subgoal_model.config

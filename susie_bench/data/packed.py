@@ -18,6 +18,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -100,9 +101,15 @@ def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike
 
     from tqdm import tqdm
 
+    first = ds.frame(int(ds.frame_ids[0]), keys)
+    needed = len(ds) * sum(first[key].nbytes for key in keys)
+    free = shutil.disk_usage(path.parent).free
+    if needed > free:
+        raise DatasetError(f"{path}: packing {keys} of {len(ds):,} frames takes {needed / 1e9:.1f} GB and "
+                           f"{path.parent} has {free / 1e9:.1f} GB free; free some, pack elsewhere, or pack the small "
+                           "arrays only and read the images from the frame files (the trainers' --no-pack-images)")
     with atomic_path(path) as tmp:  # replaces a stale cache
         tmp.mkdir()
-        first = ds.frame(int(ds.frame_ids[0]), keys)
         arrays = {key: np.lib.format.open_memmap(tmp / f"{key}.npy", mode="w+", dtype=first[key].dtype,
                                                  shape=(len(ds), *first[key].shape)) for key in keys}
         for row, frame_id in enumerate(tqdm(ds.frame_ids, desc=f"packing {ds.dir}", unit="frame",

@@ -34,6 +34,9 @@ alone (the trainer's exact resume).
 
 Frames come from a packed cache (:mod:`susie_bench.data.packed`, built on first use) unless
 ``cache=False``; per-frame npz reads are several times slower (``benchmarks/data_throughput.py``).
+``pack_images=False`` packs the small arrays only (actions, states: the keys a sample reads for
+several frames) and reads the images from the frame files, about 1 ms of a core per image, for a
+collection whose images would not fit the disk a second time (a CALVIN-scale one at 96 px).
 Random goal offsets and paraphrases come from torch's generator, which ``DataLoader`` seeds per
 worker.
 """
@@ -75,6 +78,7 @@ class CalvinTrainingDataset(Dataset):
         state_key: str | None = "robot_obs",
         paraphrases: bool = False,
         progress: bool = False,
+        pack_images: bool = True,
     ):
         low, high = goal_range
         if not 0 <= low < high:
@@ -91,10 +95,10 @@ class CalvinTrainingDataset(Dataset):
         self.action_key, self.state_key = action_key, state_key
         self.paraphrases = self._task_sentences() if paraphrases else None
         extra = [key for key in (action_key, state_key) if key is not None]
-        keys = sorted({*self.image_keys, *self.goal_keys, *extra})
+        keys = sorted({*extra, *((*self.image_keys, *self.goal_keys) if pack_images else ())})
         # A first build reads every frame file (minutes for a 300k-frame split): `progress` shows it.
         self.packed = (build_packed(self.ds, keys, Path(cache_dir) if cache_dir else None, progress=progress)
-                       if cache else None)
+                       if cache and keys else None)
         self._index_samples()
 
     def _index_samples(self) -> None:
@@ -142,10 +146,12 @@ class CalvinTrainingDataset(Dataset):
         return len(self.frame)
 
     def _read(self, frame_ids: np.ndarray, keys: Sequence[str]) -> dict[str, np.ndarray]:
-        """``keys`` of ``frame_ids``, stacked; each npz file is opened once for all its keys."""
-        if self.packed is not None:
-            return {key: self.packed.get(key, frame_ids) for key in keys}
-        return self.ds.frames(frame_ids, keys)
+        """``keys`` of ``frame_ids``, stacked: from the packed cache where it has them, else from
+        the frame files (each opened once for all its keys)."""
+        packed = self.packed.meta["keys"] if self.packed is not None else ()
+        read = {key: self.packed.get(key, frame_ids) for key in keys if key in packed}
+        rest = [key for key in keys if key not in read]
+        return read | self.ds.frames(frame_ids, rest) if rest else read
 
     def state_statistics(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean and standard deviation of the robot state over the split's frames (every 10th)."""

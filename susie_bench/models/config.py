@@ -2,7 +2,10 @@
 
 A model directory stores its config as ``config.json`` (:mod:`susie_bench.models.checkpoint`);
 :meth:`ModelConfig.to_dict` is what is written, :meth:`ModelConfig.from_dict` reads it back and
-names any field this version does not know, rather than dropping it.
+names any field this version does not know, rather than dropping it. A field added after
+models were shipped is listed in the config's ``LATER_FIELDS`` with its default: it is written
+only when it differs from that default, so the configs (and run directories) made before it
+stay byte for byte what they were.
 """
 
 from __future__ import annotations
@@ -17,9 +20,12 @@ Config = TypeVar("Config", bound="ModelConfig")
 class ModelConfig:
     """A mixin for ``@dataclass(frozen=True)`` model configs."""
 
+    LATER_FIELDS: dict[str, Any] = {}
+
     def to_dict(self) -> dict[str, Any]:
-        """The config as plain JSON values (tuples become lists)."""
-        return json.loads(json.dumps(dataclasses.asdict(self)))
+        """The config as plain JSON values (tuples become lists), less later fields at their default."""
+        data = json.loads(json.dumps(dataclasses.asdict(self)))
+        return {k: v for k, v in data.items() if k not in self.LATER_FIELDS or v != self.LATER_FIELDS[k]}
 
     @classmethod
     def from_dict(cls: type[Config], data: dict[str, Any]) -> Config:

@@ -177,16 +177,25 @@ def open_run_dir(out: Path, run: Mapping[str, Any], resume: bool, accelerator) -
 
 def write_checkpoint(checkpoints: Path, step: int, write: Callable[[Path], None]) -> Path:
     """``checkpoints/<step>/``: ``write(tmp)`` fills a temporary directory, which is renamed into
-    place; then LATEST names it and the oldest beyond KEEP_CHECKPOINTS go."""
+    place; then LATEST names it."""
     name = f"{step:07d}"
     final = checkpoints / name
     with atomic_path(final) as tmp:
         tmp.mkdir()
         write(tmp)
     write_text_atomic(checkpoints / LATEST_FILE, name + "\n")
-    for old in sorted(p for p in checkpoints.iterdir() if p.is_dir() and p.name.isdigit())[:-KEEP_CHECKPOINTS]:
-        shutil.rmtree(old)
     return final
+
+
+def prune_checkpoints(checkpoints: Path, keep_every: int | None = None) -> None:
+    """Remove the oldest checkpoints beyond KEEP_CHECKPOINTS, except those at multiples of
+    ``keep_every`` steps (a learning curve's points)."""
+    if not checkpoints.is_dir():
+        return
+    steps = sorted(p for p in checkpoints.iterdir() if p.is_dir() and p.name.isdigit())
+    for old in steps[:-KEEP_CHECKPOINTS]:
+        if not (keep_every and int(old.name) % keep_every == 0):
+            shutil.rmtree(old)
 
 
 def save_training_state(state: Path, module, optimizer, lr_schedule, ema, step: int) -> None:
@@ -251,14 +260,17 @@ def load_training_state(state: Path, module, optimizer, lr_schedule, ema) -> int
 class TrainingLog:
     """The loop's bookkeeping: the progress bar (loss, samples/s), one metrics.csv row per
     ``log_every`` steps, and when a checkpoint is due (every ``checkpoint_minutes`` and at the
-    last step). ``progress``: show the bar in this process (the trainers pass it for the main
-    process only)."""
+    last step, and at every multiple of ``keep_every`` steps, which are kept when older ones go).
+    ``progress``: show the bar in this process (the trainers pass it for the main process only)."""
 
     def __init__(self, out: Path, desc: str, steps: int, start_step: int, log_every: int,
-                 checkpoint_minutes: float, accelerator, progress: bool):
+                 checkpoint_minutes: float, accelerator, progress: bool, keep_every: int | None = None):
         from tqdm import tqdm
 
-        self.path, self.steps, self.log_every = out / METRICS_FILE, steps, log_every
+        if keep_every is not None and (keep_every < 1 or keep_every % log_every):
+            raise TrainingError(f"--keep-every {keep_every}: expected a positive multiple of the {log_every} steps "
+                                "per metrics row")
+        self.path, self.steps, self.log_every, self.keep_every = out / METRICS_FILE, steps, log_every, keep_every
         self.checkpoint_seconds, self.accelerator = 60 * checkpoint_minutes, accelerator
         self.bar = tqdm(total=steps, initial=start_step, unit="step", desc=desc, dynamic_ncols=True,
                         disable=not progress)
@@ -283,7 +295,8 @@ class TrainingLog:
         return row
 
     def checkpoint_due(self, step: int) -> bool:
-        return step == self.steps or time.monotonic() - self.last_checkpoint >= self.checkpoint_seconds
+        return (step == self.steps or time.monotonic() - self.last_checkpoint >= self.checkpoint_seconds
+                or bool(self.keep_every and step % self.keep_every == 0))
 
     def write(self, row: Mapping[str, Any]) -> None:
         if not self.accelerator.is_main_process:
@@ -296,7 +309,10 @@ class TrainingLog:
             writer.writerow(row)
 
     def checkpointed(self) -> None:
-        """A checkpoint was just saved: the next is due ``checkpoint_minutes`` from now."""
+        """A checkpoint was just saved: the older ones go, and the next is due
+        ``checkpoint_minutes`` from now."""
+        if self.accelerator.is_main_process:
+            prune_checkpoints(self.path.parent / "checkpoints", self.keep_every)
         self.last_checkpoint = time.monotonic()
 
     def final_model(self, checkpoints: Path, step: int) -> Path:

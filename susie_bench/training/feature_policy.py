@@ -263,7 +263,7 @@ def main(args: TrainArgs) -> Path:
                        f"{actions['gripper_accuracy']:.3f}")
 
     log = TrainingLog(out, f"train feature-policy {args.policy_kind} ({args.config}, {config.head})", args.steps, start_step,
-                      args.log_every, args.checkpoint_minutes, accelerator, progress)
+                      args.log_every, args.checkpoint_minutes, accelerator, progress, keep_every=args.keep_every)
     return train_loop(loader, log, accelerator=accelerator, wrapped=wrapped, trained=policy, optimizer=optimizer,
                       lr_schedule=lr_schedule, ema=ema, seed=args.seed, start_step=start_step, checkpoints=checkpoints,
                       validate=validate, checkpoint=checkpoint)

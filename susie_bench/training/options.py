@@ -27,6 +27,7 @@ from typing import Any, TypeVar
 POLICY_KINDS = ("gcbc", "lcbc", "moo", "oracle-gcbc")
 CONFIG_NAMES = ("cpu", "paper", "tiny")
 LR_SCHEDULE_NAMES = ("constant", "cosine")
+ACTION_HEADS = ("diffusion", "regression")
 SUBGOAL_CONFIG_NAMES = ("cpu", "ip2p", "tiny")
 UNIPI_KINDS = ("video", "inverse-dynamics")
 UNIPI_CONFIG_NAMES = ("cpu", "paper", "tiny")
@@ -53,6 +54,13 @@ def _checkpoint_minutes(default: float) -> Any:
     return option(default, group="loop", help="minutes between checkpoints (default %(default)g)")
 
 
+def _pack_images() -> Any:
+    return option(True, group="loop",
+                  help="pack only the small arrays (actions, states) and read the images from the frame files, "
+                       "about 1 ms of a core per image: for a collection whose images do not fit the disk twice "
+                       "(the samples, and so the numbers, are the same)")
+
+
 @dataclass(kw_only=True)
 class TrainOptions:
     """What every trainer takes: the data, the run directory, the named config and the loop's settings."""
@@ -67,6 +75,9 @@ class TrainOptions:
     resume: bool = option(False, group="loop", help="continue the run in --out from its last checkpoint")
     num_workers: int = option(1, group="loop", help="DataLoader worker processes (default 1)")
     checkpoint_minutes: float = _checkpoint_minutes(10.0)
+    keep_every: int | None = option(None, group="loop", metavar="STEPS",
+                                    help="also checkpoint at every multiple of STEPS steps and keep those checkpoints "
+                                         "(a learning curve's points); a multiple of 50")
     log_every: int = option(50, cli=False, help="steps per metrics.csv row (a checkpoint falls on a row)")
     val_batches: int = option(4, cli=False, help="validation batches per checkpoint")
     mixed_precision: str = option("auto", choices=("auto", "no", "bf16", "fp16"), group="loop",
@@ -106,9 +117,21 @@ class PolicyOptions(TrainOptions):
     lr_schedule: str = option("constant", choices=LR_SCHEDULE_NAMES,
                               help="learning rate after the warmup: constant (default) or cosine decay to zero at "
                                    "--steps")
+    action_head: str | None = option(None, choices=ACTION_HEADS,
+                                     help="diffusion (the paper's, the configs' default) or regression (an MLP "
+                                          "regressing the chunk, L1 loss)")
+    image_size: int | None = option(None, help="the static camera's side in pixels (default: the config's)")
+    horizon: int | None = option(None, help="actions per predicted chunk (default: the config's)")
+    pack_images: bool = _pack_images()
+
+    def config_overrides(self) -> dict[str, Any]:
+        """The architecture settings given on the command line, over the named config's."""
+        given = {"action_head": self.action_head, "image_size": self.image_size, "horizon": self.horizon}
+        return {k: v for k, v in given.items() if v is not None}
 
     def identity(self) -> dict[str, Any]:
-        """The settings a resumed run must share with the original (all that change numbers)."""
+        """The settings a resumed run must share with the original (all that change numbers; the
+        architecture overrides are in the run's model config)."""
         identity = self._identity(("kind", "config", "steps", "batch_size", "seed"))
         # The options added later join only when set, so runs started before them still resume.
         optional = {"paraphrases": self.paraphrases, "lr_schedule": self.lr_schedule != "constant" and self.lr_schedule,
@@ -132,6 +155,7 @@ class SubgoalOptions(TrainOptions):
     k_max: int = option(21, help="... and k < K_MAX (default 21: CALVIN's k = 20)")
     samples: bool = option(True, help="no samples.png at the checkpoints (drawing it runs the sampler: minutes on a "
                                       "CPU with --config ip2p)")
+    pack_images: bool = _pack_images()
 
     def identity(self) -> dict[str, Any]:
         """The settings a resumed run must share with the original (all that change numbers)."""
@@ -148,6 +172,7 @@ class UniPiOptions(TrainOptions):
     config: str = option("cpu", choices=UNIPI_CONFIG_NAMES,
                          help="cpu (2 cores, default), paper (the UniPi paper's sizes, for a GPU), tiny (tests)")
     samples: bool = option(True, help="video: no samples.png at the checkpoints")
+    pack_images: bool = _pack_images()
 
     def identity(self) -> dict[str, Any]:
         """The settings a resumed run must share with the original (all that change numbers)."""

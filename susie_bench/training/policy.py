@@ -39,6 +39,7 @@ from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.data.moo import MooTrainingDataset
 from susie_bench.data.torch_dataset import CalvinTrainingDataset
 from susie_bench.models.checkpoint import CheckpointError
+from susie_bench.models import diffusion_policy
 from susie_bench.models.diffusion_policy import DiffusionPolicy, DiffusionPolicyConfig, named_config
 from susie_bench.provenance import git_revision
 from susie_bench.training.common import (
@@ -61,6 +62,7 @@ from susie_bench.training.common import (
     validation_loss,
 )
 from susie_bench.training.options import (
+    ACTION_HEADS,
     CONFIG_NAMES,
     LR_SCHEDULE_NAMES,
     POLICY_KINDS,
@@ -103,7 +105,7 @@ LEARNING_RATE = 3e-4
 LR_SCHEDULES = {"constant": "constant_with_warmup", "cosine": "cosine"}
 EMA_DECAY = 0.998  # the spec's Polyak step 0.002
 assert sorted(KINDS) == sorted(POLICY_KINDS) and sorted(TRAIN_PRESETS) == sorted(CONFIG_NAMES)
-assert sorted(LR_SCHEDULES) == sorted(LR_SCHEDULE_NAMES)
+assert sorted(LR_SCHEDULES) == sorted(LR_SCHEDULE_NAMES) and ACTION_HEADS == diffusion_policy.ACTION_HEADS
 __all__ = ["KEEP_CHECKPOINTS", "LATEST_FILE", "METRICS_FILE", "RUN_FILE", "StepBatchSampler", "TrainArgs",
            "TrainingError", "main", "resolve"]
 
@@ -121,18 +123,24 @@ def resolve(args: TrainArgs) -> TrainArgs:
     if args.lr_schedule not in LR_SCHEDULES:
         raise TrainingError(f"unknown learning-rate schedule {args.lr_schedule!r}; "
                             f"expected one of {sorted(LR_SCHEDULES)}")
-    if args.paraphrases and not named_config(args.config, KINDS[args.kind].conditioning).uses_language:
+    try:
+        config = named_config(args.config, KINDS[args.kind].conditioning, **args.config_overrides())
+    except ValueError as e:
+        raise TrainingError(str(e)) from None
+    if args.paraphrases and not config.uses_language:
         raise TrainingError("--paraphrases draws instructions: only the language-conditioned policies (lcbc, moo) "
                             "read them")
     return args.with_preset(TRAIN_PRESETS[args.config])
 
 
 def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig,
-                 paraphrases: bool = False, progress: bool = False) -> CalvinTrainingDataset | MooTrainingDataset:
+                 paraphrases: bool = False, progress: bool = False,
+                 pack_images: bool = True) -> CalvinTrainingDataset | MooTrainingDataset:
     dataset = CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
                                     labelled_only=kind.labelled_only, image_keys=("rgb_static",),
                                     goal_keys=("rgb_static",) if config.uses_goal else (),
-                                    image_size=config.image_size, paraphrases=paraphrases, progress=progress)
+                                    image_size=config.image_size, paraphrases=paraphrases, progress=progress,
+                                    pack_images=pack_images)
     if config.conditioning != "language_mask":
         return dataset
     from susie_bench.data.boxes import build_boxes
@@ -145,7 +153,7 @@ def main(args: TrainArgs) -> Path:
     """Train (or, with ``resume``, continue training) and return the final model directory."""
     args = resolve(args)
     kind = KINDS[args.kind]
-    config = named_config(args.config, kind.conditioning)
+    config = named_config(args.config, kind.conditioning, **args.config_overrides())
     out = Path(args.out)
     checkpoints = out / "checkpoints"
     accelerator = make_accelerator(args.device, args.mixed_precision)
@@ -161,9 +169,9 @@ def main(args: TrainArgs) -> Path:
     progress = args.progress and accelerator.is_main_process
     has_validation = (Path(args.data) / "validation").is_dir()
     with accelerator.main_process_first():  # it builds the packed caches; the others then read them
-        dataset = make_dataset(args.data, "training", kind, config, args.paraphrases, progress=progress)
-        val_dataset = (make_dataset(args.data, "validation", kind, config, args.paraphrases, progress=progress)
-                       if has_validation else None)
+        dataset = make_dataset(args.data, "training", kind, config, args.paraphrases, progress, args.pack_images)
+        val_dataset = (make_dataset(args.data, "validation", kind, config, args.paraphrases, progress,
+                                    args.pack_images) if has_validation else None)
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
 
@@ -199,7 +207,7 @@ def main(args: TrainArgs) -> Path:
         plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"{args.kind} ({args.config})")
 
     log = TrainingLog(out, f"train {args.kind} ({args.config})", args.steps, start_step, args.log_every,
-                      args.checkpoint_minutes, accelerator, progress)
+                      args.checkpoint_minutes, accelerator, progress, keep_every=args.keep_every)
     return train_loop(loader, log, accelerator=accelerator, wrapped=wrapped, trained=policy, optimizer=optimizer,
                       lr_schedule=lr_schedule, ema=ema, seed=args.seed, start_step=start_step, checkpoints=checkpoints,
                       validate=lambda: validation_loss(policy, ema, val_dataset, args.batch_size, args.seed,

@@ -239,7 +239,7 @@ def main(args: TrainArgs) -> Path:
         plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"state encoder ({args.config})")
 
     log = TrainingLog(out, f"train state-encoder ({args.config})", args.steps, start_step, args.log_every,
-                      args.checkpoint_minutes, accelerator, progress)
+                      args.checkpoint_minutes, accelerator, progress, keep_every=args.keep_every)
     return train_loop(loader, log, accelerator=accelerator, wrapped=wrapped, trained=model, optimizer=optimizer,
                       lr_schedule=lr_schedule, ema=ema, seed=args.seed, start_step=start_step, checkpoints=checkpoints,
                       validate=validate, checkpoint=checkpoint)

@@ -111,9 +111,10 @@ def main(args: TrainArgs) -> Path:
     progress = args.progress and accelerator.is_main_process
     has_validation = (Path(args.data) / "validation").is_dir()
     with accelerator.main_process_first():  # it builds the packed caches; the others then read them
-        dataset = subgoal_pairs(args.data, "training", k_range, image_size=config.image_size, progress=progress)
+        dataset = subgoal_pairs(args.data, "training", k_range, image_size=config.image_size, progress=progress,
+                                pack_images=args.pack_images)
         val_dataset = (subgoal_pairs(args.data, "validation", k_range, image_size=config.image_size,
-                                     progress=progress) if has_validation else None)
+                                     progress=progress, pack_images=args.pack_images) if has_validation else None)
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
     if not len(dataset):
@@ -148,7 +149,7 @@ def main(args: TrainArgs) -> Path:
             _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step)
 
     log = TrainingLog(out, f"train subgoal ({args.config})", args.steps, start_step, args.log_every,
-                      args.checkpoint_minutes, accelerator, progress)
+                      args.checkpoint_minutes, accelerator, progress, keep_every=args.keep_every)
     return train_loop(loader, log, accelerator=accelerator, wrapped=wrapped, trained=unet, optimizer=optimizer,
                       lr_schedule=lr_schedule, ema=ema, seed=args.seed, start_step=start_step, checkpoints=checkpoints,
                       validate=lambda: validation_loss(model, ema, val_dataset, args.batch_size, args.seed,

@@ -104,10 +104,11 @@ def make_model(kind: str, config_name: str) -> VideoModel | InverseDynamicsModel
 
 
 def make_dataset(kind: str, data: str, split: str, model: VideoModel | InverseDynamicsModel,
-                 progress: bool = False) -> CalvinTrainingDataset:
+                 progress: bool = False, pack_images: bool = True) -> CalvinTrainingDataset:
+    options = dict(image_size=model.config.image_size, progress=progress, pack_images=pack_images)
     if kind == "video":
-        return VideoClips(data, split, frames=model.config.frames, image_size=model.config.image_size, progress=progress)
-    return transition_pairs(data, split, image_size=model.config.image_size, progress=progress)
+        return VideoClips(data, split, frames=model.config.frames, **options)
+    return transition_pairs(data, split, **options)
 
 
 def main(args: TrainArgs) -> Path:
@@ -130,8 +131,9 @@ def main(args: TrainArgs) -> Path:
     progress = args.progress and accelerator.is_main_process
     has_validation = (Path(args.data) / "validation").is_dir()
     with accelerator.main_process_first():  # it builds the packed caches; the others then read them
-        dataset = make_dataset(args.kind, args.data, "training", model, progress)
-        val_dataset = make_dataset(args.kind, args.data, "validation", model, progress) if has_validation else None
+        dataset = make_dataset(args.kind, args.data, "training", model, progress, args.pack_images)
+        val_dataset = (make_dataset(args.kind, args.data, "validation", model, progress, args.pack_images)
+                       if has_validation else None)
     if not len(dataset):
         raise DatasetError(f"{dataset.ds.dir}: no frames to train on")
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
@@ -164,7 +166,7 @@ def main(args: TrainArgs) -> Path:
             _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step)
 
     log = TrainingLog(out, f"train {args.kind} ({args.config})", args.steps, start_step, args.log_every,
-                      args.checkpoint_minutes, accelerator, progress)
+                      args.checkpoint_minutes, accelerator, progress, keep_every=args.keep_every)
     return train_loop(loader, log, accelerator=accelerator, wrapped=wrapped, trained=model, optimizer=optimizer,
                       lr_schedule=lr_schedule, ema=ema, seed=args.seed, start_step=start_step, checkpoints=checkpoints,
                       validate=lambda: validation_loss(model, ema, val_dataset, args.batch_size, args.seed,

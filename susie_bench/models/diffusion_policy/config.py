@@ -8,6 +8,7 @@ from typing import Any
 from susie_bench.models.config import ModelConfig
 
 CONDITIONINGS = ("goal", "language", "language_mask")
+ACTION_HEADS = ("diffusion", "regression")
 
 
 @dataclass(frozen=True)
@@ -22,7 +23,13 @@ class DiffusionPolicyConfig(ModelConfig):
     robot's state (``state_dim`` values, standardised) of the observation and of the goal image
     from the embedding. It teaches the encoder where the arm is much sooner than the diffusion
     loss does (the ``cpu`` config's comment has the measurements); acting never uses it.
+
+    ``action_head``: ``"diffusion"`` (the paper's: a DDPM over the chunk, sampled or, with no
+    noise, deterministic) or ``"regression"`` (an MLP from the embedding to the chunk, trained with
+    the L1 error: one chunk per image, nothing to sample).
     """
+
+    LATER_FIELDS = {"action_head": "diffusion"}
 
     conditioning: str
     image_size: int = 96
@@ -43,10 +50,13 @@ class DiffusionPolicyConfig(ModelConfig):
     noise_draws: int = 1  # noisy copies of each chunk per training sample (the head is cheap, the encoder not)
     state_prediction_weight: float = 0.0
     state_dim: int = 15  # CALVIN's robot_obs
+    action_head: str = "diffusion"
 
     def __post_init__(self) -> None:
         if self.conditioning not in CONDITIONINGS:
             raise ValueError(f"conditioning must be one of {CONDITIONINGS}, got {self.conditioning!r}")
+        if self.action_head not in ACTION_HEADS:
+            raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {self.action_head!r}")
         object.__setattr__(self, "widths", tuple(int(w) for w in self.widths))
         object.__setattr__(self, "blocks", tuple(int(b) for b in self.blocks))
         if len(self.widths) != len(self.blocks) or not self.widths or min(self.blocks) < 1:
@@ -68,6 +78,10 @@ class DiffusionPolicyConfig(ModelConfig):
     @property
     def uses_language(self) -> bool:
         return self.conditioning in ("language", "language_mask")
+
+    @property
+    def is_diffusion(self) -> bool:
+        return self.action_head == "diffusion"
 
     @property
     def predicts_state(self) -> bool:
@@ -113,7 +127,8 @@ ARCHITECTURES: dict[str, dict[str, Any]] = {
 }
 
 
-def named_config(name: str, conditioning: str) -> DiffusionPolicyConfig:
+def named_config(name: str, conditioning: str, **overrides: Any) -> DiffusionPolicyConfig:
+    """The named config for ``conditioning``, with ``overrides`` (e.g. ``image_size=64``) on top."""
     if name not in ARCHITECTURES:
         raise ValueError(f"unknown policy config {name!r}; expected one of {sorted(ARCHITECTURES)}")
-    return DiffusionPolicyConfig(conditioning=conditioning, **ARCHITECTURES[name])
+    return DiffusionPolicyConfig(conditioning=conditioning, **{**ARCHITECTURES[name], **overrides})

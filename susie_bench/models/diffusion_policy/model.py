@@ -1,5 +1,7 @@
 """The diffusion policy: a ResNet encoder of the observation (with the goal image stacked on its
-channels, or the instruction by FiLM) and a DDPM head over chunks of future actions.
+channels, or the instruction by FiLM) and a DDPM head over chunks of future actions (or, with
+``config.action_head == "regression"``, an MLP that regresses the chunk: the recipe study's
+alternative, trained with the L1 error and acting on its one prediction).
 
 Training (:meth:`DiffusionPolicy.compute_loss`): noise a chunk of ``horizon`` recorded actions
 at a random step of diffusers' ``DDPMScheduler`` (cosine schedule, ``diffusion_steps`` steps;
@@ -80,6 +82,22 @@ class DenoisingHead(nn.Module):
         return self.out(self.blocks(self.inp(x))).view_as(noisy)
 
 
+class ChunkRegressionHead(nn.Module):
+    """Observation embedding -> the action chunk itself, the denoising head's MLP without its
+    noisy-chunk and step inputs."""
+
+    def __init__(self, config: DiffusionPolicyConfig):
+        super().__init__()
+        self.shape = (config.horizon, config.action_dim)
+        self.inp = nn.Linear(config.obs_embedding_dim, config.head_width)
+        self.blocks = nn.Sequential(*[MLPResidualBlock(config.head_width, config.head_dropout)
+                                      for _ in range(config.head_blocks)])
+        self.out = nn.Sequential(nn.SiLU(), nn.Linear(config.head_width, config.horizon * config.action_dim))
+
+    def forward(self, obs_embedding: torch.Tensor) -> torch.Tensor:
+        return self.out(self.blocks(self.inp(obs_embedding))).view(len(obs_embedding), *self.shape)
+
+
 class DiffusionPolicy(nn.Module):
     kind = "diffusion_policy"  # config.json's "kind"
 
@@ -89,7 +107,7 @@ class DiffusionPolicy(nn.Module):
         self.encoder = ResNetEncoder(config.image_channels, config.widths, config.blocks, config.groups,
                                      cond_dim=config.lang_dim if config.uses_language else None)
         self.project = nn.Sequential(nn.Linear(self.encoder.out_dim, config.obs_embedding_dim), nn.LayerNorm(config.obs_embedding_dim))
-        self.head = DenoisingHead(config)
+        self.head = DenoisingHead(config) if config.is_diffusion else ChunkRegressionHead(config)
         if config.predicts_state:
             images = 2 if config.uses_goal else 1
             self.state_head = nn.Linear(config.obs_embedding_dim, images * config.state_dim)
@@ -149,13 +167,16 @@ class DiffusionPolicy(nn.Module):
         if tuple(actions.shape[1:]) != (self.config.horizon, self.config.action_dim):
             raise ValueError(f"expected action chunks (B, {self.config.horizon}, {self.config.action_dim}), "
                              f"got {tuple(actions.shape)}")
-        draws = self.config.noise_draws  # every draw of a sample shares its one encoder pass
-        chunks, conditions = actions.repeat_interleave(draws, 0), embedding.repeat_interleave(draws, 0)
-        t = torch.randint(0, self.config.diffusion_steps, (len(chunks),), generator=generator, device=actions.device)
-        noise = torch.randn(chunks.shape, generator=generator, device=actions.device)
-        noisy = self.scheduler.add_noise(chunks, noise, t)
-        predicted = self.head(noisy, t, conditions)
-        action_loss = (predicted - noise).square().sum(-1).mean()
+        if self.config.is_diffusion:
+            draws = self.config.noise_draws  # every draw of a sample shares its one encoder pass
+            chunks, conditions = actions.repeat_interleave(draws, 0), embedding.repeat_interleave(draws, 0)
+            t = torch.randint(0, self.config.diffusion_steps, (len(chunks),), generator=generator,
+                              device=actions.device)
+            noise = torch.randn(chunks.shape, generator=generator, device=actions.device)
+            noisy = self.scheduler.add_noise(chunks, noise, t)
+            action_loss = (self.head(noisy, t, conditions) - noise).square().sum(-1).mean()
+        else:
+            action_loss = (self.head(embedding) - actions).abs().sum(-1).mean()
         if not self.config.predicts_state:
             return action_loss, {"loss": float(action_loss.detach())}
         keys = ("robot_obs", "goal_robot_obs") if self.config.uses_goal else ("robot_obs",)
@@ -178,9 +199,13 @@ class DiffusionPolicy(nn.Module):
     @torch.no_grad()
     def sample(self, batch: Mapping[str, torch.Tensor], generators: Sequence[torch.Generator] | None = None) -> torch.Tensor:
         """(B, horizon, action_dim) action chunks; ``generators`` (one per sample) or None for
-        deterministic sampling."""
+        deterministic sampling (a regression head's only kind)."""
+        if generators is not None and not self.config.is_diffusion:
+            raise ValueError("this policy regresses its chunk: there is nothing to sample (pass generators=None)")
         rgb, other = self.image_input(batch)
         embedding = self.embed_observation(rgb, other, batch.get("lang_emb"))
+        if not self.config.is_diffusion:
+            return self.head(embedding)
         shape = (self.config.horizon, self.config.action_dim)
         device = embedding.device
         if generators is None:
