@@ -258,6 +258,24 @@ def test_summarize_arithmetic():
     assert summarize([])["avg_seq_len"] is None
 
 
+def test_intervals_cover_the_estimates_and_narrow_with_more_chains():
+    from susie_bench.evaluation.metrics import intervals
+
+    tasks = ("a", "b", "c", "d", "e")
+    records = [record(tasks, n) for n in (0, 1, 1, 3, 5)] + [record(tasks, 4, status="agent_error")]
+    ci, metrics = intervals(records), summarize(records)
+    low, high = ci["avg_seq_len"]
+    assert low < metrics["avg_seq_len"] < high and 0 <= low and high <= 5
+    for i, rate in metrics["chain_sr"].items():
+        assert ci["chain_sr"][i][0] <= rate <= ci["chain_sr"][i][1]
+    # Wilson's interval of 1 success in 2 trials at 95%: 0.0945 .. 0.9055
+    assert intervals([record(tasks, 1), record(tasks, 0)])["chain_sr"]["1"] == pytest.approx((0.0945, 0.9055), abs=1e-4)
+    wide, narrow = (intervals(records * k)["avg_seq_len"] for k in (1, 20))
+    assert narrow[1] - narrow[0] < (wide[1] - wide[0]) / 3
+    assert intervals(records) == ci  # seeded
+    assert intervals([])["avg_seq_len"] is None
+
+
 def test_scripted_agent_succeeds_on_chosen_tasks(tmp_path):
     succeed_on = {"open_drawer", "turn_on_led", "move_slider_left", "stack_block", "close_drawer"}
     delay, ep_len, n = 3, 10, 12

@@ -1,0 +1,202 @@
+"""The LCBC recipe study: policy variants trained for the same wall time on the same data,
+each evaluated on the same CALVIN chains in D, and the table that compares them.
+
+    python scripts/recipe_study.py --data /work/data/calvin_abc_d --out runs/recipe-study --minutes 45
+
+For each variant, in order: a short probe run measures its training samples/s on this machine
+(so that every variant gets ``--minutes`` of training, not the same number of steps), then
+``susie-bench train lcbc ... --steps N`` trains it (N from the probe, recorded: the run repeats
+exactly with its command), keeping a checkpoint every ``--curve-every`` steps; then
+``susie-bench run`` evaluates its last checkpoint on ``--chains`` chains in D with CALVIN's
+held-out phrasings, once per acting mode of the variant (deterministic, sampled, without
+temporal ensembling). ``--curve VARIANT`` also evaluates the kept checkpoints: success against
+samples seen. Every step is a command that writes atomically and resumes, and the study's own
+state (``OUT/study.json``) records what is done, so rerunning the same command after a kill
+picks up where it stopped. The table (``OUT/table.md``, printed at the end) gives each
+evaluation's steps, samples seen, training minutes, per-instruction success, average length and
+its 95% interval.
+
+Run it on an otherwise idle machine: the probe and the training share its cores with anything
+else that runs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import shlex
+import subprocess
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from susie_bench.evaluation.metrics import intervals, summarize
+from susie_bench.files import write_json_atomic, write_text_atomic
+
+BATCH = 64  # the cpu config's
+
+
+@dataclass(frozen=True)
+class Variant:
+    """A training recipe (extra ``susie-bench train lcbc`` flags) and the acting modes it is
+    evaluated in (``--agent-kwarg`` sets)."""
+
+    train_flags: tuple[str, ...]
+    modes: dict[str, tuple[str, ...]] = field(default_factory=lambda: {"deterministic": ()})
+
+
+SAMPLED = {"deterministic": (), "sampled": ("deterministic=false",)}
+VARIANTS = {
+    "diffusion-96": Variant((), SAMPLED),  # the shipped cpu config
+    "regression-96": Variant(("--action-head", "regression"),
+                             {"deterministic": (), "no-ensemble": ("ensemble=false",)}),
+    "regression-64": Variant(("--action-head", "regression", "--image-size", "64")),
+    "diffusion-64": Variant(("--image-size", "64"), SAMPLED),
+    "regression-96-h8": Variant(("--action-head", "regression", "--horizon", "8")),
+}
+
+
+def run(command: list[str], log: Path) -> None:
+    """Run ``command``, its output appended to ``log``; exit with its status if it fails."""
+    print(f"$ {shlex.join(command)}", flush=True)
+    with open(log, "a") as out:
+        out.write(f"$ {shlex.join(command)}\n")
+        out.flush()
+        status = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT).returncode
+    if status:
+        sys.exit(f"error: exit status {status}; see {log}")
+
+
+class Study:
+    def __init__(self, args: argparse.Namespace):
+        self.args, self.out = args, Path(args.out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.state_path = self.out / "study.json"
+        settings = {"data": str(Path(args.data).resolve()), "minutes": args.minutes, "chains": args.chains,
+                    "ep_len": args.ep_len,
+                    "config": args.config, "curve_every": args.curve_every, "probe_steps": args.probe_steps}
+        self.state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {
+            "settings": settings, "variants": {}}
+        if self.state["settings"] != settings:
+            sys.exit(f"error: {self.state_path} was made with {self.state['settings']}; use those settings or a new --out")
+
+    def save(self) -> None:
+        write_json_atomic(self.state_path, self.state)
+
+    def train_command(self, name: str, out: Path, steps: int, resume: bool, keep: bool) -> list[str]:
+        command = ["susie-bench", "train", "lcbc", "--data", self.args.data, "--config", self.args.config,
+                   "--out", str(out), "--steps", str(steps), "--paraphrases", "--no-pack-images", "--no-progress",
+                   *VARIANTS[name].train_flags]
+        if keep:
+            command += ["--keep-every", str(self.args.curve_every)]
+        return command + (["--resume"] if resume else [])
+
+    def probe(self, name: str) -> dict:
+        """Samples/s of ``name`` on this machine: a fresh run of ``--probe-steps`` steps, the rate
+        of its metrics rows after the first (which carries the start-up)."""
+        state = self.state["variants"].setdefault(name, {})
+        if "samples_per_s" not in state:
+            out = self.out / "probe" / name
+            if out.exists():
+                import shutil
+
+                shutil.rmtree(out)
+            run(self.train_command(name, out, self.args.probe_steps, False, False), self.out / "study.log")
+            with open(out / "metrics.csv", newline="") as f:
+                rates = [float(r["samples_per_s"]) for r in csv.DictReader(f)][1:]
+            state["samples_per_s"] = sum(rates) / len(rates)
+            steps = int(self.args.minutes * 60 * state["samples_per_s"] / BATCH)
+            state["steps"] = max(self.args.curve_every, steps - steps % self.args.curve_every)
+            self.save()
+        return state
+
+    def train(self, name: str) -> Path:
+        state = self.probe(name)
+        out = self.out / "runs" / name
+        final = out / "checkpoints" / f"{state['steps']:07d}" / "model"
+        if not final.is_dir():
+            began = time.monotonic()
+            run(self.train_command(name, out, state["steps"], (out / "run.json").exists(), True),
+                self.out / "study.log")
+            state["train_minutes"] = state.get("train_minutes", 0.0) + (time.monotonic() - began) / 60
+            state["command"] = shlex.join(self.train_command(name, out, state["steps"], False, True))
+            self.save()
+        return final
+
+    def evaluate(self, name: str, model: Path, mode: str, tag: str) -> Path:
+        out = self.out / "eval" / f"{name}-{mode}{tag}"
+        results = out / "results.json"
+        if results.exists() and json.loads(results.read_text()).get("complete"):
+            return out
+        kwargs = [f"checkpoint={model}", *VARIANTS[name].modes[mode]]
+        command = ["susie-bench", "run", "--agent", "lcbc", "--env", "calvin-D", "--num-chains", str(self.args.chains),
+                   "--ep-len", str(self.args.ep_len), "--workers", str(self.args.workers), "--out", str(out),
+                   "--no-progress"]
+        command += [a for kw in kwargs for a in ("--agent-kwarg", kw)]
+        run(command + (["--resume"] if out.exists() else []), self.out / "study.log")
+        return out
+
+    def curve(self, name: str) -> None:
+        """The variant's deterministic (first mode's) success at every kept checkpoint."""
+        checkpoints = sorted((self.out / "runs" / name / "checkpoints").glob("[0-9]*/model"))
+        mode = next(iter(VARIANTS[name].modes))
+        for model in checkpoints:
+            self.evaluate(name, model, mode, f"-step{int(model.parent.name)}")
+
+    def table(self) -> str:
+        lines = ["| variant | acting | steps | samples seen | training min | 1 | 2 | 3 | 4 | 5 | avg len (95% CI) |",
+                 "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+        for results in sorted((self.out / "eval").glob("*/results.json")):
+            info = json.loads(results.read_text())
+            if not info.get("complete"):
+                continue
+            name = next(n for n in sorted(VARIANTS, key=len, reverse=True) if results.parent.name.startswith(n + "-"))
+            rest = results.parent.name[len(name) + 1:]
+            mode, _, step = rest.partition("-step")
+            state = self.state["variants"].get(name, {})
+            steps = int(step) if step else state.get("steps", 0)
+            records = [json.loads(line) for line in open(results.parent / "chains.jsonl")]
+            metrics, ci = summarize(records), intervals(records)
+            rates = " | ".join(f"{metrics['chain_sr'][str(i)]:.2f}" for i in range(1, 6))
+            low, high = ci["avg_seq_len"]
+            minutes = state.get("train_minutes", 0.0) * steps / max(state.get("steps", steps), 1)
+            lines.append(f"| {name} | {mode} | {steps} | {steps * BATCH:,} | {minutes:.0f} | {rates} | "
+                         f"{metrics['avg_seq_len']:.2f} ({low:.2f}-{high:.2f}) |")
+        return "\n".join(lines) + "\n"
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", required=True, help="the collection (CALVIN's layout, training + validation)")
+    parser.add_argument("--out", required=True, help="the study's directory (new, or one to continue)")
+    parser.add_argument("--minutes", type=float, default=45.0, help="training wall time per variant (default 45)")
+    parser.add_argument("--chains", type=int, default=100, help="evaluation chains in D (default 100)")
+    parser.add_argument("--variants", default=",".join(VARIANTS),
+                        help=f"comma-separated, in order (default all: {','.join(VARIANTS)})")
+    parser.add_argument("--curve", default="", help="comma-separated variants whose kept checkpoints are evaluated")
+    parser.add_argument("--curve-every", type=int, default=1000, help="steps between kept checkpoints (default 1000)")
+    parser.add_argument("--probe-steps", type=int, default=150, help="steps of the speed probe (default 150)")
+    parser.add_argument("--ep-len", type=int, default=360, help="steps per instruction (default 360, CALVIN's)")
+    parser.add_argument("--workers", type=int, default=2, help="evaluation workers (default 2)")
+    parser.add_argument("--config", default="cpu", help="the named policy config (tiny: tests)")
+    args = parser.parse_args()
+    names = [n for n in args.variants.split(",") if n]
+    unknown = [n for n in names + [c for c in args.curve.split(",") if c] if n not in VARIANTS]
+    if unknown:
+        sys.exit(f"error: unknown variants {unknown}; expected among {list(VARIANTS)}")
+    study = Study(args)
+    for name in names:
+        model = study.train(name)
+        for mode in VARIANTS[name].modes:
+            study.evaluate(name, model, mode, "")
+    for name in (c for c in args.curve.split(",") if c):
+        study.curve(name)
+    table = study.table()
+    write_text_atomic(study.out / "table.md", table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()

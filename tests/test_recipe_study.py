@@ -1,0 +1,49 @@
+"""scripts/recipe_study.py end to end on a tiny dataset: probe, train for the budget, evaluate
+in each acting mode, the learning curve, the table, and a rerun that redoes nothing."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from test_policy import write_dataset
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "recipe_study.py"
+
+
+def study(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(SCRIPT), "--data", str(data), "--out", str(out), "--config", "tiny",
+               "--minutes", "0.02", "--chains", "2", "--ep-len", "8", "--workers", "1", "--probe-steps", "100",
+               "--curve-every", "50", *extra]
+    return subprocess.run(command, capture_output=True, text=True, timeout=600)
+
+
+@pytest.mark.slow
+def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
+    data = write_dataset(tmp_path / "data")
+    out = tmp_path / "study"
+    done = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96")
+    assert done.returncode == 0, done.stdout + done.stderr
+    state = json.loads((out / "study.json").read_text())
+    for name in ("regression-96", "diffusion-96"):
+        variant = state["variants"][name]
+        assert variant["samples_per_s"] > 0 and variant["steps"] % 50 == 0
+        assert f"--steps {variant['steps']}" in variant["command"]
+    evaluated = sorted(p.name for p in (out / "eval").iterdir())
+    steps = state["variants"]["regression-96"]["steps"]
+    assert {"regression-96-deterministic", "regression-96-no-ensemble", "diffusion-96-deterministic",
+            "diffusion-96-sampled", f"regression-96-deterministic-step{steps}"} <= set(evaluated)
+    for path in evaluated:
+        assert json.loads((out / "eval" / path / "results.json").read_text())["complete"]
+    table = (out / "table.md").read_text()
+    assert table in done.stdout
+    assert table.count("\n| regression-96 | deterministic |") >= 2 and "| diffusion-96 | sampled |" in table
+    # Everything done is kept: a rerun trains and evaluates nothing again.
+    again = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96")
+    assert again.returncode == 0 and "$ susie-bench" not in again.stdout
+    changed = study(data, out, "--chains", "3")
+    assert changed.returncode != 0 and "was made with" in changed.stderr
