@@ -1,7 +1,8 @@
 """The CALVIN tables (``susie-bench table``): our runs beside the SuSIE paper's Tables 1 and 3.
 
 Table 1 (chained runs): rows are methods, columns the success rate with 1..5 instructions in a
-row and the average length (expected number of instructions completed in a row, 0..5).
+row and the average length (expected number of instructions completed in a row, 0..5), with
+our rows' 95% interval of it (a seeded bootstrap over the run's chains, from its chains.jsonl).
 Table 3 (single-task runs, CALVIN part): rows are methods, columns the success rate per task
 (slider, lightbulb, drawer, LED) and their average.
 
@@ -19,8 +20,9 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+from susie_bench.evaluation.metrics import intervals
 from susie_bench.evaluation.protocols import SINGLE_TASK_EP_LEN, TABLE_3_TASKS
-from susie_bench.evaluation.rundir import RESULTS_FILE
+from susie_bench.evaluation.rundir import CHAINS_FILE, RESULTS_FILE
 
 # SuSIE (Black et al., ICLR 2024), Table 1: CALVIN ABC -> D, 100 chains (UniPi rows: 25).
 PAPER_TABLE_1: tuple[tuple[str, tuple[float, ...], int], ...] = (
@@ -81,6 +83,7 @@ class TableRow:
     mujoco: str | None = None  # the simulator version a results.json was made with
     path: str | None = None  # the results.json it came from
     options: str | None = None  # the agent's runtime options (RUNTIME_OPTIONS), "key=value, ..."
+    avg_len_interval: tuple[float, float] | None = None  # 95%, over the run's chains
 
 
 def paper_rows() -> list[TableRow]:
@@ -177,7 +180,22 @@ def results_row(path: str | os.PathLike) -> TableRow:
     evaluation = _evaluation(results)
     rates = tuple(results["chain_sr"][str(i)] for i in range(1, len(results["chain_sr"]) + 1))
     return TableRow(method, "ours", evaluation, results["num_chains_scored"], rates, results["avg_seq_len"],
-                    mujoco=_mujoco_version(results), path=str(path), options=agent_options(results, runtime=True))
+                    mujoco=_mujoco_version(results), path=str(path), options=agent_options(results, runtime=True),
+                    avg_len_interval=_avg_len_interval(path.parent / CHAINS_FILE, len(rates)))
+
+
+def _avg_len_interval(chains: Path, chain_length: int) -> tuple[float, float] | None:
+    """The 95% interval of the average length over the chains recorded in ``chains`` (None
+    without the file); only whole lines count, as the harness reads them."""
+    try:
+        text = chains.read_text(encoding="utf-8")
+    except OSError:
+        return None
+    try:
+        records = [json.loads(line) for line in text[:text.rfind("\n") + 1].splitlines()]
+    except json.JSONDecodeError as e:
+        raise ValueError(f"{chains} is not valid JSON lines ({e})") from None
+    return intervals(records, chain_length)["avg_seq_len"]
 
 
 def _evaluation(results: Mapping) -> str:
@@ -204,14 +222,16 @@ def simulator_note(rows: Sequence[TableRow | SingleTaskRow], *, paths: bool = Fa
 
 def _cells(row: TableRow) -> list[str]:
     avg = f"{row.avg_len:.2f}" + (DERIVED_MARK if row.avg_len_derived else "")
-    return [row.method, row.source, row.evaluation, str(row.num_chains), *(f"{r:.2f}" for r in row.rates), avg]
+    interval = "{:.2f}–{:.2f}".format(*row.avg_len_interval) if row.avg_len_interval else ""
+    return [row.method, row.source, row.evaluation, str(row.num_chains), *(f"{r:.2f}" for r in row.rates), avg,
+            interval]
 
 
-HEADER = ["Method", "Source", "Eval", "Chains", "1", "2", "3", "4", "5", "Avg. Len."]
+HEADER = ["Method", "Source", "Eval", "Chains", "1", "2", "3", "4", "5", "Avg. Len.", "95% CI"]
 
 
 def markdown_table(rows: Sequence[TableRow]) -> str:
-    lines = ["| " + " | ".join(HEADER) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * 6) + "|"]
+    lines = ["| " + " | ".join(HEADER) + " |", "|" + "|".join(["---"] * 4 + ["---:"] * 7) + "|"]
     lines += ["| " + " | ".join(_cells(row)) + " |" for row in rows]
     notes = _notes(rows)
     if notes:
@@ -247,10 +267,10 @@ def _latex_body(rows: Sequence, cells) -> list[str]:
 def latex_table(rows: Sequence[TableRow]) -> str:
     """A booktabs ``tabular``; ours first, a rule, then the paper's rows."""
     lines = [
-        r"\begin{tabular}{llllrrrrrr}",
+        r"\begin{tabular}{llllrrrrrrr}",
         r"\toprule",
-        r"Method & Source & Eval & Chains & \multicolumn{5}{c}{Tasks completed in a row} & Avg. Len. \\",
-        r" & & & & 1 & 2 & 3 & 4 & 5 & \\",
+        r"Method & Source & Eval & Chains & \multicolumn{5}{c}{Tasks completed in a row} & Avg. Len. & 95\% CI \\",
+        r" & & & & 1 & 2 & 3 & 4 & 5 & & \\",
         r"\midrule",
     ]
     lines += _latex_body(rows, _cells)

@@ -34,3 +34,13 @@ def test_entry_is_complete_clean_and_matches_its_chains(entry):
         assert len(records) == results["num_episodes"]
         summary = summarize_single_task(records, results["tasks"])
     assert summary == {key: results[key] for key in summary}
+
+
+@pytest.mark.parametrize("entry", [e for e in ENTRIES if read_results(e)[1].get("protocol", "chains") == "chains"],
+                         ids=lambda e: e.name)
+def test_a_chained_entrys_row_brackets_its_average_length(entry):
+    from susie_bench.tables import results_row
+
+    row = results_row(entry)
+    low, high = row.avg_len_interval
+    assert low <= row.avg_len <= high and high - low < 1.0  # 100 chains or more
