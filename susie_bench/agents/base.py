@@ -22,6 +22,12 @@ when the agent is given by name, so declare them as class attributes):
     ``"rgb"`` (default), ``"rgbd"`` or ``"state"``; the harness makes the env with it, so an
     agent that needs no images (the random agent) skips rendering entirely.
 
+``action_convention: str``
+    ``"calvin"`` (CALVIN's relative actions, gripper -1/+1) or ``"bridge"`` (BridgeData's
+    metres and radians per step, gripper 0/1): the actions the agent gives. The harness refuses
+    to run it in an env that takes the other kind (the learned agents report their policy's,
+    through ``describe``); without it the agent is trusted.
+
 ``seed(seed: int) -> None``
     Called at the start of every chain, before its first ``reset``, with a seed derived from
     ``(run seed, chain index)`` only (single-task runs: ``(run seed, task, episode)``). Draw all

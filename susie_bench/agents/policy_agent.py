@@ -3,8 +3,10 @@ slots, one batched forward pass, and SuSIE's temporal ensembling.
 
 Every step each slot's policy predicts a chunk of ``horizon`` actions; the executed action is
 the element-wise mean of every stored prediction that covers the current step (up to
-``horizon`` of them, made 0 .. horizon-1 steps ago), with the gripper binarised. With
-``ensemble=False`` it is the newest chunk's first action alone.
+``horizon`` of them, made 0 .. horizon-1 steps ago), with the gripper binarised (CALVIN's -1/+1,
+or BridgeData's 0/1 for a policy trained on bridge-like data) and the action clipped to the
+env's bounds. With ``ensemble=False`` it is the newest chunk's first action alone. An agent's
+``action_convention`` is its policy's; the harness refuses an env that takes other actions.
 """
 
 from __future__ import annotations
@@ -20,7 +22,9 @@ import numpy as np
 import torch
 
 from susie_bench.agents.base import Observation
-from susie_bench.models.checkpoint import CheckpointError
+from susie_bench.envs.widowx.env import ACTION_HIGH as BRIDGE_ACTION_HIGH
+from susie_bench.envs.widowx.env import ACTION_LOW as BRIDGE_ACTION_LOW
+from susie_bench.models.checkpoint import CheckpointError, read_model_config
 from susie_bench.models.diffusion_policy import DiffusionPolicy
 from susie_bench.models.preprocess import frames_to_batch
 
@@ -122,6 +126,7 @@ class DiffusionPolicyAgent:
             raise CheckpointError(f"{path}: this policy regresses its action chunk, so there is nothing to sample; "
                                   "leave deterministic at its default (true)")
         self.deterministic, self.ensemble = deterministic, ensemble
+        self.action_convention = self.policy.config.action_convention
         self._slots: dict[int, dict[str, Any]] = {}
 
     @classmethod
@@ -129,6 +134,16 @@ class DiffusionPolicyAgent:
         """The model directories the agent made with these keyword arguments loads, by option
         (the harness records their digests before any worker builds the agent)."""
         return {"checkpoint": checkpoint_dir(checkpoint, cls.default_checkpoint)}
+
+    @classmethod
+    def describe(cls, **kwargs: Any) -> dict[str, Any]:
+        """The actions the agent's policy gives (its config's ``action_convention``), read before
+        any worker loads it, so that the harness can refuse an env that takes others."""
+        dirs = cls.model_dirs(**kwargs)
+        path = Path(dirs.get("policy") or dirs["checkpoint"])
+        if not path.is_dir():
+            return {}  # the harness's check of the model directories names it next
+        return {"action_convention": read_model_config(path, DiffusionPolicy.kind).get("action_convention", "calvin")}
 
     # -- per-chain state ------------------------------------------------------------------------
     def _slot(self, slot: int) -> dict[str, Any]:
@@ -159,6 +174,9 @@ class DiffusionPolicyAgent:
         generators = None if self.deterministic else [self._slot(s)["generator"] for s in slots]
         chunks = self._sample(batch, generators).cpu().numpy()
         actions = np.stack([self._slot(s)["ensemble"].add(chunk) for s, chunk in zip(slots, chunks)])
+        if self.action_convention == "bridge":  # the gripper's absolute command, 1 open
+            actions[:, 6] = np.where(actions[:, 6] > 0.5, 1.0, 0.0)
+            return np.clip(actions, BRIDGE_ACTION_LOW, BRIDGE_ACTION_HIGH).astype(np.float32)
         actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
         return np.clip(actions, -1.0, 1.0).astype(np.float32)
 

@@ -41,6 +41,23 @@ def split_kind(root: str | os.PathLike, split: str = "training") -> str:
     return formats[manifest["format"]]
 
 
+def action_convention(root: str | os.PathLike, split: str = "training") -> str:
+    """``"bridge"`` for bridge-like robot data (BridgeData's actions, the WidowX state), else
+    ``"calvin"`` (our CALVIN collections, and CALVIN's own data, which has no manifest); a
+    DatasetError for video clips, which have no actions to learn, and for an unreadable manifest."""
+    path = Path(root) / split / calvin_format.MANIFEST_FILE
+    if not path.exists():
+        return "calvin"
+    try:
+        kind = json.loads(path.read_text()).get("format")
+    except (OSError, json.JSONDecodeError) as e:
+        raise DatasetError(f"{path}: unreadable collection manifest ({e})") from None
+    if kind == "video":
+        raise DatasetError(f"{path}: video clips have no actions; a policy learns from robot data (a bridge-like "
+                           "collection)")
+    return "bridge" if kind == "bridge" else "calvin"
+
+
 def bridge_dataset(root: str | os.PathLike, split: str = "training", *, actions: bool = True,
                    goal_range: tuple[int, int] = SUBGOAL_K_RANGE, labelled_only: bool = True, **kwargs: Any):
     """A :class:`~susie_bench.data.torch_dataset.CalvinTrainingDataset` over a WidowX split,

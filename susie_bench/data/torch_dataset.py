@@ -160,6 +160,13 @@ class CalvinTrainingDataset(Dataset):
         states = self._read(self.ds.frame_ids[::10].astype(np.int64), (self.state_key,))[self.state_key]
         return states.mean(0).astype(np.float32), states.std(0).astype(np.float32)
 
+    def action_statistics(self) -> tuple[np.ndarray, np.ndarray]:
+        """Mean and standard deviation of the actions over the split's frames (every 10th)."""
+        if self.action_key is None:
+            raise DatasetError(f"{self.ds.dir}: this dataset reads no actions (action_key=None)")
+        actions = self._read(self.ds.frame_ids[::10].astype(np.int64), (self.action_key,))[self.action_key]
+        return actions.mean(0).astype(np.float32), actions.std(0).astype(np.float32)
+
     def _image(self, image: np.ndarray) -> torch.Tensor:
         if self.image_size is not None:
             image = resize_rgb(image, self.image_size)

@@ -37,6 +37,12 @@ def is_widowx_env(env_id: str) -> bool:
     return spec.entry_point == WIDOWX_ENTRY_POINT
 
 
+def env_action_convention(env_id: str) -> str:
+    """The actions an env takes: ``"bridge"`` (BridgeData's, the WidowX scenes) or ``"calvin"``
+    (CALVIN's relative actions, every other env)."""
+    return "bridge" if is_widowx_env(env_id) else "calvin"
+
+
 def calvin_env_id(scene: str) -> str:
     """``"D"`` or ``"calvin-D"`` -> ``"susie_bench/CalvinD-v0"``."""
     name = scene.removeprefix("calvin-").removeprefix("calvin_").upper()

@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 
 from susie_bench.agents.base import DEFAULT_BATCH_SIZE, agent_obs_mode, check_agent, is_batch_agent
 from susie_bench.agents.registry import agent_target, load_agent_class
-from susie_bench.envs import env_scene, resolve_env_id
+from susie_bench.envs import env_action_convention, env_scene, resolve_env_id
 from susie_bench.evaluation.backends import ChainBackend, LocalBackend, make_backend
 from susie_bench.evaluation.chain_runner import ChainJob, ChainSettings, default_task_suite, load_task_suite
 from susie_bench.evaluation.errors import AgentError, RunConfigError
@@ -298,6 +298,11 @@ def _plan(protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, backend: 
         batch_size = 1
 
     env_id, task_suite, suite = _resolve_suite(env_id, options.task_suite)
+    convention = getattr(described, "action_convention", None)
+    if convention is not None and convention != env_action_convention(env_id):
+        raise RunConfigError(f"agent {agent_meta['name']!r} gives {convention!r}-convention actions (its policy was "
+                             f"trained on such data) and {env_id} takes {env_action_convention(env_id)!r} ones; "
+                             "evaluate it in an env of its own family, or train it on this env's data")
     scene = env_scene(env_id)
     phrasings, instruction_meta = _load_instructions(suite, options.instructions)
     jobs = protocol.jobs(suite, phrasings, seed, video, scene)

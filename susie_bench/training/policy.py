@@ -35,9 +35,11 @@ from typing import Any
 
 import torch
 
+from susie_bench.data.bridge_dataset import action_convention, bridge_dataset
 from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.data.moo import MooTrainingDataset
 from susie_bench.data.torch_dataset import CalvinTrainingDataset
+from susie_bench.envs.widowx.env import ROBOT_OBS_SIZE as WIDOWX_ROBOT_OBS_SIZE
 from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models import diffusion_policy
 from susie_bench.models.diffusion_policy import DiffusionPolicy, DiffusionPolicyConfig, named_config
@@ -76,17 +78,21 @@ from susie_bench.training.options import (
 class PolicyKind:
     """What a kind of policy conditions on, and the samples it learns from (the spec's
     relabelling: goals [0, 24] steps ahead for the policy SuSIE drives, up to 70 for Oracle
-    GCBC, as in SuSIE's CALVIN code; labelled windows only for the language-conditioned ones)."""
+    GCBC, as in SuSIE's CALVIN code; labelled windows only for the language-conditioned ones).
+    On bridge-like data the goals are drawn from ``bridge_goal_range``: [0, k_max + 4) with
+    Bridge's k_max 14 (CALVIN's 21 gives the 25 above), and Oracle GCBC's up to the
+    trajectory's end (the WidowX trials' 120 steps bound every trajectory)."""
 
     conditioning: str
     labelled_only: bool
     goal_range: tuple[int, int] = (0, 25)
+    bridge_goal_range: tuple[int, int] = (0, 18)
 
 
 KINDS = {
     "lcbc": PolicyKind("language", labelled_only=True),
-    "gcbc": PolicyKind("goal", labelled_only=False, goal_range=(0, 25)),
-    "oracle-gcbc": PolicyKind("goal", labelled_only=False, goal_range=(0, 71)),
+    "gcbc": PolicyKind("goal", labelled_only=False, goal_range=(0, 25), bridge_goal_range=(0, 18)),
+    "oracle-gcbc": PolicyKind("goal", labelled_only=False, goal_range=(0, 71), bridge_goal_range=(0, 121)),
     "moo": PolicyKind("language_mask", labelled_only=True),
 }
 
@@ -123,24 +129,38 @@ def resolve(args: TrainArgs) -> TrainArgs:
     if args.lr_schedule not in LR_SCHEDULES:
         raise TrainingError(f"unknown learning-rate schedule {args.lr_schedule!r}; "
                             f"expected one of {sorted(LR_SCHEDULES)}")
-    try:
-        config = named_config(args.config, KINDS[args.kind].conditioning, **args.config_overrides())
-    except ValueError as e:
-        raise TrainingError(str(e)) from None
+    config = policy_config(args)
     if args.paraphrases and not config.uses_language:
         raise TrainingError("--paraphrases draws instructions: only the language-conditioned policies (lcbc, moo) "
                             "read them")
     return args.with_preset(TRAIN_PRESETS[args.config])
 
 
+def policy_config(args: TrainArgs) -> DiffusionPolicyConfig:
+    """The named config for the kind, with the command line's architecture options, and the
+    data's action convention: bridge-like data selects BridgeData's actions and the WidowX state."""
+    kind = KINDS[args.kind]
+    overrides = args.config_overrides()
+    if action_convention(args.data) == "bridge":
+        if kind.conditioning == "language_mask":
+            raise TrainingError(f"{args.data}: moo trains on CALVIN data only (its boxes come from CALVIN's "
+                                "segmentation)")
+        overrides = {"action_convention": "bridge", "state_dim": WIDOWX_ROBOT_OBS_SIZE, **overrides}
+    try:
+        return named_config(args.config, kind.conditioning, **overrides)
+    except ValueError as e:
+        raise TrainingError(str(e)) from None
+
+
 def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: DiffusionPolicyConfig,
                  paraphrases: bool = False, progress: bool = False,
                  pack_images: bool = True) -> CalvinTrainingDataset | MooTrainingDataset:
-    dataset = CalvinTrainingDataset(data, split, action_chunk=config.horizon, goal_range=kind.goal_range,
-                                    labelled_only=kind.labelled_only, image_keys=("rgb_static",),
-                                    goal_keys=("rgb_static",) if config.uses_goal else (),
-                                    image_size=config.image_size, paraphrases=paraphrases, progress=progress,
-                                    pack_images=pack_images)
+    options = dict(action_chunk=config.horizon, labelled_only=kind.labelled_only, image_keys=("rgb_static",),
+                   goal_keys=("rgb_static",) if config.uses_goal else (), image_size=config.image_size,
+                   paraphrases=paraphrases, progress=progress, pack_images=pack_images)
+    if config.action_convention == "bridge":  # BridgeData's "actions", the WidowX robot_obs
+        return bridge_dataset(data, split, goal_range=kind.bridge_goal_range, **options)
+    dataset = CalvinTrainingDataset(data, split, goal_range=kind.goal_range, **options)
     if config.conditioning != "language_mask":
         return dataset
     from susie_bench.data.boxes import build_boxes
@@ -153,7 +173,7 @@ def main(args: TrainArgs) -> Path:
     """Train (or, with ``resume``, continue training) and return the final model directory."""
     args = resolve(args)
     kind = KINDS[args.kind]
-    config = named_config(args.config, kind.conditioning, **args.config_overrides())
+    config = policy_config(args)
     out = Path(args.out)
     checkpoints = out / "checkpoints"
     accelerator = make_accelerator(args.device, args.mixed_precision)
@@ -184,8 +204,11 @@ def main(args: TrainArgs) -> Path:
     if init is not None:  # its weights, state statistics included (the weights learned them)
         weights, source["init_from"] = init
         policy.load_state_dict(weights)
-    elif config.predicts_state:  # a resumed run loads the same statistics with its weights
-        policy.set_state_statistics(*dataset.state_statistics())
+    else:  # a resumed run loads the same statistics with its weights
+        if config.predicts_state:
+            policy.set_state_statistics(*dataset.state_statistics())
+        if config.standardises_actions:
+            policy.set_action_statistics(*dataset.action_statistics())
     optimizer = torch.optim.Adam(policy.parameters(), lr=LEARNING_RATE)
     lr_schedule = get_scheduler(LR_SCHEDULES[args.lr_schedule], optimizer, num_training_steps=args.steps,
                                 num_warmup_steps=TRAIN_PRESETS[args.config]["warmup_steps"])

@@ -9,6 +9,10 @@ from susie_bench.models.config import ModelConfig
 
 CONDITIONINGS = ("goal", "language", "language_mask")
 ACTION_HEADS = ("diffusion", "regression")
+# What the actions are: CALVIN's relative actions (in [-1, 1], gripper -1/+1), used as they are,
+# as the spec says; BridgeData's (metres and radians per 0.2 s step, gripper 0..1 with 1 open),
+# standardised with the training data's statistics, which are saved with the weights.
+ACTION_CONVENTIONS = ("calvin", "bridge")
 
 
 @dataclass(frozen=True)
@@ -27,9 +31,12 @@ class DiffusionPolicyConfig(ModelConfig):
     ``action_head``: ``"diffusion"`` (the paper's: a DDPM over the chunk, sampled or, with no
     noise, deterministic) or ``"regression"`` (an MLP from the embedding to the chunk, trained with
     the L1 error: one chunk per image, nothing to sample).
+
+    ``action_convention``: ``"calvin"`` or ``"bridge"`` (:data:`ACTION_CONVENTIONS`): the data's,
+    and so the only env family an agent of the policy can act in.
     """
 
-    LATER_FIELDS = {"action_head": "diffusion"}
+    LATER_FIELDS = {"action_head": "diffusion", "action_convention": "calvin"}
 
     conditioning: str
     image_size: int = 96
@@ -51,12 +58,15 @@ class DiffusionPolicyConfig(ModelConfig):
     state_prediction_weight: float = 0.0
     state_dim: int = 15  # CALVIN's robot_obs
     action_head: str = "diffusion"
+    action_convention: str = "calvin"
 
     def __post_init__(self) -> None:
         if self.conditioning not in CONDITIONINGS:
             raise ValueError(f"conditioning must be one of {CONDITIONINGS}, got {self.conditioning!r}")
         if self.action_head not in ACTION_HEADS:
             raise ValueError(f"action_head must be one of {ACTION_HEADS}, got {self.action_head!r}")
+        if self.action_convention not in ACTION_CONVENTIONS:
+            raise ValueError(f"action_convention must be one of {ACTION_CONVENTIONS}, got {self.action_convention!r}")
         object.__setattr__(self, "widths", tuple(int(w) for w in self.widths))
         object.__setattr__(self, "blocks", tuple(int(b) for b in self.blocks))
         if len(self.widths) != len(self.blocks) or not self.widths or min(self.blocks) < 1:
@@ -82,6 +92,10 @@ class DiffusionPolicyConfig(ModelConfig):
     @property
     def is_diffusion(self) -> bool:
         return self.action_head == "diffusion"
+
+    @property
+    def standardises_actions(self) -> bool:
+        return self.action_convention == "bridge"
 
     @property
     def predicts_state(self) -> bool:

@@ -114,6 +114,9 @@ class DiffusionPolicy(nn.Module):
             # Set from the training data (set_state_statistics); saved with the weights.
             self.register_buffer("state_mean", torch.zeros(config.state_dim))
             self.register_buffer("state_std", torch.ones(config.state_dim))
+        if config.standardises_actions:  # set from the training data (set_action_statistics)
+            self.register_buffer("action_mean", torch.zeros(config.action_dim))
+            self.register_buffer("action_std", torch.ones(config.action_dim))
         scheduler_config = dict(num_train_timesteps=config.diffusion_steps, beta_schedule=config.beta_schedule,
                                 prediction_type="epsilon", clip_sample=True, clip_sample_range=config.clip_sample)
         self.scheduler = DDPMScheduler(**scheduler_config)
@@ -138,6 +141,17 @@ class DiffusionPolicy(nn.Module):
             raise ValueError(f"state statistics of {len(mean)}/{len(std)} values for state_dim {self.config.state_dim}")
         self.state_mean.copy_(mean)
         self.state_std.copy_(std.clamp_min(1e-6))
+
+    def set_action_statistics(self, mean: Any, std: Any) -> None:
+        """The actions' mean and standard deviation (a BridgeData-convention policy's): the head
+        learns and samples standardised actions, :meth:`sample` returns them in the data's units."""
+        if not self.config.standardises_actions:
+            raise ValueError(f"a {self.config.action_convention!r}-convention policy uses its actions as they are")
+        mean, std = (torch.as_tensor(v, dtype=torch.float32).reshape(-1) for v in (mean, std))
+        if len(mean) != self.config.action_dim or len(std) != self.config.action_dim:
+            raise ValueError(f"action statistics of {len(mean)}/{len(std)} values for action_dim {self.config.action_dim}")
+        self.action_mean.copy_(mean)
+        self.action_std.copy_(std.clamp_min(1e-6))
 
     # -- inputs ------------------------------------------------------------------------------------
     def image_input(self, batch: Mapping[str, torch.Tensor]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
@@ -167,6 +181,8 @@ class DiffusionPolicy(nn.Module):
         if tuple(actions.shape[1:]) != (self.config.horizon, self.config.action_dim):
             raise ValueError(f"expected action chunks (B, {self.config.horizon}, {self.config.action_dim}), "
                              f"got {tuple(actions.shape)}")
+        if self.config.standardises_actions:
+            actions = (actions - self.action_mean) / self.action_std
         if self.config.is_diffusion:
             draws = self.config.noise_draws  # every draw of a sample shares its one encoder pass
             chunks, conditions = actions.repeat_interleave(draws, 0), embedding.repeat_interleave(draws, 0)
@@ -205,7 +221,7 @@ class DiffusionPolicy(nn.Module):
         rgb, other = self.image_input(batch)
         embedding = self.embed_observation(rgb, other, batch.get("lang_emb"))
         if not self.config.is_diffusion:
-            return self.head(embedding)
+            return self._in_data_units(self.head(embedding))
         shape = (self.config.horizon, self.config.action_dim)
         device = embedding.device
         if generators is None:
@@ -223,5 +239,8 @@ class DiffusionPolicy(nn.Module):
             else:  # each sample's noise from its own generator
                 x = torch.cat([scheduler.step(eps[k:k + 1], t, x[k:k + 1], generator=g).prev_sample
                                for k, g in enumerate(generators)])
-        return x
+        return self._in_data_units(x)
+
+    def _in_data_units(self, chunks: torch.Tensor) -> torch.Tensor:
+        return chunks * self.action_std + self.action_mean if self.config.standardises_actions else chunks
 
