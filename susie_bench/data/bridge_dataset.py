@@ -28,33 +28,44 @@ from susie_bench.data.calvin_dataset import DatasetError
 SUBGOAL_K_RANGE = (11, 14)  # SuSIE on BridgeData and Something-Something: k in [11, 14)
 
 
+WIDOWX_FORMATS = {"bridge": "robot", "video": "video"}  # manifest format -> split kind
+
+
+def collection_format(root: str | os.PathLike, split: str = "training") -> str | None:
+    """The split's manifest ``format``: ``"calvin"``, ``"bridge"`` (WidowX robot data) or
+    ``"video"`` (clips); None for data without a manifest (CALVIN's own)."""
+    path = Path(root) / split / calvin_format.MANIFEST_FILE
+    if not path.exists():
+        return None
+    try:
+        return json.loads(path.read_text()).get("format")
+    except (OSError, json.JSONDecodeError) as e:
+        raise DatasetError(f"{path}: unreadable collection manifest ({e})") from None
+
+
+def is_widowx_data(root: str | os.PathLike, split: str = "training") -> bool:
+    return collection_format(root, split) in WIDOWX_FORMATS
+
+
 def split_kind(root: str | os.PathLike, split: str = "training") -> str:
     """``"robot"`` or ``"video"``: what :mod:`susie_bench.collection.bridge` recorded there."""
     path = Path(root) / split / calvin_format.MANIFEST_FILE
-    try:
-        manifest = json.loads(path.read_text())
-    except (OSError, json.JSONDecodeError) as e:
-        raise DatasetError(f"{path}: no readable collection manifest ({e})") from None
-    formats = {"bridge": "robot", "video": "video"}
-    if manifest.get("format") not in formats:
-        raise DatasetError(f"{path}: format {manifest.get('format')!r} is not WidowX data (bridge or video)")
-    return formats[manifest["format"]]
+    if not path.exists():
+        raise DatasetError(f"{path}: no collection manifest")
+    kind = collection_format(root, split)
+    if kind not in WIDOWX_FORMATS:
+        raise DatasetError(f"{path}: format {kind!r} is not WidowX data (bridge or video)")
+    return WIDOWX_FORMATS[kind]
 
 
 def action_convention(root: str | os.PathLike, split: str = "training") -> str:
     """``"bridge"`` for bridge-like robot data (BridgeData's actions, the WidowX state), else
     ``"calvin"`` (our CALVIN collections, and CALVIN's own data, which has no manifest); a
-    DatasetError for video clips, which have no actions to learn, and for an unreadable manifest."""
-    path = Path(root) / split / calvin_format.MANIFEST_FILE
-    if not path.exists():
-        return "calvin"
-    try:
-        kind = json.loads(path.read_text()).get("format")
-    except (OSError, json.JSONDecodeError) as e:
-        raise DatasetError(f"{path}: unreadable collection manifest ({e})") from None
+    DatasetError for video clips, which have no actions to learn."""
+    kind = collection_format(root, split)
     if kind == "video":
-        raise DatasetError(f"{path}: video clips have no actions; a policy learns from robot data (a bridge-like "
-                           "collection)")
+        raise DatasetError(f"{Path(root) / split / calvin_format.MANIFEST_FILE}: video clips have no actions; a "
+                           "policy learns from robot data (a bridge-like collection)")
     return "bridge" if kind == "bridge" else "calvin"
 
 

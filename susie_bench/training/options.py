@@ -151,16 +151,24 @@ class SubgoalOptions(TrainOptions):
                               help="with --config ip2p: an InstructPix2Pix model in diffusers' format (unet/, vae/, "
                                    "text_encoder/, tokenizer/, scheduler/, as the pipeline's save_pretrained writes "
                                    "it)")
-    k_min: int = option(20, help="the target frame is k steps ahead, k >= K_MIN (default 20)")
-    k_max: int = option(21, help="... and k < K_MAX (default 21: CALVIN's k = 20)")
+    k_min: int | None = option(None, help="the target frame is k steps ahead, k >= K_MIN (default: 20 on CALVIN "
+                                          "data, 11 on WidowX data and clips)")
+    k_max: int | None = option(None, help="... and k < K_MAX (default: 21 on CALVIN data, CALVIN's k = 20; 14 on "
+                                          "WidowX data and clips, SuSIE's k in [11, 14))")
+    clips: str | None = option(None, metavar="DIR",
+                               help="video clips (susie-bench collect --env video) to co-train on, beside --data "
+                                    "(the paper's human-video half, Table 4)")
+    clip_share: float = option(0.6, help="with --clips: the share of each batch drawn from the clips (default 0.6, "
+                                         "the paper's 60%% video / 40%% robot)")
     samples: bool = option(True, help="no samples.png at the checkpoints (drawing it runs the sampler: minutes on a "
                                       "CPU with --config ip2p)")
     pack_images: bool = _pack_images()
 
     def identity(self) -> dict[str, Any]:
         """The settings a resumed run must share with the original (all that change numbers)."""
+        clips = {"clips": str(Path(self.clips).resolve()), "clip_share": self.clip_share} if self.clips else {}
         return self._identity(("config", "steps", "batch_size", "seed", "k_min", "k_max")) | {
-            "init": str(Path(self.init).resolve()) if self.init else None}
+            "init": str(Path(self.init).resolve()) if self.init else None} | clips
 
 
 @dataclass(kw_only=True)

@@ -6,7 +6,10 @@
 
 Pairs: frame ``t`` of a labelled window and its instruction -> the frame ``t + k`` (``k`` in
 ``[--k-min, --k-max)``, CALVIN's 20 by default, clipped to the window's end), augmented with
-one draw for both frames (:func:`susie_bench.data.torch_dataset.subgoal_pairs`). The loop has
+one draw for both frames (:func:`susie_bench.data.torch_dataset.subgoal_pairs`). WidowX data
+(a bridge-like collection, or video clips) gives its trajectories' pairs with SuSIE's Bridge
+``k`` in [11, 14) by default; ``--clips DIR`` adds a clip collection, each batch drawing
+``--clip-share`` (0.6, the paper's) of its pairs from the clips (:class:`Mixture`). The loop has
 the policy trainer's habits (:mod:`susie_bench.training.policy`, helpers in
 :mod:`susie_bench.training.common`): batches that are a function of (seed, step), so a killed
 run continued with ``--resume`` ends with the same weights; atomic checkpoints
@@ -25,16 +28,20 @@ CLIP text encoder (``ip2p``) stay frozen.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 import torch
 
+from susie_bench.data.bridge_dataset import SUBGOAL_K_RANGE as BRIDGE_K_RANGE
+from susie_bench.data.bridge_dataset import bridge_dataset, is_widowx_data, split_kind
 from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.data.images import labelled_grid, write_png
-from susie_bench.data.torch_dataset import CalvinTrainingDataset, subgoal_pairs
+from susie_bench.data.torch_dataset import SUBGOAL_K_RANGE, CalvinTrainingDataset, subgoal_pairs
 from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.subgoal import SubgoalModel, named_config
 from susie_bench.provenance import git_revision
@@ -79,12 +86,51 @@ TrainArgs = SubgoalOptions
 
 
 def resolve(args: TrainArgs) -> TrainArgs:
-    """``args`` checked, with the config's steps and batch size where they are not given."""
+    """``args`` checked, with the config's steps and batch size and the data's k range where
+    they are not given."""
     if args.config not in TRAIN_PRESETS:
         raise TrainingError(f"unknown subgoal config {args.config!r}; expected one of {sorted(TRAIN_PRESETS)}")
+    widowx = is_widowx_data(args.data)
+    if args.clips is not None and not (is_widowx_data(args.clips) and split_kind(args.clips) == "video"):
+        raise TrainingError(f"--clips {args.clips}: not a video clip collection (susie-bench collect --env video)")
+    if args.clips is not None and not widowx:
+        raise TrainingError("--clips co-trains with WidowX data; --data is CALVIN data")
+    if not 0 < args.clip_share < 1:
+        raise TrainingError(f"--clip-share {args.clip_share}: expected a share strictly between 0 and 1")
+    k_min, k_max = BRIDGE_K_RANGE if widowx else SUBGOAL_K_RANGE
+    args = replace(args, k_min=k_min if args.k_min is None else args.k_min,
+                   k_max=k_max if args.k_max is None else args.k_max)
     if not 0 <= args.k_min < args.k_max:
         raise TrainingError(f"--k-min {args.k_min} / --k-max {args.k_max}: need 0 <= k_min < k_max")
     return args.with_preset(TRAIN_PRESETS[args.config])
+
+
+def make_pairs(data: str | os.PathLike, split: str, k_range: tuple[int, int], image_size: int, progress: bool,
+               pack_images: bool):
+    """The subgoal pairs of one split: CALVIN's labelled windows, or a WidowX collection's trajectories."""
+    if is_widowx_data(data):
+        return bridge_dataset(data, split, actions=False, goal_range=k_range, image_size=image_size,
+                              progress=progress, pack_images=pack_images)
+    return subgoal_pairs(data, split, k_range, image_size=image_size, progress=progress, pack_images=pack_images)
+
+
+class Mixture(torch.utils.data.Dataset):
+    """Robot pairs and clip pairs in one dataset: each ``(index, seed)`` draws its source from
+    ``seed`` (the clips with probability ``clip_share``) and its pair uniformly within it, so a
+    batch stays a function of (seed, step) alone."""
+
+    def __init__(self, robot, clips, clip_share: float):
+        self.robot, self.clips, self.clip_share = robot, clips, clip_share
+        self.ds = robot.ds  # what the checkpoints' data fingerprint and the text encoder read
+
+    def __len__(self) -> int:
+        return len(self.robot) + len(self.clips)
+
+    def __getitem__(self, index: int | tuple[int, int]):
+        _, seed = index if isinstance(index, tuple) else (index, int(torch.randint(2**62, ())))
+        rng = np.random.default_rng([seed, 11])
+        part = self.clips if rng.random() < self.clip_share else self.robot
+        return part[(int(rng.integers(len(part))), seed)]
 
 
 def main(args: TrainArgs) -> Path:
@@ -111,15 +157,21 @@ def main(args: TrainArgs) -> Path:
     progress = args.progress and accelerator.is_main_process
     has_validation = (Path(args.data) / "validation").is_dir()
     with accelerator.main_process_first():  # it builds the packed caches; the others then read them
-        dataset = subgoal_pairs(args.data, "training", k_range, image_size=config.image_size, progress=progress,
-                                pack_images=args.pack_images)
-        val_dataset = (subgoal_pairs(args.data, "validation", k_range, image_size=config.image_size,
-                                     progress=progress, pack_images=args.pack_images) if has_validation else None)
+        pairs = lambda data, split: make_pairs(data, split, k_range, config.image_size, progress,  # noqa: E731
+                                               args.pack_images)
+        dataset = pairs(args.data, "training")
+        val_dataset = pairs(args.data, "validation") if has_validation else None
+        clips = pairs(args.clips, "training") if args.clips else None
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
-    if not len(dataset):
-        raise DatasetError(f"{dataset.ds.dir}: no language-labelled frames to train on")
-    model.text(sorted({ann.instruction for ann in dataset.ds.annotations}))  # every instruction encoded once
+    for part in (dataset, clips):
+        if part is not None and not len(part):
+            raise DatasetError(f"{part.ds.dir}: no language-labelled frames to train on")
+    instructions = {ann.instruction for part in (dataset, clips) if part is not None for ann in part.ds.annotations}
+    model.text(sorted(instructions))  # every instruction encoded once
+    if clips is not None:
+        source["clips_fingerprint"] = clips.ds.fingerprint()
+        dataset = Mixture(dataset, clips, args.clip_share)
 
     # -- optimiser, EMA ------------------------------------------------------------------------------
     from diffusers.optimization import get_scheduler
@@ -146,7 +198,7 @@ def main(args: TrainArgs) -> Path:
         save_checkpoint(checkpoints, step, model, unet, optimizer, lr_schedule, ema, meta)
         plot_loss_curve(out / METRICS_FILE, out / "loss.png", title=f"subgoal model ({args.config})")
         if args.samples:
-            _sample_picture(model, ema, val_dataset or dataset, out / SAMPLE_PICTURE, step)
+            _sample_picture(model, ema, val_dataset or getattr(dataset, "robot", dataset), out / SAMPLE_PICTURE, step)
 
     log = TrainingLog(out, f"train subgoal ({args.config})", args.steps, start_step, args.log_every,
                       args.checkpoint_minutes, accelerator, progress, keep_every=args.keep_every)

@@ -1,6 +1,7 @@
-"""The policy family on bridge-like WidowX data: BridgeData's action convention, the WidowX
-state and camera are chosen by the data, recorded in the model, and an agent acts only in an
-env of its own family."""
+"""Training on WidowX data: the policy family on bridge-like data (BridgeData's action
+convention, the WidowX state and camera chosen by the data, recorded in the model, and an agent
+that acts only in an env of its own family), and SuSIE's subgoal model on robot data alone or
+co-trained with video clips (the paper's Table 4)."""
 
 from __future__ import annotations
 
@@ -28,6 +29,13 @@ from test_policy import train_args, write_dataset
 def bridge_data(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("bridge")
     collect(root, BridgeConfig(kind="robot", count=2, seed=3, image_size=48, max_steps=60), progress=False)
+    return root
+
+
+@pytest.fixture(scope="module")
+def clips(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("clips")
+    collect(root, BridgeConfig(kind="video", count=2, seed=1, image_size=32, max_steps=30), progress=False)
     return root
 
 
@@ -82,10 +90,64 @@ def test_a_calvin_policy_is_refused_by_the_widowx_scenes(tmp_path):
                              options=EvalOptions(agent_kwargs={"checkpoint": str(calvin)}))
 
 
-def test_moo_and_video_clips_are_refused_with_the_reason(bridge_data, tmp_path):
+def test_moo_and_video_clips_are_refused_with_the_reason(bridge_data, clips, tmp_path):
     with pytest.raises(trainer.TrainingError, match="moo trains on CALVIN data only"):
         trainer.main(train_args(bridge_data, tmp_path / "moo", kind="moo"))
-    clips = tmp_path / "clips"
-    collect(clips, BridgeConfig(kind="video", count=1, seed=1, image_size=32, max_steps=10), progress=False)
     with pytest.raises(DatasetError, match="video clips have no actions"):
         trainer.main(train_args(clips, tmp_path / "lcbc"))
+
+
+# -- the subgoal model ------------------------------------------------------------------------------
+def subgoal_args(data: Path, out: Path, **overrides):
+    from susie_bench.training import subgoal
+
+    settings = dict(data=str(data), out=str(out), config="tiny", steps=3, batch_size=4, num_workers=0,
+                    checkpoint_minutes=0.0, log_every=1, val_batches=1, progress=False, samples=False,
+                    command=["test"])
+    return subgoal.TrainArgs(**{**settings, **overrides})
+
+
+def test_the_subgoal_model_trains_on_robot_data_alone_and_with_clips(bridge_data, clips, tmp_path):
+    from susie_bench.training import subgoal
+
+    robot = subgoal.main(subgoal_args(bridge_data, tmp_path / "robot"))
+    run = json.loads((tmp_path / "robot" / "run.json").read_text())["args"]
+    assert (run["k_min"], run["k_max"]) == (11, 14) and "clips" not in run  # SuSIE's Bridge k
+    both = subgoal.main(subgoal_args(bridge_data, tmp_path / "both", clips=str(clips)))
+    run = json.loads((tmp_path / "both" / "run.json").read_text())["args"]
+    assert run["clips"] == str(clips.resolve()) and run["clip_share"] == 0.6
+    meta = json.loads((both / "meta.json").read_text())
+    assert len(meta["clips_fingerprint"]) == 64 and meta["clips_fingerprint"] != meta["data_fingerprint"]
+    weights = "unet/diffusion_pytorch_model.safetensors"
+    assert (robot / weights).read_bytes() != (both / weights).read_bytes()
+
+
+def test_a_mixture_draws_the_clip_share_from_the_seed_alone():
+    from susie_bench.training.subgoal import Mixture
+
+    class Part:
+        ds = None
+
+        def __init__(self, name: str, size: int):
+            self.name, self.size = name, size
+
+        def __len__(self) -> int:
+            return self.size
+
+        def __getitem__(self, index):
+            return (self.name, index[0])
+
+    mixture = Mixture(Part("robot", 50), Part("clips", 7), 0.6)
+    draws = [mixture[(0, seed)] for seed in range(2000)]
+    assert 0.56 < np.mean([name == "clips" for name, _ in draws]) < 0.64
+    assert {i for name, i in draws if name == "clips"} == set(range(7))
+    assert mixture[(3, 17)] == mixture[(9, 17)]  # the seed decides, not the index
+
+
+def test_clips_are_refused_beside_calvin_data_and_in_place_of_clips(bridge_data, clips, tmp_path):
+    from susie_bench.training import subgoal
+
+    with pytest.raises(subgoal.TrainingError, match="--data is CALVIN data"):
+        subgoal.main(subgoal_args(write_dataset(tmp_path / "calvin"), tmp_path / "a", clips=str(clips)))
+    with pytest.raises(subgoal.TrainingError, match="not a video clip collection"):
+        subgoal.main(subgoal_args(bridge_data, tmp_path / "b", clips=str(bridge_data)))
