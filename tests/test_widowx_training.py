@@ -151,3 +151,34 @@ def test_clips_are_refused_beside_calvin_data_and_in_place_of_clips(bridge_data,
         subgoal.main(subgoal_args(write_dataset(tmp_path / "calvin"), tmp_path / "a", clips=str(clips)))
     with pytest.raises(subgoal.TrainingError, match="not a video clip collection"):
         subgoal.main(subgoal_args(bridge_data, tmp_path / "b", clips=str(bridge_data)))
+
+
+# -- Oracle GCBC in the WidowX scenes -----------------------------------------------------------------
+def test_the_widowx_oracle_shows_the_task_done_and_leaves_the_env_as_it_was():
+    import gymnasium as gym
+
+    from susie_bench.experts.widowx.oracle import oracle_goal
+    from susie_bench.tasks.widowx import TASKS_BY_NAME, trial_layout
+
+    task = TASKS_BY_NAME["eggplant_on_plate"]
+    envs = [gym.make("susie_bench/WidowXSinkA-v0").unwrapped for _ in range(2)]
+    for env in envs:
+        env.reset(options={"layout": trial_layout("eggplant_on_plate", 0)})
+    first = envs[0]._observation()["rgb_static"]
+    goal = oracle_goal(envs[0], task)
+    assert goal.shape == first.shape and np.abs(goal.astype(int) - first).mean() > 1  # the eggplant moved
+    np.testing.assert_array_equal(envs[0].get_state(), envs[1].get_state())
+    actions = np.random.default_rng(0).uniform(ACTION_LOW, ACTION_HIGH, (5, 7)).astype(np.float32)
+    for action in actions:  # the next steps are those of an env never asked
+        a, b = envs[0].step(action)[0], envs[1].step(action)[0]
+        np.testing.assert_array_equal(a["rgb_static"], b["rgb_static"])
+    for env in envs:
+        env.close()
+
+
+def test_oracle_gcbc_trained_on_bridge_data_runs_a_widowx_trial(bridge_data, tmp_path):
+    final = trainer.main(train_args(bridge_data, tmp_path / "oracle", kind="oracle-gcbc", steps=2))
+    options = EvalOptions(agent_kwargs={"checkpoint": str(final)}, out_dir=tmp_path / "A")
+    result = evaluate_single_task("oracle-gcbc", "widowx-A", episodes=1, tasks=["eggplant_on_plate"], ep_len=3,
+                                  options=options)
+    assert result.results["complete"] and result.results["num_refused"] == 0

@@ -1,6 +1,7 @@
 """Oracle GCBC: the goal-conditioned policy given, as its goal, an image of the scene with the
 instruction completed (computed by running the scripted expert on the env's own simulation and
-putting it back: the only privileged step)."""
+putting it back: the only privileged step), in CALVIN or, with a policy trained on bridge-like
+data, in the WidowX scenes."""
 
 from __future__ import annotations
 
@@ -12,8 +13,10 @@ import torch
 from susie_bench.agents.base import InstructionRefused, Observation
 from susie_bench.agents.policy_agent import DiffusionPolicyAgent
 from susie_bench.models.preprocess import frames_to_batch
+from susie_bench.experts.calvin import oracle as calvin_oracle
+from susie_bench.experts.widowx import oracle as widowx_oracle
+from susie_bench.experts.widowx.expert import task_from_instruction as widowx_task
 from susie_bench.tasks.calvin.language import task_from_instruction
-from susie_bench.experts.calvin.oracle import PreconditionError, oracle_goal
 
 
 class OracleGCBCAgent(DiffusionPolicyAgent):
@@ -30,11 +33,16 @@ class OracleGCBCAgent(DiffusionPolicyAgent):
         state = self._slot(slot)
         if state.get("env") is None:
             raise RuntimeError("oracle-gcbc needs the env (attach) to make its goal image")
-        task = task_from_instruction(instruction)
+        env = state["env"]
         try:
-            goal = oracle_goal(state["env"], task)
-        except (PreconditionError, RuntimeError) as e:
-            raise InstructionRefused(f"no oracle goal image for {task}: {e}") from None
+            if self.action_convention == "bridge":  # a WidowX scene (the harness checked the env)
+                task = widowx_task(instruction, env)
+                goal = widowx_oracle.oracle_goal(env, task)
+            else:
+                task = task_from_instruction(instruction)
+                goal = calvin_oracle.oracle_goal(env, task)
+        except (calvin_oracle.PreconditionError, RuntimeError) as e:
+            raise InstructionRefused(f"no oracle goal image for {getattr(task, 'name', task)}: {e}") from None
         state["goal"] = frames_to_batch([goal], self.policy.config.image_size)[0]
 
     def _condition(self, observations: Sequence[Observation], slots: Sequence[int]) -> dict[str, torch.Tensor]:
