@@ -110,7 +110,7 @@ def test_state_prediction_loss_fits_the_standardised_states():
         return torch.stack([level, -level], dim=1)
 
     batch |= {"robot_obs": brightness(batch["rgb_static"]), "goal_robot_obs": brightness(batch["goal_rgb_static"])}
-    with pytest.raises(ValueError, match="state_dim 2"):
+    with pytest.raises(ValueError, match="for 2-d state"):
         model.set_state_statistics(np.zeros(3), np.ones(3))
     stacked = torch.cat([batch["robot_obs"], batch["goal_robot_obs"]])
     model.set_state_statistics(stacked.mean(0), stacked.std(0))

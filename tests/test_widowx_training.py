@@ -182,3 +182,33 @@ def test_oracle_gcbc_trained_on_bridge_data_runs_a_widowx_trial(bridge_data, tmp
     result = evaluate_single_task("oracle-gcbc", "widowx-A", episodes=1, tasks=["eggplant_on_plate"], ep_len=3,
                                   options=options)
     assert result.results["complete"] and result.results["num_refused"] == 0
+
+
+# -- UniPi ---------------------------------------------------------------------------------------------
+def test_unipis_models_train_on_widowx_data_and_act_in_a_widowx_scene(bridge_data, clips, tmp_path):
+    from susie_bench.models.inverse_dynamics import InverseDynamicsModel
+    from susie_bench.training import unipi
+
+    def args(kind: str, data: Path, out: str):
+        return unipi.TrainArgs(kind=kind, data=str(data), out=str(tmp_path / out), config="tiny", steps=2,
+                               batch_size=2, num_workers=0, checkpoint_minutes=0.0, log_every=1, val_batches=1,
+                               progress=False, samples=False, command=["test"])
+
+    video = unipi.main(args("video", bridge_data, "video"))
+    unipi.main(args("video", clips, "video-clips"))  # clips have no actions: the video model needs none
+    dynamics = unipi.main(args("inverse-dynamics", bridge_data, "dynamics"))
+    model = InverseDynamicsModel.from_pretrained(dynamics)
+    assert model.config.action_convention == "bridge" and float(model.action_std.min()) > 0
+    with pytest.raises(DatasetError, match="video clips have no actions"):
+        unipi.main(args("inverse-dynamics", clips, "dynamics-clips"))
+    options = EvalOptions(agent_kwargs={"video": str(video), "inverse_dynamics": str(dynamics), "steps": 2},
+                          out_dir=tmp_path / "A")
+    result = evaluate_single_task("unipi", "widowx-A", episodes=1, tasks=["eggplant_on_plate"], ep_len=3,
+                                  options=options)
+    assert result.results["complete"]
+    actions = np.array([[0.0] * 6 + [0.7], [0.2, 0, 0, 0, 0, 0, 0.2]])
+    from susie_bench.agents.policy_agent import env_actions
+
+    np.testing.assert_array_equal(env_actions(actions, "bridge")[:, 6], [1.0, 0.0])
+    assert env_actions(actions, "bridge")[1, 0] == np.float32(ACTION_HIGH[0])
+    np.testing.assert_array_equal(env_actions(actions, "calvin")[:, 6], [1.0, 1.0])

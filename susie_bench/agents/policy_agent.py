@@ -78,6 +78,25 @@ def resolve_checkpoints(needs: str, **options: tuple[str | os.PathLike | None, s
     return paths
 
 
+def described_convention(model_dir: str | os.PathLike, kind: str) -> dict[str, Any]:
+    """``{"action_convention": ...}`` of the model directory's config (an agent's ``describe``);
+    {} for a missing directory, which the harness's check of the model directories names next."""
+    if not Path(model_dir).is_dir():
+        return {}
+    return {"action_convention": read_model_config(model_dir, kind).get("action_convention", "calvin")}
+
+
+def env_actions(actions: np.ndarray, convention: str) -> np.ndarray:
+    """Predicted actions (..., 7) as the env takes them: the gripper binarised (CALVIN's -1/+1 at
+    0; BridgeData's absolute 0/1 command at 0.5) and each value clipped to the env's bounds."""
+    actions = np.array(actions, dtype=np.float64)
+    if convention == "bridge":
+        actions[..., 6] = np.where(actions[..., 6] > 0.5, 1.0, 0.0)
+        return np.clip(actions, BRIDGE_ACTION_LOW, BRIDGE_ACTION_HIGH).astype(np.float32)
+    actions[..., 6] = np.where(actions[..., 6] > 0, 1.0, -1.0)
+    return np.clip(actions, -1.0, 1.0).astype(np.float32)
+
+
 class TemporalEnsemble:
     """The last ``window`` (default ``horizon``) chunk predictions of one chain; :meth:`add`
     returns the action for the current step (``window=1``: the newest chunk's first action)."""
@@ -140,10 +159,7 @@ class DiffusionPolicyAgent:
         """The actions the agent's policy gives (its config's ``action_convention``), read before
         any worker loads it, so that the harness can refuse an env that takes others."""
         dirs = cls.model_dirs(**kwargs)
-        path = Path(dirs.get("policy") or dirs["checkpoint"])
-        if not path.is_dir():
-            return {}  # the harness's check of the model directories names it next
-        return {"action_convention": read_model_config(path, DiffusionPolicy.kind).get("action_convention", "calvin")}
+        return described_convention(dirs.get("policy") or dirs["checkpoint"], DiffusionPolicy.kind)
 
     # -- per-chain state ------------------------------------------------------------------------
     def _slot(self, slot: int) -> dict[str, Any]:
@@ -174,11 +190,7 @@ class DiffusionPolicyAgent:
         generators = None if self.deterministic else [self._slot(s)["generator"] for s in slots]
         chunks = self._sample(batch, generators).cpu().numpy()
         actions = np.stack([self._slot(s)["ensemble"].add(chunk) for s, chunk in zip(slots, chunks)])
-        if self.action_convention == "bridge":  # the gripper's absolute command, 1 open
-            actions[:, 6] = np.where(actions[:, 6] > 0.5, 1.0, 0.0)
-            return np.clip(actions, BRIDGE_ACTION_LOW, BRIDGE_ACTION_HIGH).astype(np.float32)
-        actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
-        return np.clip(actions, -1.0, 1.0).astype(np.float32)
+        return env_actions(actions, self.action_convention)
 
     def _sample(self, batch: dict[str, torch.Tensor], generators: list[torch.Generator] | None) -> torch.Tensor:
         """The policy's chunks, computed on a multiple of ``batch_size`` rows (the last one

@@ -29,7 +29,7 @@ import numpy as np
 import torch
 
 from susie_bench.agents.base import Observation
-from susie_bench.agents.policy_agent import resolve_checkpoints
+from susie_bench.agents.policy_agent import described_convention, env_actions, resolve_checkpoints
 from susie_bench.models.inverse_dynamics import InverseDynamicsModel
 from susie_bench.models.preprocess import frames_to_batch
 from susie_bench.models.video import VideoModel
@@ -37,14 +37,13 @@ from susie_bench.models.video import VideoModel
 
 def clip_actions(dynamics_model: InverseDynamicsModel, clips: np.ndarray, horizon: int) -> np.ndarray:
     """The first ``horizon`` actions UniPi reads off each clip (n, H, S, S, 3), uint8: the inverse
-    dynamics model's mean between consecutive frames, gripper binarised, clipped to [-1, 1];
-    float32 (n, horizon, 7)."""
+    dynamics model's mean between consecutive frames, as the env takes them (gripper binarised,
+    clipped to the bounds of the model's action convention); float32 (n, horizon, 7)."""
     size, device = dynamics_model.config.image_size, next(dynamics_model.parameters()).device
     now = frames_to_batch([frame for clip in clips for frame in clip[:horizon]], size)
     after = frames_to_batch([frame for clip in clips for frame in clip[1:horizon + 1]], size)
     actions = dynamics_model.predict(now.to(device), after.to(device)).cpu().numpy()
-    actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
-    return np.clip(actions, -1.0, 1.0).astype(np.float32).reshape(len(clips), horizon, -1)
+    return env_actions(actions, dynamics_model.config.action_convention).reshape(len(clips), horizon, -1)
 
 
 class UniPiAgent:
@@ -65,6 +64,12 @@ class UniPiAgent:
     default_inverse_dynamics = "inverse-dynamics-cpu"
 
     @classmethod
+    def describe(cls, **kwargs: Any) -> dict[str, Any]:
+        """The actions the agent gives (its inverse dynamics model's convention), for the
+        harness's check of the env."""
+        return described_convention(cls.model_dirs(**kwargs)["inverse_dynamics"], InverseDynamicsModel.kind)
+
+    @classmethod
     def model_dirs(cls, video: str | os.PathLike | None = None, inverse_dynamics: str | os.PathLike | None = None,
                    **_other: Any) -> dict[str, Path]:
         """The model directories the agent made with these keyword arguments loads, by option."""
@@ -82,6 +87,7 @@ class UniPiAgent:
         self.checkpoints = {option: str(path) for option, path in paths.items()}
         self.video_model = VideoModel.from_pretrained(paths["video"], self.device)
         self.dynamics_model = InverseDynamicsModel.from_pretrained(paths["inverse_dynamics"], self.device)
+        self.action_convention = self.dynamics_model.config.action_convention
         config = self.video_model.config
         self.horizon = int(horizon) if horizon is not None else config.frames - 1
         if not 1 <= self.horizon <= config.frames - 1:

@@ -16,6 +16,11 @@ from typing import Any, TypeVar
 
 Config = TypeVar("Config", bound="ModelConfig")
 
+# What a model's actions are: CALVIN's relative actions (in [-1, 1], gripper -1/+1), used as they
+# are, as the spec says; BridgeData's (metres and radians per 0.2 s step, gripper 0..1 with 1
+# open), standardised with the training data's statistics, which are saved with the weights.
+ACTION_CONVENTIONS = ("calvin", "bridge")
+
 
 class ModelConfig:
     """A mixin for ``@dataclass(frozen=True)`` model configs."""

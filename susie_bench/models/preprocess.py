@@ -30,6 +30,17 @@ def frames_to_batch(frames: Sequence[np.ndarray] | np.ndarray, size: int) -> tor
     return torch.from_numpy(stacked).permute(0, 3, 1, 2).contiguous()
 
 
+def set_statistics(mean_buffer: torch.Tensor, std_buffer: torch.Tensor, mean, std, what: str) -> None:
+    """Copy a mean and standard deviation (the data's, for standardising ``what``) into a model's
+    buffers, the deviation floored at 1e-6; ValueError on a wrong length."""
+    mean, std = (torch.as_tensor(v, dtype=torch.float32).reshape(-1) for v in (mean, std))
+    size = len(mean_buffer)
+    if len(mean) != size or len(std) != size:
+        raise ValueError(f"{what} statistics of {len(mean)}/{len(std)} values for {size}-d {what}")
+    mean_buffer.copy_(mean)
+    std_buffer.copy_(std.clamp_min(1e-6))
+
+
 def uint8_to_float(images: torch.Tensor) -> torch.Tensor:
     """uint8 (B, C, H, W) -> float in [-1, 1]."""
     return images.float().div(127.5).sub(1.0)

@@ -31,6 +31,7 @@ import torch
 
 from susie_bench.data.calvin_dataset import DatasetError
 from susie_bench.data.images import labelled_grid, write_png
+from susie_bench.data.bridge_dataset import action_convention, is_widowx_data
 from susie_bench.data.torch_dataset import CalvinTrainingDataset, VideoClips, transition_pairs
 from susie_bench.models.checkpoint import CheckpointError
 from susie_bench.models.inverse_dynamics import InverseDynamicsModel
@@ -97,15 +98,21 @@ def resolve(args: TrainArgs) -> TrainArgs:
     return args.with_preset(TRAIN_PRESETS[args.kind][args.config])
 
 
-def make_model(kind: str, config_name: str) -> VideoModel | InverseDynamicsModel:
+def make_model(kind: str, config_name: str, data: str) -> VideoModel | InverseDynamicsModel:
+    """The model for ``kind``; the inverse dynamics model takes the data's action convention
+    (bridge-like data: BridgeData's actions; video clips have none and are refused)."""
     if kind == "video":
         return VideoModel(video_config(config_name))
-    return InverseDynamicsModel(inverse_dynamics_config(config_name))
+    return InverseDynamicsModel(inverse_dynamics_config(config_name, action_convention=action_convention(data)))
 
 
 def make_dataset(kind: str, data: str, split: str, model: VideoModel | InverseDynamicsModel,
                  progress: bool = False, pack_images: bool = True) -> CalvinTrainingDataset:
+    """The samples: clips of labelled windows (video) or consecutive frames with their action
+    (inverse dynamics); on WidowX data each trajectory is a window, its actions BridgeData's."""
     options = dict(image_size=model.config.image_size, progress=progress, pack_images=pack_images)
+    if is_widowx_data(data, split):  # the video model needs no actions or states: clips serve too
+        options |= dict(action_key=None, state_key=None) if kind == "video" else dict(action_key="actions")
     if kind == "video":
         return VideoClips(data, split, frames=model.config.frames, **options)
     return transition_pairs(data, split, **options)
@@ -121,7 +128,7 @@ def main(args: TrainArgs) -> Path:
     device = accelerator.device
 
     torch.manual_seed(args.seed)
-    model = make_model(args.kind, args.config)  # the module itself: EMA, checkpoints and validation use it
+    model = make_model(args.kind, args.config, args.data)  # the module itself: EMA, checkpoints and validation use it
 
     # -- the run directory: new, or resumed with the same settings --------------------------------
     run = {"args": args.identity(), "model_config": model.config.to_dict()}
@@ -138,6 +145,8 @@ def main(args: TrainArgs) -> Path:
         raise DatasetError(f"{dataset.ds.dir}: no frames to train on")
     # What the checkpoints came from: this process's data and code (a resumed run records its own).
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
+    if getattr(model.config, "action_convention", "calvin") == "bridge" and latest is None:
+        model.set_action_statistics(*dataset.action_statistics())  # a resumed run loads them with its weights
 
     # -- optimiser, EMA ------------------------------------------------------------------------------
     from diffusers.optimization import get_scheduler

@@ -5,14 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from susie_bench.models.config import ModelConfig
+from susie_bench.models.config import ACTION_CONVENTIONS, ModelConfig
 
 CONDITIONINGS = ("goal", "language", "language_mask")
 ACTION_HEADS = ("diffusion", "regression")
-# What the actions are: CALVIN's relative actions (in [-1, 1], gripper -1/+1), used as they are,
-# as the spec says; BridgeData's (metres and radians per 0.2 s step, gripper 0..1 with 1 open),
-# standardised with the training data's statistics, which are saved with the weights.
-ACTION_CONVENTIONS = ("calvin", "bridge")
 
 
 @dataclass(frozen=True)

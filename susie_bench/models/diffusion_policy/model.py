@@ -32,7 +32,7 @@ from torch import nn
 from susie_bench.models.checkpoint import load_module, save_model_dir
 from susie_bench.models.diffusion_policy.config import DiffusionPolicyConfig
 from susie_bench.models.encoders import ResNetEncoder
-from susie_bench.models.preprocess import Augmentation, uint8_to_float
+from susie_bench.models.preprocess import Augmentation, set_statistics, uint8_to_float
 
 
 class ZeroNoiseDDPMScheduler(DDPMScheduler):
@@ -136,22 +136,14 @@ class DiffusionPolicy(nn.Module):
 
     def set_state_statistics(self, mean: Any, std: Any) -> None:
         """The robot state's mean and standard deviation, which standardise the state targets."""
-        mean, std = (torch.as_tensor(v, dtype=torch.float32).reshape(-1) for v in (mean, std))
-        if len(mean) != self.config.state_dim or len(std) != self.config.state_dim:
-            raise ValueError(f"state statistics of {len(mean)}/{len(std)} values for state_dim {self.config.state_dim}")
-        self.state_mean.copy_(mean)
-        self.state_std.copy_(std.clamp_min(1e-6))
+        set_statistics(self.state_mean, self.state_std, mean, std, "state")
 
     def set_action_statistics(self, mean: Any, std: Any) -> None:
         """The actions' mean and standard deviation (a BridgeData-convention policy's): the head
         learns and samples standardised actions, :meth:`sample` returns them in the data's units."""
         if not self.config.standardises_actions:
             raise ValueError(f"a {self.config.action_convention!r}-convention policy uses its actions as they are")
-        mean, std = (torch.as_tensor(v, dtype=torch.float32).reshape(-1) for v in (mean, std))
-        if len(mean) != self.config.action_dim or len(std) != self.config.action_dim:
-            raise ValueError(f"action statistics of {len(mean)}/{len(std)} values for action_dim {self.config.action_dim}")
-        self.action_mean.copy_(mean)
-        self.action_std.copy_(std.clamp_min(1e-6))
+        set_statistics(self.action_mean, self.action_std, mean, std, "action")
 
     # -- inputs ------------------------------------------------------------------------------------
     def image_input(self, batch: Mapping[str, torch.Tensor]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:

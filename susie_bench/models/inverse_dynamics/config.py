@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from susie_bench.models.config import ModelConfig
+from susie_bench.models.config import ACTION_CONVENTIONS, ModelConfig
 
 
 @dataclass(frozen=True)
@@ -20,7 +20,10 @@ class InverseDynamicsConfig(ModelConfig):
         image_size: the side (px) of both frames; frames are resized to it.
         widths, blocks, groups: the ResNet's stages (basic blocks).
         mlp_width, mlp_layers: the MLP after the ResNet's pooled features.
-        action_dim: 7 (CALVIN's relative actions).
+        action_dim: 7 (CALVIN's relative actions, or BridgeData's).
+        action_convention: ``"calvin"`` (the actions as they are) or ``"bridge"`` (standardised
+            with the training data's statistics, saved with the weights; see
+            :data:`susie_bench.models.config.ACTION_CONVENTIONS`).
         log_std_range: the predicted log standard deviation is squashed into this range, so the
             likelihood cannot blow up on a perfectly predicted dimension (the gripper).
     """
@@ -33,6 +36,9 @@ class InverseDynamicsConfig(ModelConfig):
     mlp_layers: int = 3
     action_dim: int = 7
     log_std_range: tuple[float, float] = (-5.0, 1.0)
+    action_convention: str = "calvin"
+
+    LATER_FIELDS = {"action_convention": "calvin"}
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "widths", tuple(int(w) for w in self.widths))
@@ -42,6 +48,8 @@ class InverseDynamicsConfig(ModelConfig):
             raise ValueError(f"widths {self.widths} and blocks {self.blocks}: equally long, every stage >= 1 block")
         if self.image_size < 16 or self.mlp_layers < 1 or self.mlp_width < 1:
             raise ValueError("image_size >= 16, mlp_layers >= 1 and mlp_width >= 1 are needed")
+        if self.action_convention not in ACTION_CONVENTIONS:
+            raise ValueError(f"action_convention must be one of {ACTION_CONVENTIONS}, got {self.action_convention!r}")
         low, high = self.log_std_range
         if not low < high:
             raise ValueError(f"log_std_range must be (low, high) with low < high, got {self.log_std_range}")
@@ -62,7 +70,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
 }
 
 
-def named_config(name: str) -> InverseDynamicsConfig:
+def named_config(name: str, **overrides: Any) -> InverseDynamicsConfig:
     if name not in CONFIGS:
         raise ValueError(f"unknown inverse dynamics config {name!r}; expected one of {sorted(CONFIGS)}")
-    return InverseDynamicsConfig(**CONFIGS[name])
+    return InverseDynamicsConfig(**{**CONFIGS[name], **overrides})
