@@ -421,3 +421,17 @@ def test_image_rmse_over_all_pixels_or_a_mask():
     assert np.isnan(rmse(a, b, mask))
     mask[0, 0] = True
     assert rmse(a, b, mask) == pytest.approx(200.0)
+
+
+def test_a_parallel_pack_equals_a_serial_one(small_dataset, tmp_path, monkeypatch):
+    from susie_bench.data import packed as packed_module
+
+    ds = CalvinDataset(small_dataset, "training")
+    monkeypatch.setattr(packed_module, "PACK_CHUNK", 7)  # several chunks for the two processes
+    keys = ["rgb_static", "rel_actions", "robot_obs"]
+    serial = packed_module.build_packed(ds, keys, tmp_path / "serial", workers=1)
+    parallel = packed_module.build_packed(ds, keys, tmp_path / "parallel", workers=2)
+    for key in keys:
+        np.testing.assert_array_equal(serial.arrays[key], parallel.arrays[key])
+    np.testing.assert_array_equal(parallel.get("rel_actions", ds.frame_ids),
+                                  ds.frames(ds.frame_ids, ("rel_actions",))["rel_actions"])

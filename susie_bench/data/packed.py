@@ -17,10 +17,12 @@ from __future__ import annotations
 
 import hashlib
 import json
+import multiprocessing
 import os
 import shutil
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -30,6 +32,7 @@ from susie_bench.files import atomic_path
 
 PACK_VERSION = 1
 PACK_DIR = ".packed"
+PACK_CHUNK = 4096  # rows per task of a parallel build
 
 
 def fingerprint(ds: CalvinDataset, keys: Sequence[str]) -> str:
@@ -83,9 +86,38 @@ class PackedFrames:
         return np.asarray(self.arrays[key][self.rows(frame_ids)])
 
 
+_WORKER: dict[str, Any] = {}  # a packing process's split, keys and arrays (set once, by _start_worker)
+
+
+def _start_worker(ds: CalvinDataset, keys: Sequence[str], tmp: Path) -> None:
+    _WORKER.update(ds=ds, keys=keys, tmp=tmp)
+
+
+def _pack_chunk(rows: tuple[int, int]) -> int:
+    return _pack_rows(_WORKER["ds"], _WORKER["keys"], _WORKER["tmp"], rows)
+
+
+def _pack_rows(ds: CalvinDataset, keys: Sequence[str], tmp: Path, rows: tuple[int, int]) -> int:
+    """Fill rows ``rows[0] .. rows[1] - 1`` of the arrays being built in ``tmp`` from their frame
+    files; returns how many."""
+    arrays = {key: np.load(tmp / f"{key}.npy", mmap_mode="r+") for key in keys}
+    for row in range(*rows):
+        frame_id = int(ds.frame_ids[row])
+        frame = ds.frame(frame_id, keys)
+        for key in keys:
+            if frame[key].shape != arrays[key].shape[1:]:
+                raise DatasetError(f"{ds.frame_path(frame_id)}: {key} has shape {frame[key].shape}, "
+                                   f"the split's first frame {arrays[key].shape[1:]}")
+            arrays[key][row] = frame[key]
+    for array in arrays.values():
+        array.flush()
+    return rows[1] - rows[0]
+
+
 def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike | None = None,
-                 progress: bool = False) -> PackedFrames:
-    """The packed cache of ``ds`` for ``keys``: reused if its fingerprint matches, else (re)built."""
+                 progress: bool = False, workers: int | None = None) -> PackedFrames:
+    """The packed cache of ``ds`` for ``keys``: reused if its fingerprint matches, else (re)built,
+    by ``workers`` processes (default: one per core) each filling chunks of rows."""
     path = Path(path) if path is not None else ds.dir / PACK_DIR
     keys = list(keys)
     expected = fingerprint(ds, keys)
@@ -110,19 +142,19 @@ def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike
                            "arrays only and read the images from the frame files (the trainers' --no-pack-images)")
     with atomic_path(path) as tmp:  # replaces a stale cache
         tmp.mkdir()
-        arrays = {key: np.lib.format.open_memmap(tmp / f"{key}.npy", mode="w+", dtype=first[key].dtype,
-                                                 shape=(len(ds), *first[key].shape)) for key in keys}
-        for row, frame_id in enumerate(tqdm(ds.frame_ids, desc=f"packing {ds.dir}", unit="frame",
-                                            disable=not progress)):
-            frame = ds.frame(int(frame_id), keys)
-            for key in keys:
-                if frame[key].shape != arrays[key].shape[1:]:
-                    raise DatasetError(f"{ds.frame_path(int(frame_id))}: {key} has shape {frame[key].shape}, "
-                                       f"the split's first frame {arrays[key].shape[1:]}")
-                arrays[key][row] = frame[key]
-        for array in arrays.values():
-            array.flush()
-        del arrays
+        for key in keys:  # the arrays, filled below by row chunks
+            np.lib.format.open_memmap(tmp / f"{key}.npy", mode="w+", dtype=first[key].dtype,
+                                      shape=(len(ds), *first[key].shape)).flush()
+        chunks = [(row, min(row + PACK_CHUNK, len(ds))) for row in range(0, len(ds), PACK_CHUNK)]
+        workers = min(len(chunks), workers if workers is not None else os.cpu_count() or 1)
+        with tqdm(total=len(ds), desc=f"packing {ds.dir}", unit="frame", disable=not progress) as bar:
+            if workers > 1:  # the frame files' reads and decompression are the cost: one process per core
+                with multiprocessing.get_context("spawn").Pool(workers, _start_worker, (ds, keys, tmp)) as pool:
+                    for done in pool.imap_unordered(_pack_chunk, chunks):
+                        bar.update(done)
+            else:
+                for chunk in chunks:
+                    bar.update(_pack_rows(ds, keys, tmp, chunk))
         np.save(tmp / "frame_ids.npy", ds.frame_ids)
         meta = {"version": PACK_VERSION, "fingerprint": expected, "keys": keys, "frames": len(ds)}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
