@@ -135,10 +135,11 @@ def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike
 
     first = ds.frame(int(ds.frame_ids[0]), keys)
     needed = len(ds) * sum(first[key].nbytes for key in keys)
-    free = shutil.disk_usage(path.parent).free
+    existing = next(p for p in path.parents if p.exists())
+    free = shutil.disk_usage(existing).free
     if needed > free:
         raise DatasetError(f"{path}: packing {keys} of {len(ds):,} frames takes {needed / 1e9:.1f} GB and "
-                           f"{path.parent} has {free / 1e9:.1f} GB free; free some, pack elsewhere, or pack the small "
+                           f"{existing} has {free / 1e9:.1f} GB free; free some, pack elsewhere, or pack the small "
                            "arrays only and read the images from the frame files (the trainers' --no-pack-images)")
     with atomic_path(path) as tmp:  # replaces a stale cache
         tmp.mkdir()
