@@ -35,7 +35,7 @@ import torch
 from susie_bench.agents.base import Observation
 from susie_bench.agents.lcbc import LCBCAgent
 from susie_bench.agents.oracle_gcbc import OracleGCBCAgent
-from susie_bench.agents.policy_agent import DiffusionPolicyAgent, resolve_checkpoints
+from susie_bench.agents.policy_agent import DiffusionPolicyAgent, env_actions, resolve_checkpoints
 from susie_bench.agents.susie import SusieAgent
 from susie_bench.models.checkpoint import CheckpointError, read_meta
 from susie_bench.models.feature_policy import FeatureActor
@@ -98,7 +98,12 @@ class FeaturePolicyAgent(DiffusionPolicyAgent):
         if float(temperature) < 0:
             raise ValueError(f"temperature must be >= 0, got {temperature}")
         self.policy.temperature = float(temperature)
+        self.ensemble, self.action_convention = True, "calvin"
         self._slots: dict[int, dict[str, Any]] = {}
+
+    @classmethod
+    def describe(cls, **kwargs: Any) -> dict[str, Any]:
+        return {"action_convention": "calvin"}  # the feature policies learn from CALVIN's state and actions
 
     @classmethod
     def model_dirs(cls, policy: str | os.PathLike | None = None, encoder: str | os.PathLike | None = None,
@@ -115,8 +120,7 @@ class FeaturePolicyAgent(DiffusionPolicyAgent):
         generators = None if self.deterministic else [self._slot(s)["generator"] for s in slots]
         chunks = self._sample(batch, generators).cpu().numpy()  # a fixed row count (DiffusionPolicyAgent)
         actions = np.stack([self._slot(s)["ensemble"].add(chunk) for s, chunk in zip(slots, chunks)])
-        actions[:, 6] = np.where(actions[:, 6] > 0, 1.0, -1.0)
-        return np.clip(actions, -1.0, 1.0).astype(np.float32)
+        return env_actions(actions, self.action_convention)
 
 
 class FeatureLCBCAgent(LCBCAgent, FeaturePolicyAgent):
