@@ -83,7 +83,7 @@ class FeaturePolicyAgent(DiffusionPolicyAgent):
 
     def __init__(self, policy: str | os.PathLike | None = None, encoder: str | os.PathLike | None = None,
                  device: str = "cpu", deterministic: bool | str | None = None, threads: int | None = None,
-                 temperature: float = 1.0, checkpoint: str | os.PathLike | None = None):
+                 temperature: float = 1.0, checkpoint: str | os.PathLike | None = None, ensemble: bool = True):
         if threads is not None:
             torch.set_num_threads(int(threads))
         encoder = encoder if encoder is not None else getattr(self, "_encoder_option", None)
@@ -98,7 +98,7 @@ class FeaturePolicyAgent(DiffusionPolicyAgent):
         if float(temperature) < 0:
             raise ValueError(f"temperature must be >= 0, got {temperature}")
         self.policy.temperature = float(temperature)
-        self.ensemble, self.action_convention = True, "calvin"
+        self.ensemble, self.action_convention = ensemble, "calvin"
         self._slots: dict[int, dict[str, Any]] = {}
 
     @classmethod
