@@ -33,9 +33,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from susie_bench.evaluation.metrics import intervals, summarize
-from susie_bench.files import write_json_atomic, write_text_atomic
+from susie_bench.files import atomic_path, write_json_atomic, write_text_atomic
+from susie_bench.training.policy import TRAIN_PRESETS
 
-BATCH = 64  # the cpu config's
 
 
 @dataclass(frozen=True)
@@ -74,6 +74,7 @@ class Study:
         self.args, self.out = args, Path(args.out)
         self.out.mkdir(parents=True, exist_ok=True)
         self.state_path = self.out / "study.json"
+        self.batch = TRAIN_PRESETS[args.config]["batch_size"]
         settings = {"data": str(Path(args.data).resolve()), "minutes": args.minutes, "chains": args.chains,
                     "ep_len": args.ep_len,
                     "config": args.config, "curve_every": args.curve_every, "probe_steps": args.probe_steps}
@@ -107,7 +108,7 @@ class Study:
             with open(out / "metrics.csv", newline="") as f:
                 rates = [float(r["samples_per_s"]) for r in csv.DictReader(f)][1:]
             state["samples_per_s"] = sum(rates) / len(rates)
-            steps = int(self.args.minutes * 60 * state["samples_per_s"] / BATCH)
+            steps = int(self.args.minutes * 60 * state["samples_per_s"] / self.batch)
             state["steps"] = max(self.args.curve_every, steps - steps % self.args.curve_every)
             self.save()
         return state
@@ -139,11 +140,57 @@ class Study:
         return out
 
     def curve(self, name: str) -> None:
-        """The variant's deterministic (first mode's) success at every kept checkpoint."""
-        checkpoints = sorted((self.out / "runs" / name / "checkpoints").glob("[0-9]*/model"))
+        """The variant's first mode's success at every kept checkpoint (the last one's is its
+        main evaluation)."""
+        final = self.state["variants"][name]["steps"]
         mode = next(iter(VARIANTS[name].modes))
-        for model in checkpoints:
-            self.evaluate(name, model, mode, f"-step{int(model.parent.name)}")
+        for model in sorted((self.out / "runs" / name / "checkpoints").glob("[0-9]*/model")):
+            if int(model.parent.name) != final:
+                self.evaluate(name, model, mode, f"-step{int(model.parent.name)}")
+
+    def curve_plot(self, names: list[str]) -> Path | None:
+        """OUT/curve.png: average length (95% interval) against samples seen, one line per
+        variant of ``names`` (its deterministic evaluations at the kept checkpoints)."""
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+        drawn = False
+        for name in names:
+            mode = next(iter(VARIANTS[name].modes))
+            points = []
+            final = self.state["variants"].get(name, {}).get("steps")
+            runs = [*(self.out / "eval").glob(f"{name}-{mode}-step*/results.json"),
+                    self.out / "eval" / f"{name}-{mode}" / "results.json"]
+            for results in runs:
+                if not results.exists() or not json.loads(results.read_text()).get("complete"):
+                    continue
+                records = [json.loads(line) for line in open(results.parent / "chains.jsonl")]
+                _, _, step = results.parent.name.rpartition("-step")
+                step = int(step) if results.parent.name != f"{name}-{mode}" else final
+                low, high = intervals(records)["avg_seq_len"]
+                points.append((step * self.batch, summarize(records)["avg_seq_len"], low, high))
+            if points:
+                samples, mean, low, high = map(list, zip(*sorted(points)))
+                ax.errorbar(samples, mean, yerr=[[m - lo for m, lo in zip(mean, low)],
+                                                 [hi - m for m, hi in zip(mean, high)]],
+                            marker="o", ms=3, capsize=2, label=f"{name} ({mode})")
+                drawn = True
+        if not drawn:
+            plt.close(fig)
+            return None
+        ax.set_xlabel("training samples seen")
+        ax.set_ylabel(f"average length, {self.args.chains} chains in D")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        path = self.out / "curve.png"
+        with atomic_path(path, suffix=".png") as tmp:
+            fig.savefig(tmp)
+        plt.close(fig)
+        return path
 
     def table(self) -> str:
         lines = ["| variant | acting | steps | samples seen | training min | 1 | 2 | 3 | 4 | 5 | avg len (95% CI) |",
@@ -162,7 +209,7 @@ class Study:
             rates = " | ".join(f"{metrics['chain_sr'][str(i)]:.2f}" for i in range(1, 6))
             low, high = ci["avg_seq_len"]
             minutes = state.get("train_minutes", 0.0) * steps / max(state.get("steps", steps), 1)
-            lines.append(f"| {name} | {mode} | {steps} | {steps * BATCH:,} | {minutes:.0f} | {rates} | "
+            lines.append(f"| {name} | {mode} | {steps} | {steps * self.batch:,} | {minutes:.0f} | {rates} | "
                          f"{metrics['avg_seq_len']:.2f} ({low:.2f}-{high:.2f}) |")
         return "\n".join(lines) + "\n"
 
@@ -196,6 +243,9 @@ def main() -> None:
     table = study.table()
     write_text_atomic(study.out / "table.md", table)
     print(table)
+    curve = [c for c in args.curve.split(",") if c]
+    if curve and (path := study.curve_plot(curve)):
+        print(f"learning curves: {path}")
 
 
 if __name__ == "__main__":

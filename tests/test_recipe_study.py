@@ -17,7 +17,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "recipe_study.py"
 
 def study(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     command = [sys.executable, str(SCRIPT), "--data", str(data), "--out", str(out), "--config", "tiny",
-               "--minutes", "0.02", "--chains", "2", "--ep-len", "8", "--workers", "1", "--probe-steps", "100",
+               "--minutes", "0.1", "--chains", "2", "--ep-len", "8", "--workers", "1", "--probe-steps", "100",
                "--curve-every", "50", *extra]
     return subprocess.run(command, capture_output=True, text=True, timeout=600)
 
@@ -36,12 +36,14 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     evaluated = sorted(p.name for p in (out / "eval").iterdir())
     steps = state["variants"]["regression-96"]["steps"]
     assert {"regression-96-deterministic", "regression-96-no-ensemble", "diffusion-96-deterministic",
-            "diffusion-96-sampled", f"regression-96-deterministic-step{steps}"} <= set(evaluated)
+            "diffusion-96-sampled", "regression-96-deterministic-step50"} <= set(evaluated)
+    assert f"regression-96-deterministic-step{steps}" not in evaluated  # the main evaluation is that point
     for path in evaluated:
         assert json.loads((out / "eval" / path / "results.json").read_text())["complete"]
     table = (out / "table.md").read_text()
     assert table in done.stdout
     assert table.count("\n| regression-96 | deterministic |") >= 2 and "| diffusion-96 | sampled |" in table
+    assert (out / "curve.png").stat().st_size > 1000 and "learning curves:" in done.stdout
     # Everything done is kept: a rerun trains and evaluates nothing again.
     again = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96")
     assert again.returncode == 0 and "$ susie-bench" not in again.stdout
