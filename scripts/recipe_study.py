@@ -48,10 +48,11 @@ class Variant:
 
 
 SAMPLED = {"deterministic": (), "sampled": ("deterministic=false",)}
+GROUNDED = ("grounding=nearest-task",)  # held-out phrasings mapped onto the trained ones
 VARIANTS = {
-    "diffusion-96": Variant((), SAMPLED),  # the shipped cpu config
+    "diffusion-96": Variant((), {**SAMPLED, "sampled-grounded": ("deterministic=false", *GROUNDED)}),  # shipped cpu
     "regression-96": Variant(("--action-head", "regression"),
-                             {"deterministic": (), "no-ensemble": ("ensemble=false",)}),
+                             {"deterministic": (), "no-ensemble": ("ensemble=false",), "grounded": GROUNDED}),
     "regression-64": Variant(("--action-head", "regression", "--image-size", "64")),
     "diffusion-64": Variant(("--image-size", "64"), SAMPLED),
     "regression-96-h8": Variant(("--action-head", "regression", "--horizon", "8")),

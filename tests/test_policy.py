@@ -679,3 +679,21 @@ def test_a_pack_that_does_not_fit_the_disk_is_refused_before_it_starts(data, tmp
     with pytest.raises(DatasetError, match="GB free.*--no-pack-images"):
         CalvinTrainingDataset(data, cache_dir=tmp_path / "pack")
     assert not (tmp_path / "pack").exists()
+
+
+def test_grounding_maps_a_new_phrasing_onto_a_trained_sentence_of_its_task(data, tmp_path):
+    from susie_bench.text_encoder import embed
+
+    final = trainer.main(train_args(data, tmp_path / "run", steps=2))
+    meta = json.loads((final / "meta.json").read_text())
+    assert meta["instructions"] == {"open_drawer": ["open the drawer"], "turn_on_led": ["turn on the led light"]}
+    grounded, raw = LCBCAgent(checkpoint=final, grounding="nearest-task"), LCBCAgent(checkpoint=final)
+    for phrasing, trained in (("pull the drawer out", "open the drawer"), ("switch the green led on",
+                                                                             "turn on the led light")):
+        np.testing.assert_array_equal(grounded.condition_embedding(phrasing), embed([trained])[0])
+        np.testing.assert_array_equal(raw.condition_embedding(phrasing), embed([phrasing])[0])
+    with pytest.raises(ValueError, match="grounding must be one of"):
+        LCBCAgent(checkpoint=final, grounding="nearest")
+    old = DiffusionPolicy(named_config("tiny", "language")).save_pretrained(tmp_path / "old", {"step": 1})
+    with pytest.raises(CheckpointError, match="no training sentences"):
+        LCBCAgent(checkpoint=old, grounding="nearest-task")

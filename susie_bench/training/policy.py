@@ -192,8 +192,12 @@ def main(args: TrainArgs) -> Path:
         dataset = make_dataset(args.data, "training", kind, config, args.paraphrases, progress, args.pack_images)
         val_dataset = (make_dataset(args.data, "validation", kind, config, args.paraphrases, progress,
                                     args.pack_images) if has_validation else None)
-    # What the checkpoints came from: this process's data and code (a resumed run records its own).
+    # What the checkpoints came from: this process's data and code (a resumed run records its own);
+    # a language policy also records its training sentences per task, which the agents' grounding
+    # option maps new phrasings onto.
     source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
+    if config.uses_language:
+        source["instructions"] = training_sentences(dataset.ds)
 
     # -- model, EMA, optimiser -----------------------------------------------------------------------
     from diffusers.optimization import get_scheduler
@@ -236,6 +240,14 @@ def main(args: TrainArgs) -> Path:
                       validate=lambda: validation_loss(policy, ema, val_dataset, args.batch_size, args.seed,
                                                        args.val_batches, device),
                       checkpoint=checkpoint)
+
+
+def training_sentences(ds) -> dict[str, list[str]]:
+    """Task -> the distinct sentences its windows are labelled with, sorted."""
+    sentences: dict[str, set[str]] = {}
+    for ann in ds.annotations:
+        sentences.setdefault(ann.task, set()).add(ann.instruction)
+    return {task: sorted(found) for task, found in sorted(sentences.items())}
 
 
 def load_init(path: str | os.PathLike,
