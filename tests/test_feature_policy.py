@@ -373,3 +373,20 @@ def test_each_agent_runs_a_chain_through_the_harness(heads, tmp_path, no_minilm)
         assert len(result.chains) == 1 and result.chains[0]["status"] != "agent_error", agent
         assert set(result.results["agent_checkpoints"]) >= {"policy", "encoder"}
     assert FeatureOracleGCBCAgent.obs_mode == "rgb"
+
+
+def test_images_left_in_the_frame_files_give_the_same_encoder_and_features(data, encoder, tmp_path):
+    from safetensors.torch import load_file
+
+    from susie_bench.training.feature_cache import feature_cache
+
+    small = encoder_trainer.main(encoder_args(data, tmp_path / "enc", pack_images=False,
+                                              pack_dir=str(tmp_path / "small")))
+    assert json.loads((tmp_path / "small" / "training" / "meta.json").read_text())["keys"] == [
+        "rel_actions", "robot_obs", "scene_obs"]
+    a, b = load_file(encoder / "model.safetensors"), load_file(small / "model.safetensors")
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    packed = feature_cache(encoder, data, cache_root=tmp_path / "c1", pack_dir=tmp_path / "full")
+    files = feature_cache(encoder, data, cache_root=tmp_path / "c2", pack_dir=tmp_path / "small", pack_images=False)
+    np.testing.assert_array_equal(packed.static, files.static)
+    np.testing.assert_array_equal(packed.gripper, files.gripper)

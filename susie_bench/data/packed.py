@@ -50,10 +50,12 @@ def fingerprint(ds: CalvinDataset, keys: Sequence[str]) -> str:
 
 
 class PackedFrames:
-    """Rows of the packed arrays, looked up by global frame id."""
+    """Rows of the packed arrays, looked up by global frame id; with ``files`` (the split), the
+    keys the pack leaves out (``file_keys`` of :func:`build_packed`: images too large to pack
+    twice) come from the frame files instead."""
 
-    def __init__(self, path: str | os.PathLike):
-        self.path = Path(path)
+    def __init__(self, path: str | os.PathLike, files: CalvinDataset | None = None):
+        self.path, self.files = Path(path), files
         meta_path = self.path / "meta.json"
         try:
             self.meta = json.loads(meta_path.read_text())
@@ -69,10 +71,10 @@ class PackedFrames:
     def __getstate__(self) -> dict:
         # DataLoader workers started with "spawn" get the path and map the files themselves,
         # instead of a pickled copy of every array.
-        return {"path": self.path}
+        return {"path": self.path, "files": self.files}
 
     def __setstate__(self, state: dict) -> None:
-        self.__init__(state["path"])
+        self.__init__(state["path"], state["files"])
 
     def rows(self, frame_ids: np.ndarray | Sequence[int]) -> np.ndarray:
         ids = np.asarray(frame_ids)
@@ -82,8 +84,22 @@ class PackedFrames:
         return self._order[k]
 
     def get(self, key: str, frame_ids: np.ndarray | Sequence[int]) -> np.ndarray:
-        """``key``'s rows for ``frame_ids`` (any shape of ids), copied out of the memory map."""
-        return np.asarray(self.arrays[key][self.rows(frame_ids)])
+        """``key``'s rows for ``frame_ids`` (any shape of ids), copied out of the memory map (or
+        read from the frame files, for a key the pack leaves there)."""
+        return self.read((key,), frame_ids)[key]
+
+    def read(self, keys: Sequence[str], frame_ids: np.ndarray | Sequence[int]) -> dict[str, np.ndarray]:
+        """Several keys' rows for ``frame_ids``: the packed ones from the memory maps, the rest
+        from the frame files, each file opened once for all of them."""
+        ids = np.asarray(frame_ids)
+        out = {key: np.asarray(self.arrays[key][self.rows(ids)]) for key in keys if key in self.arrays}
+        rest = [key for key in keys if key not in out]
+        if rest:
+            if self.files is None:
+                raise KeyError(f"{rest} are not in the packed cache {self.path} (keys {list(self.arrays)})")
+            flat = self.files.frames(ids.reshape(-1), rest)
+            out |= {key: flat[key].reshape(*ids.shape, *flat[key].shape[1:]) for key in rest}
+        return out
 
 
 _WORKER: dict[str, Any] = {}  # a packing process's split, keys and arrays (set once, by _start_worker)
@@ -115,15 +131,17 @@ def _pack_rows(ds: CalvinDataset, keys: Sequence[str], tmp: Path, rows: tuple[in
 
 
 def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike | None = None,
-                 progress: bool = False, workers: int | None = None) -> PackedFrames:
+                 progress: bool = False, workers: int | None = None, file_keys: Sequence[str] = ()) -> PackedFrames:
     """The packed cache of ``ds`` for ``keys``: reused if its fingerprint matches, else (re)built,
-    by ``workers`` processes (default: one per core) each filling chunks of rows."""
+    by ``workers`` processes (default: one per core) each filling chunks of rows. ``file_keys``
+    (some of ``keys``) stay in the frame files: the returned cache reads them from there."""
     path = Path(path) if path is not None else ds.dir / PACK_DIR
-    keys = list(keys)
+    files = ds if file_keys else None
+    keys = [key for key in keys if key not in file_keys]
     expected = fingerprint(ds, keys)
     if (path / "meta.json").exists():
         try:
-            cached = PackedFrames(path)
+            cached = PackedFrames(path, files)
             if cached.meta.get("fingerprint") == expected:
                 return cached
         except DatasetError:
@@ -159,4 +177,4 @@ def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike
         np.save(tmp / "frame_ids.npy", ds.frame_ids)
         meta = {"version": PACK_VERSION, "fingerprint": expected, "keys": keys, "frames": len(ds)}
         (tmp / "meta.json").write_text(json.dumps(meta, indent=1) + "\n")
-    return PackedFrames(path)
+    return PackedFrames(path, files)

@@ -95,10 +95,11 @@ class CalvinTrainingDataset(Dataset):
         self.action_key, self.state_key = action_key, state_key
         self.paraphrases = self._task_sentences() if paraphrases else None
         extra = [key for key in (action_key, state_key) if key is not None]
-        keys = sorted({*extra, *((*self.image_keys, *self.goal_keys) if pack_images else ())})
+        images = {*self.image_keys, *self.goal_keys}
+        keys = sorted({*extra, *images})
         # A first build reads every frame file (minutes for a 300k-frame split): `progress` shows it.
-        self.packed = (build_packed(self.ds, keys, Path(cache_dir) if cache_dir else None, progress=progress)
-                       if cache and keys else None)
+        self.packed = (build_packed(self.ds, keys, Path(cache_dir) if cache_dir else None, progress=progress,
+                                    file_keys=() if pack_images else sorted(images)) if cache else None)
         self._index_samples()
 
     def _index_samples(self) -> None:
@@ -146,12 +147,11 @@ class CalvinTrainingDataset(Dataset):
         return len(self.frame)
 
     def _read(self, frame_ids: np.ndarray, keys: Sequence[str]) -> dict[str, np.ndarray]:
-        """``keys`` of ``frame_ids``, stacked: from the packed cache where it has them, else from
-        the frame files (each opened once for all its keys)."""
-        packed = self.packed.meta["keys"] if self.packed is not None else ()
-        read = {key: self.packed.get(key, frame_ids) for key in keys if key in packed}
-        rest = [key for key in keys if key not in read]
-        return read | self.ds.frames(frame_ids, rest) if rest else read
+        """``keys`` of ``frame_ids``, stacked: from the packed cache (which reads the keys it
+        leaves in the frame files from there), or from the frame files (each opened once)."""
+        if self.packed is not None:
+            return self.packed.read(keys, frame_ids)
+        return self.ds.frames(frame_ids, keys)
 
     def state_statistics(self) -> tuple[np.ndarray, np.ndarray]:
         """Mean and standard deviation of the robot state over the split's frames (every 10th)."""

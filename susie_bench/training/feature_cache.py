@@ -41,6 +41,7 @@ CACHE_VERSION = 1
 # What the packed frames hold: everything the encoder trains on and a head needs.
 PACKED_KEYS = ("rel_actions", "rgb_gripper", "rgb_static", "robot_obs", "scene_obs")
 PACK_DIR = ".packed-state"  # beside the policies' .packed, whose keys differ
+IMAGE_KEYS = ("rgb_gripper", "rgb_static")
 
 
 def default_cache_root() -> Path:
@@ -49,11 +50,13 @@ def default_cache_root() -> Path:
     return Path(root) / "features"
 
 
-def packed_frames(ds: CalvinDataset, pack_dir: str | os.PathLike | None = None, progress: bool = False) -> PackedFrames:
+def packed_frames(ds: CalvinDataset, pack_dir: str | os.PathLike | None = None, progress: bool = False,
+                  pack_images: bool = True) -> PackedFrames:
     """The split's packed frames (:data:`PACKED_KEYS`) at ``pack_dir/<split>`` (default
-    ``<split dir>/.packed-state``), built on first use."""
+    ``<split dir>/.packed-state``), built on first use; ``pack_images=False`` leaves the images
+    in the frame files (a CALVIN-scale split's would not fit the disk twice)."""
     path = Path(pack_dir) / ds.split if pack_dir is not None else ds.dir / PACK_DIR
-    return build_packed(ds, PACKED_KEYS, path, progress=progress)
+    return build_packed(ds, PACKED_KEYS, path, progress=progress, file_keys=() if pack_images else IMAGE_KEYS)
 
 
 def resized(images: np.ndarray, size: int) -> torch.Tensor:
@@ -94,7 +97,8 @@ def cache_path(root: Path, encoder_sha256: str, ds: CalvinDataset) -> Path:
 
 def feature_cache(encoder_dir: str | os.PathLike, data: str | os.PathLike, split: str = "training", *,
                   cache_root: str | os.PathLike | None = None, pack_dir: str | os.PathLike | None = None,
-                  batch_size: int = 128, device: str | torch.device = "cpu", progress: bool = False) -> FeatureCache:
+                  batch_size: int = 128, device: str | torch.device = "cpu", progress: bool = False,
+                  pack_images: bool = True) -> FeatureCache:
     """The features of the encoder in ``encoder_dir`` over every frame of ``data``'s ``split``:
     the cache, reused if its encoder sha256 and split fingerprint match, else (re)built."""
     encoder_dir = Path(encoder_dir)
@@ -113,7 +117,7 @@ def feature_cache(encoder_dir: str | os.PathLike, data: str | os.PathLike, split
     if not len(ds):
         raise DatasetError(f"{ds.dir}: no frames to encode")
     encoder = StateEncoder.from_pretrained(encoder_dir, device)
-    packed = packed_frames(ds, pack_dir, progress=progress)
+    packed = packed_frames(ds, pack_dir, progress=progress, pack_images=pack_images)
     from tqdm import tqdm
 
     c, n = encoder.config, len(ds)
@@ -123,8 +127,9 @@ def feature_cache(encoder_dir: str | os.PathLike, data: str | os.PathLike, split
     with torch.no_grad(), tqdm(total=n, desc=f"features of {ds.dir}", unit="frame", disable=not progress) as bar:
         for start in range(0, n, batch_size):
             rows = ids[start:start + batch_size]
-            fs, fg = encoder.features(resized(packed.get("rgb_static", rows), c.static_size).to(device),
-                                      resized(packed.get("rgb_gripper", rows), c.gripper_size).to(device))
+            images = packed.read(IMAGE_KEYS, rows)
+            fs, fg = encoder.features(resized(images["rgb_static"], c.static_size).to(device),
+                                      resized(images["rgb_gripper"], c.gripper_size).to(device))
             static[start:start + len(rows)] = fs.cpu().numpy()
             gripper[start:start + len(rows)] = fg.cpu().numpy()
             bar.update(len(rows))

@@ -205,7 +205,8 @@ def main(args: TrainArgs) -> Path:
     with accelerator.main_process_first():  # it builds the caches; the others then read them
         for split in ("training", "validation") if has_validation else ("training",):
             caches[split] = feature_cache(encoder_dir, args.data, split, cache_root=args.feature_cache,
-                                          pack_dir=args.pack_dir, device=device, progress=progress)
+                                          pack_dir=args.pack_dir, device=device, progress=progress,
+                                          pack_images=args.pack_images)
     del encoder
     dataset = FeatureSamples(caches["training"], CalvinDataset(args.data, "training"), kind, config.horizon,
                              args.paraphrases)

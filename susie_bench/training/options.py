@@ -203,6 +203,7 @@ class StateEncoderOptions(TrainOptions):
     pack_dir: str | None = option(None, metavar="DIR",
                                   help="where the packed frames go: DIR/training, DIR/validation (default "
                                        "DATA/SPLIT/.packed-state)")
+    pack_images: bool = _pack_images()
     checkpoint_minutes: float = _checkpoint_minutes(5.0)
 
     def identity(self) -> dict[str, Any]:
@@ -237,6 +238,7 @@ class FeaturePolicyOptions(TrainOptions):
     pack_dir: str | None = option(None, metavar="DIR",
                                   help="where the packed frames that a cache is built from go (default "
                                        "DATA/SPLIT/.packed-state)")
+    pack_images: bool = _pack_images()
     num_workers: int = option(0, group="loop", help="DataLoader worker processes (default 0: the features are "
                                                     "in memory)")
     checkpoint_minutes: float = _checkpoint_minutes(2.0)

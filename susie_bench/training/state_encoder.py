@@ -72,9 +72,9 @@ class StateFrames(Dataset):
     be ``(index, seed)`` (the step sampler's; nothing here is random)."""
 
     def __init__(self, data: str | os.PathLike, split: str, config: StateEncoderConfig,
-                 pack_dir: str | os.PathLike | None = None, progress: bool = False):
+                 pack_dir: str | os.PathLike | None = None, progress: bool = False, pack_images: bool = True):
         self.ds = CalvinDataset(data, split)
-        self.packed = packed_frames(self.ds, pack_dir, progress=progress)
+        self.packed = packed_frames(self.ds, pack_dir, progress=progress, pack_images=pack_images)
         self.ids = self.ds.frame_ids.astype(np.int64)
         self.static_size, self.gripper_size = config.static_size, config.gripper_size
 
@@ -83,11 +83,11 @@ class StateFrames(Dataset):
 
     def __getitem__(self, index: int | tuple[int, int]) -> dict[str, Any]:
         index = index[0] if isinstance(index, tuple) else index
-        row = self.ids[index:index + 1]
-        return {"rgb_static": resized(self.packed.get("rgb_static", row), self.static_size)[0],
-                "rgb_gripper": resized(self.packed.get("rgb_gripper", row), self.gripper_size)[0],
-                "robot_obs": torch.from_numpy(self.packed.get("robot_obs", row)[0].astype(np.float32)),
-                "scene_obs": torch.from_numpy(self.packed.get("scene_obs", row)[0].astype(np.float32)),
+        row = self.packed.read(("rgb_static", "rgb_gripper", "robot_obs", "scene_obs"), self.ids[index:index + 1])
+        return {"rgb_static": resized(row["rgb_static"], self.static_size)[0],
+                "rgb_gripper": resized(row["rgb_gripper"], self.gripper_size)[0],
+                "robot_obs": torch.from_numpy(row["robot_obs"][0].astype(np.float32)),
+                "scene_obs": torch.from_numpy(row["scene_obs"][0].astype(np.float32)),
                 "instruction": ""}
 
     def target_statistics(self, angles: str) -> tuple[np.ndarray, np.ndarray]:
@@ -193,8 +193,8 @@ def main(args: TrainArgs) -> Path:
     progress = args.progress and accelerator.is_main_process
     has_validation = (Path(args.data) / "validation").is_dir()
     with accelerator.main_process_first():  # it builds the packed frames; the others then read them
-        dataset = StateFrames(args.data, "training", config, args.pack_dir, progress=progress)
-        val_dataset = StateFrames(args.data, "validation", config, args.pack_dir, progress=progress) \
+        dataset = StateFrames(args.data, "training", config, args.pack_dir, progress, args.pack_images)
+        val_dataset = StateFrames(args.data, "validation", config, args.pack_dir, progress, args.pack_images) \
             if has_validation else None
     mean, std = dataset.target_statistics(config.angles)
     config = replace(config, target_mean=tuple(mean.tolist()), target_std=tuple(np.maximum(std, 1e-6).tolist()))
