@@ -13,6 +13,9 @@ Our columns come from single-task runs of the WidowX scenes (``susie-bench run -
 widowx-A ...``; one ``results.json`` per scene, those of one agent merged into one column). A
 scene's average is the mean of its tasks' success rates, shown once every task of the scene has
 a number. Paper numbers are success over 10 trials per task, as reported (its averages too).
+Each of our numbers carries its 95% Wilson interval (an average's over all of its scene's trials
+pooled): at 10 trials per task a rate of 0.5 is anything from 0.24 to 0.76, so rankings need
+``--episodes 50`` (the protocol's trials 10 to 49 are further placements drawn the same way).
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 
 from susie_bench.evaluation.chain_runner import WIDOWX_TASK_SUITE
+from susie_bench.evaluation.metrics import wilson_interval
 from susie_bench.tables import (PAPER_SOURCE, PROTOCOL_SINGLE_TASK, _latex_escape, method_label, read_results,
                                 results_protocol, simulator_note)
 from susie_bench.tasks.widowx.tasks import SCENE_NAMES, TASKS, TASKS_BY_NAME, scene_tasks
@@ -90,6 +94,8 @@ class OurColumn:
     mujoco: str | None = None
     source: str = "ours"
 
+    successes: dict[str, int] = field(default_factory=dict)  # task -> successful episodes
+
     @property
     def path(self) -> str:
         return ", ".join(dict.fromkeys(self.paths.values()))
@@ -99,6 +105,13 @@ class OurColumn:
         if not all(task in self.rates for task in tasks):
             return None
         return sum(self.rates[task] for task in tasks) / len(tasks)
+
+    def interval(self, tasks: Sequence[str]) -> tuple[float, float] | None:
+        """The 95% Wilson interval of the success over ``tasks``' trials pooled (None if any
+        task has no number)."""
+        if not all(task in self.rates for task in tasks):
+            return None
+        return wilson_interval(sum(self.successes[t] for t in tasks), sum(self.trials[t] for t in tasks))
 
 
 def is_real_world(results: Mapping) -> bool:
@@ -137,7 +150,7 @@ def our_columns(paths: Sequence[str | os.PathLike]) -> list[OurColumn]:
             column.paths[task] = str(path)
             if counts["total"]:
                 column.rates[task] = counts["success"] / counts["total"]
-            column.trials[task] = counts["total"]
+            column.trials[task], column.successes[task] = counts["total"], counts["success"]
             column.steps[task] = results["ep_len"]
         column.partial = column.partial or not results["complete"]
         versions = results.get("versions")
@@ -145,8 +158,10 @@ def our_columns(paths: Sequence[str | os.PathLike]) -> list[OurColumn]:
     return list(columns.values())
 
 
-def _rate(value: float | None) -> str:
-    return "–" if value is None else f"{value:.2f}"
+def _rate(value: float | None, interval: tuple[float, float] | None = None) -> str:
+    if value is None:
+        return "–"
+    return f"{value:.2f}" + (" ({:.2f}–{:.2f})".format(*interval) if interval else "")
 
 
 def _rows(table: RealTable, ours: Sequence[OurColumn], include_paper: bool) -> tuple[list[str], list[list[str]]]:
@@ -157,9 +172,9 @@ def _rows(table: RealTable, ours: Sequence[OurColumn], include_paper: bool) -> t
     for scene in table.scenes:
         for task in scene_tasks(scene):
             rows.append([scene, TASKS_BY_NAME[task].label, *(_rate(c.rates.get(task)) for c in paper),
-                         *(_rate(c.rates.get(task)) for c in ours)])
+                         *(_rate(c.rates.get(task), c.interval([task])) for c in ours)])
         rows.append([scene, "Average", *(_rate(c.averages.get(scene)) for c in paper),
-                     *(_rate(c.average(scene)) for c in ours)])
+                     *(_rate(c.average(scene), c.interval(scene_tasks(scene))) for c in ours)])
     return header, rows
 
 
@@ -168,6 +183,11 @@ def _notes(table: RealTable, ours: Sequence[OurColumn], include_paper: bool) -> 
     if include_paper:
         notes.append(f"Paper columns: SuSIE paper, Table {table.number.split()[0]} (success over 10 real-world "
                      "trials per task, as reported).")
+        if any(c.method == "RT-2-X" for c in table.paper):
+            notes.append("RT-2-X: the paper's numbers only; a served RT-2-X policy could be run here with "
+                         "`susie-bench run --agent remote` (openpi's protocol).")
+    if ours:
+        notes.append("Ours: success rate (95% Wilson interval; an average's over its scene's trials pooled).")
     for column in ours:
         trials = sorted(set(column.trials.values()))
         steps = sorted(set(column.steps.values()))

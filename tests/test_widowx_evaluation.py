@@ -112,13 +112,14 @@ def test_tables_put_our_columns_beside_the_papers(tmp_path):
     (column,) = our_columns([a, c])
     assert column.average("A") == pytest.approx(0.8667, abs=1e-4) and column.average("B") is None
     table_2, latex_2, table_3, _, table_4, _ = real_world_tables([a, c])
-    assert table_2.startswith("Table 2") and "| A | Average | 0.63 | 0.47 | 0.00 | 0.43 | 0.87 | 0.87 |" in table_2
+    assert table_2.startswith("Table 2") and "| A | Average | 0.63 | 0.47 | 0.00 | 0.43 | 0.87 | 0.87 (0.70–0.95) |" in table_2
     assert "| B | Bell pepper in pot | 0.10 | 0.00 | 0.00 | 0.00 | 0.50 | – |" in table_2
-    assert "| C | Average | 0.18 | 0.10 | 0.05 | 0.75 | 0.88 | 0.88 |" in table_2
+    assert "| C | Average | 0.18 | 0.10 | 0.05 | 0.75 | 0.88 | 0.88 (0.74–0.95) |" in table_2
+    assert "RT-2-X: the paper's numbers only" in table_2 and "95% Wilson interval" in table_2
     assert r"\toprule" in latex_2 and "Oracle GCBC (paper)" in table_3
-    assert "| A | Eggplant on plate | 0.70 | 1.00 | 1.00 |" in table_3
+    assert "| A | Eggplant on plate | 0.70 | 1.00 | 1.00 (0.72–1.00) |" in table_3
     assert "| A |" not in table_4 and "BridgeData only (paper)" in table_4
-    assert "| C | Average | 0.80 | 0.88 | 0.88 |" in table_4
+    assert "| C | Average | 0.80 | 0.88 | 0.88 (0.74–0.95) |" in table_4
     assert [c.method for c in PAPER_TABLE_2] == ["LCBC", "MOO", "UniPi", "RT-2-X", "SuSIE"]
     # two runs of one agent on one scene: which one is meant?
     twice = _fake_results(tmp_path / "a2", "susie", "A", [0.0, 0.0, 0.0])
@@ -134,7 +135,7 @@ def test_table_command_renders_widowx_runs(tmp_path, capsys):
     assert cli.main(["table", str(b), "--format", "markdown"]) == 0
     printed = capsys.readouterr().out
     assert "Table 2" in printed and "Table 3 (real)" in printed and "Table 4" in printed
-    assert "| B | Bell pepper in bowl | 0.30 | 0.10 | 0.10 | 0.00 | 0.50 | 0.10 |" in printed
+    assert "| B | Bell pepper in bowl | 0.30 | 0.10 | 0.10 | 0.00 | 0.50 | 0.10 (0.02–0.40) |" in printed
     assert cli.main(["table", str(b), "--no-paper", "--format", "markdown"]) == 0
     printed = capsys.readouterr().out
     assert "(paper)" not in printed and "Table 4" not in printed

@@ -8,6 +8,7 @@ one task, so its ``num_successes`` is 1 (success) or 0.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Iterable, Mapping, Sequence
 from typing import Any
 
@@ -46,30 +47,35 @@ def summarize(records: Iterable[Mapping[str, Any]], chain_length: int = CHAIN_LE
     }
 
 
+def wilson_interval(successes: int, trials: int, level: float = 0.95) -> tuple[float, float] | None:
+    """The Wilson score interval of a success rate (None without trials): unlike the normal
+    approximation it stays inside [0, 1] and is not empty at 0 or 10 successes in 10."""
+    from statistics import NormalDist
+
+    if trials <= 0:
+        return None
+    z = NormalDist().inv_cdf(0.5 + level / 2)
+    p, n = successes / trials, trials
+    centre, half = p + z * z / (2 * n), z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
+    return (max(0.0, (centre - half) / (1 + z * z / n)), min(1.0, (centre + half) / (1 + z * z / n)))
+
+
 def intervals(records: Iterable[Mapping[str, Any]], chain_length: int = CHAIN_LENGTH, level: float = 0.95,
               resamples: int = 10_000, seed: int = 0) -> dict[str, Any]:
     """Confidence intervals of :func:`summarize`'s numbers over the scored chains: Wilson score
     intervals of each ``chain_sr`` rate and a seeded percentile bootstrap of ``avg_seq_len``
     (chains resampled with replacement), as ``(low, high)`` pairs; None before any chain."""
-    from statistics import NormalDist
-
     import numpy as np
 
     lengths = np.array([int(r["num_successes"]) for r in records if r["status"] in SCORED_STATUSES])
     n = len(lengths)
     if not n:
         return {"level": level, "avg_seq_len": None, "chain_sr": {str(i): None for i in range(1, chain_length + 1)}}
-    z = NormalDist().inv_cdf(0.5 + level / 2)
-
-    def wilson(successes: int) -> tuple[float, float]:
-        p = successes / n
-        centre, half = (p + z * z / (2 * n)), z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n))
-        return (max(0.0, float((centre - half) / (1 + z * z / n))), min(1.0, float((centre + half) / (1 + z * z / n))))
-
     means = lengths[np.random.default_rng(seed).integers(0, n, (resamples, n))].mean(axis=1)
     low, high = np.quantile(means, [(1 - level) / 2, (1 + level) / 2])
     return {"level": level, "avg_seq_len": (float(low), float(high)),
-            "chain_sr": {str(i): wilson(int((lengths >= i).sum())) for i in range(1, chain_length + 1)}}
+            "chain_sr": {str(i): wilson_interval(int((lengths >= i).sum()), n, level)
+                         for i in range(1, chain_length + 1)}}
 
 
 def format_rates(chain_sr: Mapping[str, float | None]) -> str:
