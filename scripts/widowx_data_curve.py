@@ -1,0 +1,121 @@
+"""How much bridge-like data the WidowX agents need: success in scenes A, B and C against the
+number of demonstrations (and training kitchens), one policy trained per data size.
+
+    python scripts/widowx_data_curve.py --out runs/widowx-curve --sizes 400,1200,3600 --steps 6000
+
+For each size N, in order: ``susie-bench collect --env bridge-like --trajectories N`` (the same
+seed for every size, so the smaller sets are the larger ones' first trajectories; 96 px frames,
+compressed) and a small validation split; ``susie-bench train KIND`` on it for ``--steps``
+steps (the same for every size: what changes is the data); ``susie-bench run`` of the trained
+policy in each scene on the protocol's trials (``--episodes``, 10 the paper's; more add further
+placements drawn the same way). Every step is a command that resumes after a kill, and what is
+done is recorded in ``OUT/curve.json``, so rerunning the command picks up where it stopped. The
+table (``OUT/table.md``) gives each size's success per scene with its 95% interval.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+from susie_bench.evaluation.metrics import wilson_interval
+from susie_bench.files import write_json_atomic, write_text_atomic
+
+SCENES = ("A", "B", "C")
+AGENTS = {"lcbc": "lcbc", "oracle-gcbc": "oracle-gcbc"}  # trainer kind -> agent
+
+
+def run(command: list[str], log: Path) -> None:
+    """Run ``command``, its output appended to ``log``; exit with its status if it fails."""
+    import subprocess
+
+    print(f"$ {shlex.join(command)}", flush=True)
+    with open(log, "a") as out:
+        out.write(f"$ {shlex.join(command)}\n")
+        out.flush()
+        status = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT).returncode
+    if status:
+        sys.exit(f"error: exit status {status}; see {log}")
+
+
+def complete(results: Path) -> bool:
+    return results.exists() and bool(json.loads(results.read_text()).get("complete"))
+
+
+def collected(split_dir: Path) -> bool:
+    manifest = split_dir / "collection.json"
+    return manifest.exists() and bool(json.loads(manifest.read_text()).get("complete"))
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--out", required=True, help="the curve's directory (new, or one to continue)")
+    parser.add_argument("--sizes", default="400,1200,3600", help="demonstrations per point (default 400,1200,3600)")
+    parser.add_argument("--scenes", type=int, default=16, help="training kitchens (default 16)")
+    parser.add_argument("--val-trajectories", type=int, default=100, help="validation demonstrations (default 100)")
+    parser.add_argument("--kind", default="lcbc", choices=sorted(AGENTS), help="the policy trained (default lcbc)")
+    parser.add_argument("--config", default="cpu", help="its named config (tiny: tests)")
+    parser.add_argument("--steps", type=int, default=6000, help="training steps at every size (default 6000)")
+    parser.add_argument("--train-flags", default="", help="more susie-bench train flags, one string (the recipe)")
+    parser.add_argument("--episodes", type=int, default=10, help="trials per task (default 10, the paper's)")
+    parser.add_argument("--ep-len", type=int, default=120, help="steps per trial (default 120, the protocol's)")
+    parser.add_argument("--image-size", type=int, default=96, help="collected frames' side (default 96)")
+    parser.add_argument("--max-steps", type=int, default=None, help="collect: steps per demonstration at most "
+                                                                    "(default: the collector's)")
+    parser.add_argument("--workers", type=int, default=2, help="collection and evaluation workers (default 2)")
+    args = parser.parse_args()
+    sizes = sorted(int(n) for n in args.sizes.split(","))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    log, state_path = out / "curve.log", out / "curve.json"
+    settings = {k: v for k, v in vars(args).items() if k not in ("out", "workers")}
+    state = json.loads(state_path.read_text()) if state_path.exists() else {"settings": settings, "points": {}}
+    if state["settings"] != settings:
+        sys.exit(f"error: {state_path} was made with {state['settings']}; use those settings or a new --out")
+
+    for size in sizes:
+        data = out / "data" / str(size)
+        common = ["--env", "bridge-like", "--scenes", str(args.scenes), "--image-size", str(args.image_size),
+                  "--compress", "--workers", str(args.workers), "--out", str(data),
+                  *(["--max-steps", str(args.max_steps)] if args.max_steps else [])]
+        for split, count in (("training", size), ("validation", args.val_trajectories)):
+            if not collected(data / split):
+                run(["susie-bench", "collect", *common, "--trajectories", str(count), "--split", split,
+                     *(["--resume"] if (data / split).exists() else [])], log)
+        run_dir = out / "runs" / str(size)
+        final = run_dir / "checkpoints" / f"{args.steps:07d}" / "model"
+        train = ["susie-bench", "train", args.kind, "--data", str(data), "--config", args.config, "--steps",
+                 str(args.steps), "--out", str(run_dir), "--no-progress", *shlex.split(args.train_flags)]
+        if not final.is_dir():
+            run(train + (["--resume"] if (run_dir / "run.json").exists() else []), log)
+        point = state["points"].setdefault(str(size), {"train": shlex.join(train)})
+        for scene in SCENES:
+            eval_dir = out / "eval" / f"{size}-{scene}"
+            if not complete(eval_dir / "results.json"):
+                run(["susie-bench", "run", "--agent", AGENTS[args.kind], "--agent-kwarg", f"checkpoint={final}",
+                     "--env", f"widowx-{scene}", "--episodes", str(args.episodes), "--ep-len", str(args.ep_len),
+                     "--workers", str(args.workers), "--out", str(eval_dir), "--no-progress",
+                     *(["--resume"] if eval_dir.exists() else [])], log)
+            info = json.loads((eval_dir / "results.json").read_text())["task_info"]
+            point[scene] = [sum(t["success"] for t in info.values()), sum(t["total"] for t in info.values())]
+        write_json_atomic(state_path, state)
+
+    lines = [f"| demonstrations ({args.scenes} kitchens) | " + " | ".join(f"scene {s}" for s in SCENES) + " |",
+             "|---:|" + "---:|" * len(SCENES)]
+    for size in sizes:
+        point = state["points"][str(size)]
+        cells = []
+        for scene in SCENES:
+            successes, trials = point[scene]
+            cells.append("{:.2f} ({:.2f}–{:.2f})".format(successes / trials, *wilson_interval(successes, trials)))
+        lines.append(f"| {size} | " + " | ".join(cells) + " |")
+    table = "\n".join(lines) + "\n"
+    write_text_atomic(out / "table.md", table)
+    print(table)
+
+
+if __name__ == "__main__":
+    main()

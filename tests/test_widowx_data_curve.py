@@ -1,0 +1,38 @@
+"""scripts/widowx_data_curve.py end to end at toy sizes: collect, train, evaluate in A-C, the table."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "widowx_data_curve.py"
+
+
+def curve(out: Path, *extra: str) -> subprocess.CompletedProcess:
+    command = [sys.executable, str(SCRIPT), "--out", str(out), "--sizes", "3,2", "--scenes", "2",
+               "--val-trajectories", "1", "--config", "tiny", "--steps", "2", "--episodes", "1", "--ep-len", "2",
+               "--image-size", "32", "--max-steps", "80", "--workers", "1", *extra]
+    return subprocess.run(command, capture_output=True, text=True, timeout=900)
+
+
+@pytest.mark.slow
+def test_the_curve_collects_trains_and_evaluates_each_size(tmp_path):
+    out = tmp_path / "curve"
+    done = curve(out)
+    assert done.returncode == 0, done.stdout + done.stderr
+    state = json.loads((out / "curve.json").read_text())
+    assert sorted(state["points"]) == ["2", "3"]
+    for size, point in state["points"].items():
+        assert point["A"][1] == 3 and point["B"][1] == 2 and point["C"][1] == 4  # one trial per task
+        assert f"--data {out / 'data' / size}" in point["train"]
+        manifest = json.loads((out / "data" / size / "training" / "collection.json").read_text())
+        assert manifest["complete"] and len(manifest["trajectories"]) == int(size)
+    table = (out / "table.md").read_text()
+    assert table in done.stdout and table.index("| 2 |") < table.index("| 3 |")
+    again = curve(out)
+    assert again.returncode == 0 and "$ susie-bench" not in again.stdout
+    assert curve(out, "--steps", "3").returncode != 0
