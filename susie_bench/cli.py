@@ -14,6 +14,7 @@
     susie-bench collect --env video --trajectories 20 --out data/video           # captioned clips, no actions
     susie-bench export-data data/D --format lerobot --out data/D_lerobot        # LeRobotDataset v3.0
     susie-bench import-data data/D_lerobot --out data/D_again                   # and back to CALVIN's layout
+    susie-bench merge-data data/abc_d data/abc_extra --out data/abc_d_all       # collections -> one dataset
 
 Agent constructor arguments: ``--agent-kwarg key=value`` (repeatable); a value that parses as
 JSON is used as such (``steps=20``, ``ckpt=null``, ``sizes=[1,2]``, ``name='"007"'``), anything
@@ -251,8 +252,9 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--split", choices=("training", "validation"), default="training")
     collect.add_argument("--zero-shot", action="store_true",
                          help="CALVIN's ABC->D split: training from A, B, C and validation from D")
-    collect.add_argument("--val-frames", type=_positive_int, default=None,
-                         help="with --zero-shot: validation frames from D (default frames // 10)")
+    collect.add_argument("--val-frames", type=_non_negative_int, default=None,
+                         help="with --zero-shot: validation frames from D (default frames // 10; 0: none, for a "
+                              "supplement to merge beside a collection)")
     collect.add_argument("--workers", type=_positive_int, default=None,
                          help="processes recording episodes (default 1); with --backend ray, Ray tasks in flight")
     collect.add_argument("--backend", choices=("local", "ray"), default="local",
@@ -274,6 +276,9 @@ def build_parser() -> argparse.ArgumentParser:
     collect.add_argument("--shelf-starts", type=float, default=0.0,
                          help="CALVIN: the share of recordings that start from CALVIN's evaluation start states, "
                               "blocks on the sliding-door shelf (default 0: every block on the table)")
+    collect.add_argument("--favour", type=_task_list, default=(), metavar="TASK,TASK,...",
+                         help="CALVIN: pick these tasks 8 times as often when feasible (a supplement's lever for the "
+                              "tasks a collection has too few windows of; see merge-data)")
     collect.add_argument("--no-variation", action="store_true", help="the expert without natural variation")
     collect.add_argument("--resume", action="store_true", help="continue the collection in --out")
     collect.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -312,7 +317,35 @@ def build_parser() -> argparse.ArgumentParser:
     import_data.add_argument("--compress", action="store_true", help="zlib-compress the frame files")
     import_data.add_argument("--no-progress", action="store_true", help="no progress bar")
     import_data.set_defaults(func=_import_data)
+
+    merge = commands.add_parser(
+        "merge-data", help="merge collections into one dataset in CALVIN's layout (a supplement beside a collection)",
+        description="Every split of the sources, recordings grouped by scene (so that each scene keeps one "
+                    "contiguous range of frame ids, as CALVIN's scene_info.npy needs) and renumbered, validation "
+                    "after training; frame files hard-linked, index files, language windows and manifests "
+                    "rewritten. Prints the language windows per task and scene.")
+    merge.add_argument("sources", nargs="+", metavar="DIR", help="dataset roots of susie-bench collect (two or more)")
+    merge.add_argument("--out", required=True, help="the merged dataset root to write (new)")
+    merge.add_argument("--copy", action="store_true", help="copy the frame files instead of hard-linking them "
+                                                          "(another file system)")
+    merge.set_defaults(func=_merge_data)
     return parser
+
+
+def _merge_data(args: argparse.Namespace) -> int:
+    from susie_bench.collection.calvin import format_windows_per_task, windows_per_task
+    from susie_bench.data.calvin_dataset import DatasetError
+    from susie_bench.data.merge import merge_collections
+
+    try:
+        out = merge_collections(args.sources, args.out, copy=args.copy)
+    except (DatasetError, ValueError, FileExistsError, OSError) as e:
+        raise UsageError(f"merge-data: {e}") from e
+    for split in ("training", "validation"):
+        if (out / split).is_dir():
+            print(f"{split}: {out / split}; task windows:")
+            print(format_windows_per_task(windows_per_task(out / split)))
+    return 0
 
 
 def _collect(args: argparse.Namespace) -> int:
@@ -337,7 +370,7 @@ def _collect(args: argparse.Namespace) -> int:
     settings = {"seed": args.seed, "episode_len": args.episode_len, "depth": args.depth,
                 "variation": not args.no_variation, "task_steps": args.task_steps,
                 "static_size": args.static_size, "gripper_size": args.gripper_size, "compress": args.compress,
-                "shelf_starts": args.shelf_starts}
+                "shelf_starts": args.shelf_starts, "favour": args.favour}
     if args.coverage is not None:
         settings["coverage"] = args.coverage
     if args.expert is not None:
@@ -346,8 +379,8 @@ def _collect(args: argparse.Namespace) -> int:
         if args.zero_shot:
             if args.env or args.split != "training":
                 raise UsageError("--zero-shot chooses the scenes and splits itself: drop --env and --split")
-            configs = zero_shot_configs(args.frames, args.val_frames or max(1, args.frames // 10),
-                                        first_index=args.first_index, **settings)
+            val_frames = args.val_frames if args.val_frames is not None else max(1, args.frames // 10)
+            configs = zero_shot_configs(args.frames, val_frames, first_index=args.first_index, **settings)
         else:
             if not args.env:
                 raise UsageError("collect needs --env calvin-A..calvin-D (or --zero-shot)")

@@ -435,3 +435,57 @@ def test_a_parallel_pack_equals_a_serial_one(small_dataset, tmp_path, monkeypatc
         np.testing.assert_array_equal(serial.arrays[key], parallel.arrays[key])
     np.testing.assert_array_equal(parallel.get("rel_actions", ds.frame_ids),
                                   ds.frames(ds.frame_ids, ("rel_actions",))["rel_actions"])
+
+
+# -- supplements: favoured tasks, and merging collections ---------------------------------------------
+def test_favoured_tasks_are_picked_eight_times_as_often_and_named_in_the_settings():
+    from susie_bench.collection.calvin import _next_task
+
+    class Agent:
+        def reset(self, instruction):
+            pass
+
+    sentences = {"open_drawer": ["open the drawer"], "turn_on_led": ["turn on the led"]}
+    picks = [_next_task(Agent(), ["open_drawer", "turn_on_led"], sentences, np.random.default_rng(k), ("turn_on_led",),
+                        ValueError)[0] for k in range(900)]
+    assert 0.84 < picks.count("turn_on_led") / len(picks) < 0.94  # 8 / 9
+    plain = CollectConfig(**SMALL)
+    assert "favour" not in plain.to_json()  # earlier collections keep their manifests and fingerprints
+    assert CollectConfig(**SMALL, favour=["turn_on_led"]).to_json()["favour"] == ["turn_on_led"]
+    with pytest.raises(ValueError, match="turn_on_lde"):
+        CollectConfig(**SMALL, favour=["turn_on_lde"])
+
+
+def test_merged_collections_keep_one_range_per_scene_and_every_frames_bytes(tmp_path, capsys):
+    common = ["--zero-shot", "--episode-len", "40", "--expert", FAKE_EXPERT, "--coverage", "1", "--no-progress"]
+    assert main(["collect", *common, "--frames", "240", "--val-frames", "40", "--out", str(tmp_path / "main")]) == 0
+    assert main(["collect", *common, "--frames", "120", "--val-frames", "0", "--seed", "2", "--favour", "turn_on_led",
+                 "--out", str(tmp_path / "extra")]) == 0
+    assert not (tmp_path / "extra" / "validation").exists()
+    capsys.readouterr()
+    assert main(["merge-data", str(tmp_path / "main"), str(tmp_path / "extra"), "--out", str(tmp_path / "all")]) == 0
+    assert "task windows" in capsys.readouterr().out
+    sources = [CalvinDataset(tmp_path / name, "training") for name in ("main", "extra")]
+    merged = CalvinDataset(tmp_path / "all", "training")
+    assert merged.scene_info == {"calvin_scene_A": [0, 119], "calvin_scene_B": [120, 239],
+                                 "calvin_scene_C": [240, 359]}
+    assert len(merged) == 360 and len(merged.annotations) == sum(len(ds.annotations) for ds in sources) > 0
+    # scene A: the main collection's 80 frames, then the supplement's 40
+    main_a, extra_a = sources[0].scene_info["calvin_scene_A"], sources[1].scene_info["calvin_scene_A"]
+    pairs = [(sources[0], main_a[0] + k, k) for k in range(80)] + [(sources[1], extra_a[0] + k, 80 + k) for k in range(40)]
+    for ds, old, new in pairs:
+        assert ds.frame_path(old).read_bytes() == merged.frame_path(new).read_bytes()
+    for ann in merged.annotations:  # windows lie within recordings of one scene
+        assert merged.episode_of(ann.start) == merged.episode_of(ann.end)
+    validation = CalvinDataset(tmp_path / "all", "validation")
+    assert validation.episodes[0][0] == 360 and len(validation) == 40
+    assert merged.fingerprint() not in {ds.fingerprint() for ds in sources}
+    from susie_bench.collection.calvin import windows_per_task
+
+    counts = [windows_per_task(tmp_path / name / "training") for name in ("main", "extra", "all")]
+    for task, by_scene in counts[2].items():
+        for scene, (completed, labelled) in by_scene.items():
+            assert labelled == sum(c[task].get(scene, (0, 0))[1] for c in counts[:2])
+    assert main(["merge-data", str(tmp_path / "main"), str(tmp_path / "extra"), "--out", str(tmp_path / "all")]) == 2
+    assert main(["merge-data", str(tmp_path / "main"), "--out", str(tmp_path / "one")]) == 2
+    assert not (tmp_path / "one").exists()

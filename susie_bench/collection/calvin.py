@@ -62,7 +62,8 @@ DEFAULT_WINDOW = 64
 DEFAULT_EXPERT = "susie_bench.agents.scripted"
 EXPERT_MODULES = {DEFAULT_EXPERT: "susie_bench.experts.calvin"}
 MAX_ATTEMPTS = 5  # recordings of one episode before a physics blow-up ends the collection
-LATER_SETTINGS = {"shelf_starts": 0.0}
+LATER_SETTINGS = {"shelf_starts": 0.0, "favour": []}
+FAVOUR_WEIGHT = 8.0  # how much more often a favoured task is picked when feasible
 PROGRESS_EVERY = 25  # frames between progress messages from a worker
 
 
@@ -98,6 +99,9 @@ class CollectConfig:
     # two blocks on the sliding-door shelf) instead of every block on the table: the shelf
     # lifts are otherwise among the rarest completions.
     shelf_starts: float = 0.0
+    # Tasks picked FAVOUR_WEIGHT times as often as task_weight says, when feasible: a
+    # supplement's lever for the tasks a collection has too few windows of.
+    favour: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         if self.split not in calvin_format.SPLITS:
@@ -117,6 +121,7 @@ class CollectConfig:
         for name in ("static_size", "gripper_size"):
             if getattr(self, name) is not None and getattr(self, name) < 8:
                 raise ValueError(f"{name} must be at least 8 pixels, got {getattr(self, name)}")
+        object.__setattr__(self, "favour", tuple(get_task(task).name for task in self.favour))  # unknown: ValueError
 
     @property
     def frames(self) -> int:
@@ -285,7 +290,7 @@ def run_episode(env, job: EpisodeJob, config: CollectConfig, split_dir: Path,
     completed, failed, idle, reported = [], 0, 0, 0
     for t in range(job.length):
         if task is None:
-            task, instruction = _next_task(agent, expert.feasible_tasks(env), paraphrases, rng,
+            task, instruction = _next_task(agent, expert.feasible_tasks(env), paraphrases, rng, config.favour,
                                            getattr(expert, "PreconditionError", ValueError))
             start_info, task_start, task_steps = info, t, 0
         if task is None:  # nothing feasible: hold still and look again next step
@@ -345,13 +350,13 @@ def task_weight(task: str) -> float:
 
 
 def _next_task(agent, feasible: Sequence[str], paraphrases: dict[str, list[str]], rng: np.random.Generator,
-               precondition_error: type[Exception]) -> tuple[str | None, str | None]:
-    """A feasible task the expert accepts, drawn by :func:`task_weight`, with a random training
-    paraphrase."""
+               favour: Sequence[str], precondition_error: type[Exception]) -> tuple[str | None, str | None]:
+    """A feasible task the expert accepts, drawn by :func:`task_weight` (times FAVOUR_WEIGHT for
+    the ``favour`` tasks), with a random training paraphrase."""
     if not feasible:
         return None, None
     names = [get_task(name).name for name in feasible]  # ValueError naming an unknown task
-    weights = np.array([task_weight(name) for name in names])
+    weights = np.array([task_weight(name) * (FAVOUR_WEIGHT if name in favour else 1.0) for name in names])
     for k in rng.choice(len(names), size=len(names), replace=False, p=weights / weights.sum()):
         task = names[k]
         sentences = paraphrases[task]
@@ -581,12 +586,14 @@ def _done_prefix(jobs: Sequence[EpisodeJob], manifest: Manifest) -> list[dict[st
 
 
 def zero_shot_configs(frames: int, val_frames: int, first_index: int = 0,
-                      **settings: Any) -> tuple[CollectConfig, CollectConfig]:
+                      **settings: Any) -> tuple[CollectConfig, ...]:
     """CALVIN's ABC -> D split: training from A, B and C (``frames`` split evenly), validation
-    from D, its frame indices continuing after training's."""
+    from D, its frame indices continuing after training's (none with ``val_frames=0``)."""
     share, extra = divmod(frames, 3)
     parts = tuple((scene, share + (i < extra)) for i, scene in enumerate("ABC") if share + (i < extra) > 0)
     training = CollectConfig(split="training", parts=parts, first_index=first_index, **settings)
+    if not val_frames:
+        return (training,)
     validation = CollectConfig(split="validation", parts=(("D", val_frames),),
                                first_index=first_index + frames, **settings)
     return training, validation
