@@ -1,7 +1,7 @@
 """The LCBC recipe study: policy variants trained for the same wall time on the same data,
 each evaluated on the same CALVIN chains in D, and the table that compares them.
 
-    python scripts/recipe_study.py --data /work/data/calvin_abc_d --out runs/recipe-study --minutes 45
+    python scripts/recipe_study.py --data data/calvin_abc_d --out runs/recipe-study --minutes 45
 
 For each variant, in order: a short probe run measures its training samples/s on this machine
 (so that every variant gets ``--minutes`` of training, not the same number of steps), then
@@ -34,7 +34,10 @@ from pathlib import Path
 
 from susie_bench.evaluation.metrics import intervals, summarize
 from susie_bench.files import atomic_path, write_json_atomic, write_text_atomic
+from susie_bench.training.options import PolicyOptions
 from susie_bench.training.policy import TRAIN_PRESETS
+
+LOG_EVERY = PolicyOptions.__dataclass_fields__["log_every"].default
 
 
 
@@ -79,6 +82,8 @@ class Study:
         settings = {"data": str(Path(args.data).resolve()), "minutes": args.minutes, "chains": args.chains,
                     "ep_len": args.ep_len,
                     "config": args.config, "curve_every": args.curve_every, "probe_steps": args.probe_steps}
+        if args.steps is not None:  # added later: studies made before it keep their settings
+            settings["steps"] = args.steps
         self.state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {
             "settings": settings, "variants": {}}
         if self.state["settings"] != settings:
@@ -109,8 +114,9 @@ class Study:
             with open(out / "metrics.csv", newline="") as f:
                 rates = [float(r["samples_per_s"]) for r in csv.DictReader(f)][1:]
             state["samples_per_s"] = sum(rates) / len(rates)
-            steps = int(self.args.minutes * 60 * state["samples_per_s"] / self.batch)
-            state["steps"] = max(self.args.curve_every, steps - steps % self.args.curve_every)
+        if "steps" not in state:
+            steps = self.args.steps or int(self.args.minutes * 60 * state["samples_per_s"] / self.batch)
+            state["steps"] = max(LOG_EVERY, steps - steps % LOG_EVERY)  # a checkpoint falls on a metrics row
             self.save()
         return state
 
@@ -220,6 +226,9 @@ def main() -> None:
     parser.add_argument("--data", required=True, help="the collection (CALVIN's layout, training + validation)")
     parser.add_argument("--out", required=True, help="the study's directory (new, or one to continue)")
     parser.add_argument("--minutes", type=float, default=45.0, help="training wall time per variant (default 45)")
+    parser.add_argument("--steps", type=int, default=None,
+                        help="train every variant for these steps instead (equal steps, not equal time; the probe "
+                             "still measures each one's samples/s)")
     parser.add_argument("--chains", type=int, default=100, help="evaluation chains in D (default 100)")
     parser.add_argument("--variants", default=",".join(VARIANTS),
                         help=f"comma-separated, in order (default all: {','.join(VARIANTS)})")

@@ -17,8 +17,8 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "recipe_study.py"
 
 def study(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     command = [sys.executable, str(SCRIPT), "--data", str(data), "--out", str(out), "--config", "tiny",
-               "--minutes", "0.1", "--chains", "2", "--ep-len", "8", "--workers", "1", "--probe-steps", "100",
-               "--curve-every", "50", *extra]
+               "--steps", "300", "--chains", "2", "--ep-len", "8", "--workers", "1", "--probe-steps", "100",
+               "--curve-every", "100", *extra]
     return subprocess.run(command, capture_output=True, text=True, timeout=600)
 
 
@@ -31,13 +31,15 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     state = json.loads((out / "study.json").read_text())
     for name in ("regression-96", "diffusion-96"):
         variant = state["variants"][name]
-        assert variant["samples_per_s"] > 0 and variant["steps"] % 50 == 0
+        assert variant["samples_per_s"] > 0 and variant["steps"] % 50 == 0  # any metrics row, not only a kept one
         assert f"--steps {variant['steps']}" in variant["command"]
     evaluated = sorted(p.name for p in (out / "eval").iterdir())
     steps = state["variants"]["regression-96"]["steps"]
-    assert {"regression-96-deterministic", "regression-96-no-ensemble", "diffusion-96-deterministic",
-            "diffusion-96-sampled", "regression-96-deterministic-step50"} <= set(evaluated)
-    assert f"regression-96-deterministic-step{steps}" not in evaluated  # the main evaluation is that point
+    kept = sorted(int(p.name) for p in (out / "runs" / "regression-96" / "checkpoints").glob("[0-9]*"))
+    assert steps == 300 and kept == [100, 200, 300]
+    curve = {f"regression-96-deterministic-step{k}" for k in kept if k != steps}
+    assert {"regression-96-deterministic", "regression-96-no-ensemble", "regression-96-grounded",
+            "diffusion-96-deterministic", "diffusion-96-sampled", "diffusion-96-sampled-grounded"} | curve == set(evaluated)
     for path in evaluated:
         assert json.loads((out / "eval" / path / "results.json").read_text())["complete"]
     table = (out / "table.md").read_text()
@@ -47,5 +49,5 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     # Everything done is kept: a rerun trains and evaluates nothing again.
     again = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96")
     assert again.returncode == 0 and "$ susie-bench" not in again.stdout
-    changed = study(data, out, "--chains", "3")
+    changed = study(data, out, "--chains", "3")  # another setting: refused
     assert changed.returncode != 0 and "was made with" in changed.stderr
