@@ -26,11 +26,12 @@ import argparse
 import csv
 import json
 import shlex
-import subprocess
 import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
+
+from _commands import run
 
 from susie_bench.evaluation.metrics import intervals, summarize
 from susie_bench.files import atomic_path, write_json_atomic, write_text_atomic
@@ -60,17 +61,6 @@ VARIANTS = {
     "diffusion-64": Variant(("--image-size", "64"), SAMPLED),
     "regression-96-h8": Variant(("--action-head", "regression", "--horizon", "8")),
 }
-
-
-def run(command: list[str], log: Path) -> None:
-    """Run ``command``, its output appended to ``log``; exit with its status if it fails."""
-    print(f"$ {shlex.join(command)}", flush=True)
-    with open(log, "a") as out:
-        out.write(f"$ {shlex.join(command)}\n")
-        out.flush()
-        status = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT).returncode
-    if status:
-        sys.exit(f"error: exit status {status}; see {log}")
 
 
 class Study:

@@ -21,24 +21,13 @@ import shlex
 import sys
 from pathlib import Path
 
+from _commands import run
+
 from susie_bench.evaluation.metrics import wilson_interval
 from susie_bench.files import write_json_atomic, write_text_atomic
 
 SCENES = ("A", "B", "C")
 AGENTS = {"lcbc": "lcbc", "oracle-gcbc": "oracle-gcbc"}  # trainer kind -> agent
-
-
-def run(command: list[str], log: Path) -> None:
-    """Run ``command``, its output appended to ``log``; exit with its status if it fails."""
-    import subprocess
-
-    print(f"$ {shlex.join(command)}", flush=True)
-    with open(log, "a") as out:
-        out.write(f"$ {shlex.join(command)}\n")
-        out.flush()
-        status = subprocess.run(command, stdout=out, stderr=subprocess.STDOUT).returncode
-    if status:
-        sys.exit(f"error: exit status {status}; see {log}")
 
 
 def complete(results: Path) -> bool:

@@ -16,7 +16,6 @@ directory and renamed into place: a killed merge leaves nothing.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 from collections.abc import Sequence
