@@ -27,7 +27,6 @@ import csv
 import json
 import shlex
 import sys
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -61,6 +60,16 @@ VARIANTS = {
     "diffusion-64": Variant(("--image-size", "64"), SAMPLED),
     "regression-96-h8": Variant(("--action-head", "regression", "--horizon", "8")),
 }
+
+
+def training_minutes(metrics: Path) -> float:
+    """A run's training wall time from its metrics.csv, over every process that trained it: each
+    resumed process counts its ``elapsed_s`` from its own start, so the time is the sum of each
+    stretch's last value (a stretch ends where ``elapsed_s`` drops)."""
+    with open(metrics, newline="") as f:
+        elapsed = [float(row["elapsed_s"]) for row in csv.DictReader(f)]
+    ends = [a for a, b in zip(elapsed, elapsed[1:]) if b < a] + elapsed[-1:]
+    return sum(ends) / 60
 
 
 class Study:
@@ -115,10 +124,9 @@ class Study:
         out = self.out / "runs" / name
         final = out / "checkpoints" / f"{state['steps']:07d}" / "model"
         if not final.is_dir():
-            began = time.monotonic()
             run(self.train_command(name, out, state["steps"], (out / "run.json").exists(), True),
                 self.out / "study.log")
-            state["train_minutes"] = state.get("train_minutes", 0.0) + (time.monotonic() - began) / 60
+            state["train_minutes"] = training_minutes(out / "metrics.csv")
             state["command"] = shlex.join(self.train_command(name, out, state["steps"], False, True))
             self.save()
         return final

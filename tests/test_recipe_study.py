@@ -51,3 +51,16 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     assert again.returncode == 0 and "$ susie-bench" not in again.stdout
     changed = study(data, out, "--chains", "3")  # another setting: refused
     assert changed.returncode != 0 and "was made with" in changed.stderr
+
+
+def test_training_minutes_add_up_every_process_that_trained_the_run(tmp_path):
+    sys.path.insert(0, str(SCRIPT.parent))
+    try:
+        from recipe_study import training_minutes
+    finally:
+        sys.path.remove(str(SCRIPT.parent))
+    metrics = tmp_path / "metrics.csv"
+    rows = [(50, 30.0), (100, 60.0), (150, 90.0), (200, 20.0), (250, 50.0)]  # resumed after step 150
+    metrics.write_text("step,loss,lr,samples_per_s,val_loss,elapsed_s\n" +
+                       "".join(f"{step},1,0.1,10,,{elapsed}\n" for step, elapsed in rows))
+    assert training_minutes(metrics) == pytest.approx((90 + 50) / 60)
