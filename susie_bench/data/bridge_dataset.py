@@ -49,12 +49,11 @@ def is_widowx_data(root: str | os.PathLike, split: str = "training") -> bool:
 
 def split_kind(root: str | os.PathLike, split: str = "training") -> str:
     """``"robot"`` or ``"video"``: what :mod:`susie_bench.collection.bridge` recorded there."""
-    path = Path(root) / split / calvin_format.MANIFEST_FILE
-    if not path.exists():
-        raise DatasetError(f"{path}: no collection manifest")
     kind = collection_format(root, split)
     if kind not in WIDOWX_FORMATS:
-        raise DatasetError(f"{path}: format {kind!r} is not WidowX data (bridge or video)")
+        path = Path(root) / split / calvin_format.MANIFEST_FILE
+        raise DatasetError(f"{path}: no collection manifest" if kind is None else
+                           f"{path}: format {kind!r} is not WidowX data (bridge or video)")
     return WIDOWX_FORMATS[kind]
 
 

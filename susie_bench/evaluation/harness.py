@@ -298,10 +298,10 @@ def _plan(protocol: RunProtocol, agent: Any, env_id: str, ep_len: int, backend: 
         batch_size = 1
 
     env_id, task_suite, suite = _resolve_suite(env_id, options.task_suite)
-    convention = getattr(described, "action_convention", None)
-    if convention is not None and convention != env_action_convention(env_id):
+    convention, env_convention = getattr(described, "action_convention", None), env_action_convention(env_id)
+    if convention is not None and convention != env_convention:
         raise RunConfigError(f"agent {agent_meta['name']!r} gives {convention!r}-convention actions (its policy was "
-                             f"trained on such data) and {env_id} takes {env_action_convention(env_id)!r} ones; "
+                             f"trained on such data) and {env_id} takes {env_convention!r} ones; "
                              "evaluate it in an env of its own family, or train it on this env's data")
     scene = env_scene(env_id)
     phrasings, instruction_meta = _load_instructions(suite, options.instructions)
