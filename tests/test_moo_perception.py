@@ -14,7 +14,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))  # fake_expert lives beside the tests
 
-from susie_bench.agents.detection import GroundTruthDetector, PerturbedDetector, mask_image
+from susie_bench.agents.detection import CONFUSABLE, GroundTruthDetector, PerturbedDetector, mask_image
 from susie_bench.data import boxes as boxes_module, calvin_format
 from susie_bench.data.boxes import EntityBoxes, build_boxes, env_state
 from susie_bench.data.calvin_dataset import CalvinDataset
@@ -24,7 +24,8 @@ from susie_bench.envs.calvin.env import CalvinEnv
 from susie_bench.envs.calvin.segmentation import ENTITY_NAMES, EntityLocator, project_to_static_image
 from susie_bench.envs.rendering import SegmentationRenderer
 from susie_bench.tasks.calvin import TASK_NAMES
-from susie_bench.tasks.calvin.entities import Entities, extract_entities
+from susie_bench.tasks.calvin.entities import extract_entities
+from susie_bench.tasks.entities import Entities
 
 from conftest import scene_obs
 
@@ -217,6 +218,9 @@ class FixedDetector:
         lookup = {**self.BOXES, "block": self.BOXES["red block"]}
         return {"object": lookup.get(entities.object), "target": lookup.get(entities.target)}
 
+    def confusable(self, env, name):
+        return CONFUSABLE.get(name, ())
+
 
 def centre(box):
     return np.array([(box[0] + box[2]) / 2, (box[1] + box[3]) / 2])
@@ -267,7 +271,7 @@ def test_perturbed_ground_truth_boxes_stay_in_the_image(env_d):
 
 # -- the mask -------------------------------------------------------------------------------------
 def test_mask_image_values_and_positions():
-    mask = mask_image({"object": (96, 46, 104, 54), "target": (10, 170, 30, 190)}, 200)
+    mask = mask_image({"object": (96, 46, 104, 54), "target": (10, 170, 30, 190)}, 200, 200)
     assert mask.dtype == np.float32 and mask.shape == (200, 200)
     side = 200 // 24  # 8
     assert np.all(mask[46:54, 96:104] == 1.0) and (mask == 1.0).sum() == side * side
@@ -278,12 +282,12 @@ def test_mask_image_values_and_positions():
 def test_mask_image_scales_clips_and_overlaps():
     mask = mask_image(((90, 90, 110, 110), None), 96, source_size=200)  # centre 100 -> 48
     assert np.argwhere(mask == 1.0).mean(axis=0).tolist() == [47.5, 47.5] and (mask == 1.0).sum() == 16
-    corner = mask_image({"object": (0, 0, 2, 2), "target": None}, 48)
+    corner = mask_image({"object": (0, 0, 2, 2), "target": None}, 48, 200)
     assert corner[:2, :2].sum() == 4 and corner.sum() == 4  # moved inside the image
-    same = mask_image({"object": (50, 50, 60, 60), "target": (50, 50, 60, 60)}, 200)
+    same = mask_image({"object": (50, 50, 60, 60), "target": (50, 50, 60, 60)}, 200, 200)
     assert set(np.unique(same)) == {0.0, 1.0}  # the object wins where they overlap
-    assert not mask_image({"object": None, "target": None}, 24).any()
-    assert mask_image({"object": (100, 100, 101, 101), "target": None}, 20).sum() == 1  # side at least 1
+    assert not mask_image({"object": None, "target": None}, 24, 200).any()
+    assert mask_image({"object": (100, 100, 101, 101), "target": None}, 20, 200).sum() == 1  # side at least 1
 
 
 # -- the training-time boxes cache ------------------------------------------------------------------

@@ -194,3 +194,46 @@ def test_every_graspable_object_fits_the_gripper():
         width = 2 * OBJECTS[name].half_extents[1]  # grasped across its body y (lying along x)
         assert opening[0] < width < opening[1], name
     assert objects.BELL_PEPPER.half_extents[0] * 2 > 0.85 * opening[1]  # nearly as wide as the open gripper
+
+
+# -- what an instruction names, for MOO ----------------------------------------------------------------
+def test_every_bridge_phrasing_names_its_tasks_objects():
+    from susie_bench.envs.widowx.training_scenes import SCENE_COUNT, training_scene
+    from susie_bench.tasks.widowx.bridge import all_tasks, phrasings
+    from susie_bench.tasks.widowx.entities import extract_entities
+
+    checked = 0
+    for k in range(SCENE_COUNT):
+        scene = training_scene(k)
+        for task in all_tasks(scene):
+            for sentence in phrasings(task):
+                entities = extract_entities(sentence, scene.objects)
+                assert (entities.object, entities.target) == (task.obj, task.target), sentence
+                assert "the object of interest" in entities.masked_instruction
+                checked += 1
+    assert checked > 1000
+
+
+def test_the_real_world_tasks_and_new_phrasings_name_the_scenes_objects():
+    from susie_bench.envs.widowx.scene import SCENES
+    from susie_bench.tasks.entities import Entities
+    from susie_bench.tasks.widowx.entities import extract_entities
+
+    for task in W.TASKS:
+        thing, target = task.success_test.obj, getattr(task.success_test, "target", None)
+        for sentence in (task.instruction_eval, *task.instructions_train):
+            entities = extract_entities(sentence, SCENES[task.scene].objects)
+            assert (entities.object, entities.target) == (thing, target), sentence
+    scene_a, scene_c = SCENES["A"].objects, SCENES["C"].objects
+    # wordings in none of the phrasings: synonyms, capitals, other verbs and word orders
+    assert extract_entities("Drop the aubergine into the saucepan.", scene_a) == \
+        Entities("eggplant", "pot", "Drop the object of interest into the target place.")
+    entities = extract_entities("grab a carrot and set it down on the dish", scene_a)
+    assert (entities.object, entities.target) == ("carrot", "plate")
+    assert extract_entities("could you slide the bowl further away", scene_c) == \
+        Entities("wooden_bowl", None, "could you slide the object of interest further away")
+    # an object the scene does not hold is not found, and the text is left as it is
+    assert extract_entities("put the banana in the pot", scene_a) == \
+        Entities("pot", None, "put the banana in the object of interest")
+    with pytest.raises(ValueError, match="no names for objects"):
+        extract_entities("put it there", ("teapot",))

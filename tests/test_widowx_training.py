@@ -50,8 +50,8 @@ def test_bridge_data_selects_bridgedatas_actions_and_the_widowx_state(bridge_dat
     # the actions are standardised with the data's statistics, saved with the weights
     dataset = trainer.make_dataset(bridge_data, "training", trainer.KINDS["lcbc"], policy.config)
     mean, std = dataset.action_statistics()
-    np.testing.assert_allclose(policy.action_mean.numpy(), mean, rtol=1e-3, atol=1e-4)
-    np.testing.assert_allclose(policy.action_std.numpy(), np.maximum(std, 1e-6), rtol=1e-3, atol=1e-4)
+    np.testing.assert_allclose(policy.action_statistics.mean.numpy(), mean, rtol=1e-3, atol=1e-4)
+    np.testing.assert_allclose(policy.action_statistics.std.numpy(), np.maximum(std, 1e-6), rtol=1e-3, atol=1e-4)
     assert json.loads((bridge_lcbc / "config.json").read_text())["config"]["action_convention"] == "bridge"
     for kind in ("gcbc", "oracle-gcbc"):
         final = trainer.main(train_args(bridge_data, tmp_path / kind, kind=kind, steps=2))
@@ -90,11 +90,81 @@ def test_a_calvin_policy_is_refused_by_the_widowx_scenes(tmp_path):
                              options=EvalOptions(agent_kwargs={"checkpoint": str(calvin)}))
 
 
-def test_moo_and_video_clips_are_refused_with_the_reason(bridge_data, clips, tmp_path):
-    with pytest.raises(trainer.TrainingError, match="moo trains on CALVIN data only"):
-        trainer.main(train_args(bridge_data, tmp_path / "moo", kind="moo"))
+def test_video_clips_are_refused_with_the_reason(clips, tmp_path):
     with pytest.raises(DatasetError, match="video clips have no actions"):
         trainer.main(train_args(clips, tmp_path / "lcbc"))
+
+
+# -- MOO ---------------------------------------------------------------------------------------------
+def test_trajectory_boxes_are_each_trajectorys_first_frame_objects(bridge_data):
+    from susie_bench.data.calvin_dataset import CalvinDataset
+    from susie_bench.data.widowx_boxes import build_trajectory_boxes, trajectory_boxes_path
+    from susie_bench.envs.widowx.env import WidowXEnv
+    from susie_bench.envs.widowx.segmentation import ObjectLocator
+
+    ds = CalvinDataset(bridge_data, "training")
+    boxes = build_trajectory_boxes(ds, progress=False)
+    assert len(boxes) == len(ds.annotations) == 2 and boxes.disagreements == 0
+    mtime = trajectory_boxes_path(ds.dir, 48).stat().st_mtime_ns
+    assert build_trajectory_boxes(ds, progress=False).fingerprint == boxes.fingerprint  # reused, not rebuilt
+    assert trajectory_boxes_path(ds.dir, 48).stat().st_mtime_ns == mtime
+    for a, ann in enumerate(ds.annotations):
+        record = ds.manifest["trajectories"][f"{a:07d}"]
+        family, thing, other = record["task"].split(":")
+        entities = boxes.entities(a)
+        assert entities.object == thing and entities.target == (None if family == "move" else other)
+        assert "the object of interest" in entities.masked_instruction
+        # the boxes are where the object is in the recorded first frame: its pixels differ from
+        # the same frame rendered without the object's geoms
+        object_box, _ = boxes.boxes(ann.start, a)
+        assert object_box is not None and boxes.boxes(ann.end, a) == boxes.boxes(ann.start, a)
+        env = WidowXEnv(record["scene"], image_size=48)
+        obs, _ = env.reset(options={"layout": record["layout"]})
+        np.testing.assert_array_equal(obs["rgb_static"], ds.frame(ann.start, keys=("rgb_static",))["rgb_static"])
+        locator = ObjectLocator(env.model, 48)
+        assert locator.boxes(env, [thing])[thing] == object_box
+        locator.close()
+        env.close()
+
+
+def test_moo_trains_on_bridge_data_and_runs_a_widowx_trial(bridge_data, tmp_path):
+    from susie_bench.data.moo import MooTrainingDataset
+
+    final = trainer.main(train_args(bridge_data, tmp_path / "moo", kind="moo", steps=2))
+    policy = DiffusionPolicy.from_pretrained(final)
+    assert policy.config.action_convention == "bridge" and policy.config.conditioning == "language_mask"
+    dataset = trainer.make_dataset(bridge_data, "training", trainer.KINDS["moo"], policy.config)
+    assert isinstance(dataset, MooTrainingDataset)
+    sample = dataset[(0, 0)]
+    assert sample["mask"].shape == (1, policy.config.image_size, policy.config.image_size)
+    for detector in ("ground-truth", "perturbed"):
+        options = EvalOptions(agent_kwargs={"checkpoint": str(final), "detector": detector},
+                              out_dir=tmp_path / f"A-{detector}")
+        result = evaluate_single_task("moo", "widowx-A", episodes=1, tasks=["eggplant_in_pot"], ep_len=3,
+                                      options=options)
+        assert result.results["complete"] and result.results["num_refused"] == 0
+
+
+def test_the_moo_agent_masks_the_instructions_objects_in_a_widowx_scene(bridge_data, tmp_path):
+    from susie_bench.agents.moo import MOOAgent
+    from susie_bench.envs.boxes import box_centre
+    from susie_bench.envs.widowx.env import WidowXEnv
+    from susie_bench.envs.widowx.segmentation import ObjectLocator
+
+    final = trainer.main(train_args(bridge_data, tmp_path / "moo", kind="moo", steps=1))
+    agent = MOOAgent(checkpoint=final)
+    env = WidowXEnv("A")
+    env.reset(seed=0)
+    agent.attach(env)
+    agent.reset("put the eggplant in the pot")
+    mask = agent._slot(0)["mask"][0].numpy()
+    truth = ObjectLocator(env.model, 256).boxes(env, ["eggplant", "pot"])
+    scale = mask.shape[0] / 256  # the policy's image side over the camera's
+    for name, value in (("eggplant", 1.0), ("pot", 0.5)):
+        rows, cols = np.nonzero(mask == value)
+        cx, cy = box_centre(truth[name])
+        assert abs(cols.mean() + 0.5 - cx * scale) <= 1 and abs(rows.mean() + 0.5 - cy * scale) <= 1
+    env.close()
 
 
 # -- the subgoal model ------------------------------------------------------------------------------
@@ -198,7 +268,7 @@ def test_unipis_models_train_on_widowx_data_and_act_in_a_widowx_scene(bridge_dat
     unipi.main(args("video", clips, "video-clips"))  # clips have no actions: the video model needs none
     dynamics = unipi.main(args("inverse-dynamics", bridge_data, "dynamics"))
     model = InverseDynamicsModel.from_pretrained(dynamics)
-    assert model.config.action_convention == "bridge" and float(model.action_std.min()) > 0
+    assert model.config.action_convention == "bridge" and float(model.action_statistics.std.min()) > 0
     with pytest.raises(DatasetError, match="video clips have no actions"):
         unipi.main(args("inverse-dynamics", clips, "dynamics-clips"))
     options = EvalOptions(agent_kwargs={"video": str(video), "inverse_dynamics": str(dynamics), "steps": 2},

@@ -3,15 +3,18 @@ the policy sees (Stone et al., "Open-World Object Manipulation using Pre-trained
 Vision-Language Models").
 
 * :class:`Detector`: the protocol, ``boxes(obs, env, entities) -> {"object": box, "target": box}``
-  with boxes in pixels of the static camera image (see :mod:`susie_bench.envs.calvin.segmentation`
+  and ``confusable(env, name)`` (what the detector may mistake ``name`` for), with boxes in
+  pixels of the static camera image (see :mod:`susie_bench.envs.boxes`
   for the box convention) and None where the entity is not found. ``env`` is the unwrapped
   env for detectors that read the simulator and may be None for those that read pixels only.
 * :class:`GroundTruthDetector`: exact boxes from segmentation rendering (the SuSIE paper's
   evaluation gave MOO ground-truth masks); one render per call serves both entities.
+  :class:`WidowXGroundTruthDetector` is the same for the WidowX scenes, whose entities are
+  their objects (:mod:`susie_bench.tasks.widowx.entities`).
 * :class:`PerturbedDetector`: wraps another detector and errs as an open-vocabulary detector
   does: jittered boxes, misses, and now and then the box of another object of the same kind.
 * :func:`mask_image`: MOO's extra image channel, 1.0 at the object, 0.5 at the target (defined
-  with the boxes in :mod:`susie_bench.envs.calvin.segmentation`, so the data layer can draw
+  with the boxes in :mod:`susie_bench.envs.boxes`, so the data layer can draw
   masks too without importing agents).
 """
 
@@ -23,10 +26,12 @@ from typing import Any, Protocol, runtime_checkable
 
 import numpy as np
 
-from susie_bench.envs.calvin.segmentation import (BLOCK, BLOCK_ENTITIES, STATIC_IMAGE_SIZE, Box, BoxNoise, EntityLocator,
-                                                  jittered_box)
-from susie_bench.envs.calvin.segmentation import mask_image  # noqa: F401 - part of this module's API
-from susie_bench.tasks.calvin.entities import Entities
+from susie_bench.envs.boxes import Box, BoxNoise, jittered_box
+from susie_bench.envs.boxes import mask_image  # noqa: F401 - part of this module's API
+from susie_bench.envs.calvin.segmentation import BLOCK, BLOCK_ENTITIES, STATIC_IMAGE_SIZE, EntityLocator
+from susie_bench.envs.widowx.objects import OBJECTS
+from susie_bench.envs.widowx.segmentation import ObjectLocator
+from susie_bench.tasks.entities import Entities
 
 ROLES = ("object", "target")
 # Entities a detector may take for one another: the blocks among themselves, and furniture
@@ -45,6 +50,8 @@ CONFUSABLE: dict[str, tuple[str, ...]] = {
 @runtime_checkable
 class Detector(Protocol):
     def boxes(self, obs: Mapping[str, np.ndarray], env: Any | None, entities: Entities) -> dict[str, Box | None]: ...
+
+    def confusable(self, env: Any | None, name: str) -> tuple[str, ...]: ...
 
 
 def image_size(obs: Mapping[str, np.ndarray] | None,
@@ -85,6 +92,53 @@ class GroundTruthDetector:
         object_box, target_box = locator.boxes(getattr(env, "unwrapped", env), entities.object, entities.target)
         return {"object": object_box, "target": target_box}
 
+    def confusable(self, env: Any | None, name: str) -> tuple[str, ...]:
+        """The entities a detector may take ``name`` for (:data:`CONFUSABLE`)."""
+        return CONFUSABLE.get(name, ())
+
+    def close(self) -> None:
+        for locator in list(self._locators.values()):
+            locator.close()
+        self._locators.clear()
+
+
+class WidowXGroundTruthDetector:
+    """Boxes of a WidowX scene's objects from the simulator's segmentation of its camera (needs
+    the unwrapped :class:`~susie_bench.envs.widowx.env.WidowXEnv`); entities are object names.
+    ``size``: the image the boxes refer to, default the env's camera image. Keeps one
+    :class:`~susie_bench.envs.widowx.segmentation.ObjectLocator` per env, dropped with the env."""
+
+    def __init__(self, size: int | tuple[int, int] | None = None, min_pixels: int = 1):
+        self.size = size
+        self.min_pixels = min_pixels
+        self._locators: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+
+    def locator(self, env: Any, obs: Mapping[str, np.ndarray] | None = None) -> ObjectLocator:
+        if env is None:
+            raise ValueError("WidowXGroundTruthDetector needs the env (it reads the simulator, not the pixels)")
+        env = getattr(env, "unwrapped", env)
+        default = tuple(env.observation_space["rgb_static"].shape[:2]) if "rgb_static" in env.observation_space.spaces \
+            else 256
+        size = image_size(obs, default) if self.size is None else image_size(None, self.size)
+        locator = self._locators.get(env)
+        if locator is None or locator.size != size or locator.model is not env.model:
+            if locator is not None:
+                locator.close()
+            locator = ObjectLocator(env.model, size, self.min_pixels)
+            self._locators[env] = locator
+        return locator
+
+    def boxes(self, obs: Mapping[str, np.ndarray] | None, env: Any | None, entities: Entities) -> dict[str, Box | None]:
+        found = self.locator(env, obs).boxes(getattr(env, "unwrapped", env), (entities.object, entities.target))
+        return {role: found.get(getattr(entities, role)) for role in ROLES}
+
+    def confusable(self, env: Any | None, name: str) -> tuple[str, ...]:
+        """The scene's other objects of the same kind (containers with containers, things with
+        things): what an open-vocabulary detector mixes up on a tabletop."""
+        holds = OBJECTS[name].receptacle is not None
+        objects = getattr(env, "unwrapped", env).scene.objects
+        return tuple(o for o in objects if o != name and (OBJECTS[o].receptacle is not None) == holds)
+
     def close(self) -> None:
         for locator in list(self._locators.values()):
             locator.close()
@@ -95,8 +149,9 @@ class PerturbedDetector:
     """``base``'s boxes with an open-vocabulary detector's errors, each role independently:
 
     * miss (probability ``miss_rate``): no box;
-    * wrong object (``wrong_object_rate``): the box of a :data:`CONFUSABLE` entity visible in
-      the scene instead (one more ``base`` call, only when this fires; kept if none is visible);
+    * wrong object (``wrong_object_rate``): the box of an entity ``base.confusable`` names (for
+      CALVIN :data:`CONFUSABLE`), visible in the scene, instead (one more ``base`` call, only
+      when this fires; kept if none is visible);
     * jitter (always): the centre moves by a normal ``jitter`` x the box's width and height
       (per axis), and each side length is scaled by ``exp(normal(size_jitter))``; the box is
       clipped to the image and is a miss if nothing of it is left.
@@ -147,7 +202,7 @@ class PerturbedDetector:
         """The box of an entity confusable with ``name`` (not the true one), or ``true_box``
         if none is visible. Candidates are asked of ``base`` two at a time, as an object and
         a target, so any detector works as the base."""
-        candidates = CONFUSABLE.get(name, ())
+        candidates = self.base.confusable(env, name)
         found = []
         for k in range(0, len(candidates), 2):
             pair = list(candidates[k:k + 2]) + [None]

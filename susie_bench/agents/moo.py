@@ -5,7 +5,10 @@ When an instruction arrives the agent extracts its entities from the text, asks 
 for their boxes in the current static camera image, and keeps that mask for the whole
 instruction. The default detector is ground truth (segmentation of the simulator, as the
 SuSIE paper gave MOO ground-truth masks at test time): reading the simulator for that is this
-agent's only privileged step.
+agent's only privileged step. In a CALVIN scene the entities are CALVIN's
+(:mod:`susie_bench.tasks.calvin.entities`), in a WidowX scene the scene's objects
+(:mod:`susie_bench.tasks.widowx.entities`); a policy trained on bridge-like data acts in the
+WidowX scenes (the harness checks the action convention).
 """
 
 from __future__ import annotations
@@ -17,10 +20,12 @@ import numpy as np
 import torch
 
 from susie_bench.agents.base import Observation
-from susie_bench.agents.detection import GroundTruthDetector, PerturbedDetector, mask_image
+from susie_bench.agents.detection import GroundTruthDetector, PerturbedDetector, WidowXGroundTruthDetector, mask_image
 from susie_bench.agents.policy_agent import DiffusionPolicyAgent
 from susie_bench.envs.calvin.segmentation import STATIC_IMAGE_SIZE
-from susie_bench.tasks.calvin.entities import extract_entities
+from susie_bench.envs.widowx.env import WidowXEnv
+from susie_bench.tasks.calvin.entities import extract_entities as calvin_entities
+from susie_bench.tasks.widowx.entities import extract_entities as widowx_entities
 from susie_bench.text_encoder import embed
 
 
@@ -37,7 +42,8 @@ class MOOAgent(DiffusionPolicyAgent):
         if detector not in ("ground-truth", "perturbed"):
             raise ValueError(f"detector must be 'ground-truth' or 'perturbed', got {detector!r}")
         self.detector_name = detector
-        self._ground_truth = GroundTruthDetector(size=STATIC_IMAGE_SIZE)
+        self._calvin_detector = GroundTruthDetector(size=STATIC_IMAGE_SIZE)
+        self._widowx_detector = WidowXGroundTruthDetector()
 
     def attach(self, env: Any, slot: int = 0) -> None:
         self._slot(slot)["env"] = env
@@ -51,12 +57,17 @@ class MOOAgent(DiffusionPolicyAgent):
         state = self._slot(slot)
         if state.get("env") is None:
             raise RuntimeError("moo needs the env (attach) for its ground-truth detector")
-        entities = extract_entities(instruction)
-        detector = self._ground_truth
+        env = getattr(state["env"], "unwrapped", state["env"])
+        if isinstance(env, WidowXEnv):
+            entities = widowx_entities(instruction, env.scene.objects)
+            detector, source_size = self._widowx_detector, self._widowx_detector.locator(env).size[0]
+        else:
+            entities, detector, source_size = calvin_entities(instruction), self._calvin_detector, STATIC_IMAGE_SIZE
         if self.detector_name == "perturbed":
-            detector = PerturbedDetector(self._ground_truth, state.setdefault("detector_rng", np.random.default_rng(slot)))
-        boxes = detector.boxes(None, state["env"], entities)
-        state["mask"] = torch.from_numpy(mask_image(boxes, self.policy.config.image_size, STATIC_IMAGE_SIZE))[None]
+            detector = PerturbedDetector(detector, state.setdefault("detector_rng", np.random.default_rng(slot)),
+                                         size=source_size)
+        boxes = detector.boxes(None, env, entities)
+        state["mask"] = torch.from_numpy(mask_image(boxes, self.policy.config.image_size, source_size))[None]
         state["lang_emb"] = torch.from_numpy(np.asarray(embed([entities.masked_instruction])[0], dtype=np.float32))
 
     def _condition(self, observations: Sequence[Observation], slots: Sequence[int]) -> dict[str, torch.Tensor]:

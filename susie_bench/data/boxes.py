@@ -40,9 +40,11 @@ from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
 from susie_bench.envs.calvin.env import CalvinEnv
 from susie_bench.envs.calvin.geometry import BLOCK_NAMES, BUTTON_TRAVEL, DRAWER_TRAVEL, SWITCH_TRAVEL, SceneLayout
 from susie_bench.envs.calvin.robot import FINGER_TRAVEL
-from susie_bench.envs.calvin.segmentation import STATIC_IMAGE_SIZE, Box, EntityLocator
+from susie_bench.envs.boxes import Box
+from susie_bench.envs.calvin.segmentation import STATIC_IMAGE_SIZE, EntityLocator
 from susie_bench.files import write_bytes_atomic
-from susie_bench.tasks.calvin.entities import Entities, extract_entities
+from susie_bench.tasks.calvin.entities import extract_entities
+from susie_bench.tasks.entities import Entities
 
 BOXES_VERSION = 1  # bump when the entity table, the block rules or the file format change
 NO_BOX = -1

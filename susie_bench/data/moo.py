@@ -4,7 +4,7 @@ and the instruction's entities masked out (Stone et al.; the SuSIE paper's MOO b
 Each sample of a :class:`~susie_bench.data.torch_dataset.CalvinTrainingDataset` (built with
 ``labelled_only=True``) gets
 
-- ``mask``: float32 (1, S, S), :func:`~susie_bench.envs.calvin.segmentation.mask_image` of the
+- ``mask``: float32 (1, S, S), :func:`~susie_bench.envs.boxes.mask_image` of the
   entities' boxes in the first frame of its language window (a MOO agent detects once, when the
   instruction arrives), with an open-vocabulary detector's errors drawn per sample: a miss, a
   box from another window's object instead ("wrong object"), and jitter of centre and size;
@@ -18,7 +18,8 @@ Each sample of a :class:`~susie_bench.data.torch_dataset.CalvinTrainingDataset` 
   steps, zeroing the mask moved x only from 0.64 to 0.62; with 0.3, after 9.8k steps, zeroing
   it took x from 0.47 to 0.31, and shuffling the masks across frames to 0.16 (yaw 0.67 to 0.42).
 
-Boxes come from the split's entity-boxes cache (:mod:`susie_bench.data.boxes`). The error draw
+Boxes come from the split's entity-boxes cache (:mod:`susie_bench.data.boxes`; for bridge-like
+data, every trajectory's first frame, :mod:`susie_bench.data.widowx_boxes`). The error draw
 of an index ``(index, seed)`` depends on that seed only, like the goal offset.
 """
 
@@ -31,7 +32,7 @@ from torch.utils.data import Dataset
 
 from susie_bench.data.boxes import EntityBoxes
 from susie_bench.data.torch_dataset import CalvinTrainingDataset
-from susie_bench.envs.calvin.segmentation import BoxNoise, jittered_box, mask_image
+from susie_bench.envs.boxes import BoxNoise, jittered_box, mask_image
 
 
 LANGUAGE_DROPOUT = 0.3
@@ -64,6 +65,9 @@ class MooTrainingDataset(Dataset):
 
     def state_statistics(self) -> tuple[np.ndarray, np.ndarray]:
         return self.base.state_statistics()
+
+    def action_statistics(self) -> tuple[np.ndarray, np.ndarray]:
+        return self.base.action_statistics()
 
     def __len__(self) -> int:
         return len(self.base)

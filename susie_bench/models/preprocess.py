@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 import torch
 import torch.nn.functional as F
+from torch import nn
 
 from susie_bench.data.images import resize_rgb
 
@@ -39,6 +40,32 @@ def set_statistics(mean_buffer: torch.Tensor, std_buffer: torch.Tensor, mean, st
         raise ValueError(f"{what} statistics of {len(mean)}/{len(std)} values for {size}-d {what}")
     mean_buffer.copy_(mean)
     std_buffer.copy_(std.clamp_min(1e-6))
+
+
+class ActionStatistics(nn.Module):
+    """The actions' mean and standard deviation, for models that learn standardised actions
+    (BridgeData's convention): set from the training data, saved with the weights. Built with
+    ``standardises=False`` (CALVIN's convention: actions used as they are) it holds nothing and
+    passes actions through."""
+
+    def __init__(self, action_dim: int, standardises: bool):
+        super().__init__()
+        self.standardises = standardises
+        if standardises:
+            self.register_buffer("mean", torch.zeros(action_dim))
+            self.register_buffer("std", torch.ones(action_dim))
+
+    def set(self, mean, std) -> None:
+        if not self.standardises:
+            raise ValueError("this model uses its actions as they are (CALVIN's convention); "
+                             "only a BridgeData-convention model takes action statistics")
+        set_statistics(self.mean, self.std, mean, std, "action")
+
+    def standardise(self, actions: torch.Tensor) -> torch.Tensor:
+        return (actions - self.mean) / self.std if self.standardises else actions
+
+    def in_data_units(self, actions: torch.Tensor) -> torch.Tensor:
+        return actions * self.std + self.mean if self.standardises else actions
 
 
 def uint8_to_float(images: torch.Tensor) -> torch.Tensor:

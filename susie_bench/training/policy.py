@@ -142,9 +142,6 @@ def policy_config(args: TrainArgs) -> DiffusionPolicyConfig:
     kind = KINDS[args.kind]
     overrides = args.config_overrides()
     if action_convention(args.data) == "bridge":
-        if kind.conditioning == "language_mask":
-            raise TrainingError(f"{args.data}: moo trains on CALVIN data only (its boxes come from CALVIN's "
-                                "segmentation)")
         overrides = {"action_convention": "bridge", "state_dim": WIDOWX_ROBOT_OBS_SIZE, **overrides}
     try:
         return named_config(args.config, kind.conditioning, **overrides)
@@ -159,14 +156,20 @@ def make_dataset(data: str | os.PathLike, split: str, kind: PolicyKind, config: 
                    goal_keys=("rgb_static",) if config.uses_goal else (), image_size=config.image_size,
                    paraphrases=paraphrases, progress=progress, pack_images=pack_images)
     if config.action_convention == "bridge":  # BridgeData's "actions", the WidowX robot_obs
-        return bridge_dataset(data, split, goal_range=kind.bridge_goal_range, **options)
-    dataset = CalvinTrainingDataset(data, split, goal_range=kind.goal_range, **options)
+        dataset = bridge_dataset(data, split, goal_range=kind.bridge_goal_range, **options)
+    else:
+        dataset = CalvinTrainingDataset(data, split, goal_range=kind.goal_range, **options)
     if config.conditioning != "language_mask":
         return dataset
-    from susie_bench.data.boxes import build_boxes
     from susie_bench.text_encoder import embed
 
-    return MooTrainingDataset(dataset, build_boxes(dataset.ds, progress=progress), config.image_size, embed)
+    if config.action_convention == "bridge":  # a trajectory's objects in its first frame
+        from susie_bench.data.widowx_boxes import build_trajectory_boxes
+        boxes = build_trajectory_boxes(dataset.ds, progress=progress)
+    else:  # every window's entities in every frame, from CALVIN's segmentation
+        from susie_bench.data.boxes import build_boxes
+        boxes = build_boxes(dataset.ds, progress=progress)
+    return MooTrainingDataset(dataset, boxes, config.image_size, embed)
 
 
 def main(args: TrainArgs) -> Path:

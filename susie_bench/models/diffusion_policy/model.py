@@ -32,7 +32,7 @@ from torch import nn
 from susie_bench.models.checkpoint import load_module, save_model_dir
 from susie_bench.models.diffusion_policy.config import DiffusionPolicyConfig
 from susie_bench.models.encoders import ResNetEncoder
-from susie_bench.models.preprocess import Augmentation, set_statistics, uint8_to_float
+from susie_bench.models.preprocess import ActionStatistics, Augmentation, set_statistics, uint8_to_float
 
 
 class ZeroNoiseDDPMScheduler(DDPMScheduler):
@@ -114,9 +114,7 @@ class DiffusionPolicy(nn.Module):
             # Set from the training data (set_state_statistics); saved with the weights.
             self.register_buffer("state_mean", torch.zeros(config.state_dim))
             self.register_buffer("state_std", torch.ones(config.state_dim))
-        if config.standardises_actions:  # set from the training data (set_action_statistics)
-            self.register_buffer("action_mean", torch.zeros(config.action_dim))
-            self.register_buffer("action_std", torch.ones(config.action_dim))
+        self.action_statistics = ActionStatistics(config.action_dim, config.standardises_actions)
         scheduler_config = dict(num_train_timesteps=config.diffusion_steps, beta_schedule=config.beta_schedule,
                                 prediction_type="epsilon", clip_sample=True, clip_sample_range=config.clip_sample)
         self.scheduler = DDPMScheduler(**scheduler_config)
@@ -141,9 +139,7 @@ class DiffusionPolicy(nn.Module):
     def set_action_statistics(self, mean: Any, std: Any) -> None:
         """The actions' mean and standard deviation (a BridgeData-convention policy's): the head
         learns and samples standardised actions, :meth:`sample` returns them in the data's units."""
-        if not self.config.standardises_actions:
-            raise ValueError(f"a {self.config.action_convention!r}-convention policy uses its actions as they are")
-        set_statistics(self.action_mean, self.action_std, mean, std, "action")
+        self.action_statistics.set(mean, std)
 
     # -- inputs ------------------------------------------------------------------------------------
     def image_input(self, batch: Mapping[str, torch.Tensor]) -> tuple[list[torch.Tensor], list[torch.Tensor]]:
@@ -173,8 +169,7 @@ class DiffusionPolicy(nn.Module):
         if tuple(actions.shape[1:]) != (self.config.horizon, self.config.action_dim):
             raise ValueError(f"expected action chunks (B, {self.config.horizon}, {self.config.action_dim}), "
                              f"got {tuple(actions.shape)}")
-        if self.config.standardises_actions:
-            actions = (actions - self.action_mean) / self.action_std
+        actions = self.action_statistics.standardise(actions)
         if self.config.is_diffusion:
             draws = self.config.noise_draws  # every draw of a sample shares its one encoder pass
             chunks, conditions = actions.repeat_interleave(draws, 0), embedding.repeat_interleave(draws, 0)
@@ -213,7 +208,7 @@ class DiffusionPolicy(nn.Module):
         rgb, other = self.image_input(batch)
         embedding = self.embed_observation(rgb, other, batch.get("lang_emb"))
         if not self.config.is_diffusion:
-            return self._in_data_units(self.head(embedding))
+            return self.action_statistics.in_data_units(self.head(embedding))
         shape = (self.config.horizon, self.config.action_dim)
         device = embedding.device
         if generators is None:
@@ -231,8 +226,5 @@ class DiffusionPolicy(nn.Module):
             else:  # each sample's noise from its own generator
                 x = torch.cat([scheduler.step(eps[k:k + 1], t, x[k:k + 1], generator=g).prev_sample
                                for k, g in enumerate(generators)])
-        return self._in_data_units(x)
-
-    def _in_data_units(self, chunks: torch.Tensor) -> torch.Tensor:
-        return chunks * self.action_std + self.action_mean if self.config.standardises_actions else chunks
+        return self.action_statistics.in_data_units(x)
 

@@ -31,7 +31,7 @@ from torch import nn
 from susie_bench.models.checkpoint import load_module, save_model_dir
 from susie_bench.models.encoders import ResNetEncoder
 from susie_bench.models.inverse_dynamics.config import InverseDynamicsConfig
-from susie_bench.models.preprocess import Augmentation, set_statistics, uint8_to_float
+from susie_bench.models.preprocess import ActionStatistics, Augmentation, uint8_to_float
 
 
 class InverseDynamicsModel(nn.Module):
@@ -51,17 +51,13 @@ class InverseDynamicsModel(nn.Module):
         low, high = config.log_std_range
         with torch.no_grad():  # start at log std 0 (inside the range), not at its midpoint
             self.head.bias[config.action_dim:] = math.log(-low / high) if low < 0 < high else 0.0
-        if config.action_convention == "bridge":  # set from the training data (set_action_statistics)
-            self.register_buffer("action_mean", torch.zeros(config.action_dim))
-            self.register_buffer("action_std", torch.ones(config.action_dim))
+        self.action_statistics = ActionStatistics(config.action_dim, config.action_convention == "bridge")
         self.augmentation = Augmentation()
 
     def set_action_statistics(self, mean: Any, std: Any) -> None:
         """BridgeData-convention actions' mean and deviation: the Gaussian is over standardised
         actions, :meth:`predict` returns them in the data's units."""
-        if self.config.action_convention != "bridge":
-            raise ValueError(f"a {self.config.action_convention!r}-convention model uses its actions as they are")
-        set_statistics(self.action_mean, self.action_std, mean, std, "action")
+        self.action_statistics.set(mean, std)
 
     # -- model directories -------------------------------------------------------------------
     def save_pretrained(self, path: str | os.PathLike, meta: dict[str, Any], dtype: torch.dtype | None = None,
@@ -111,9 +107,7 @@ class InverseDynamicsModel(nn.Module):
         if actions.ndim != 3 or tuple(actions.shape[1:]) != (1, self.config.action_dim):
             raise ValueError(f"expected actions (B, 1, {self.config.action_dim}), got {tuple(actions.shape)}")
         mean, log_std = self.distribution(batch["rgb_static"], batch["goal_rgb_static"], augment, generator)
-        target = actions[:, 0]
-        if self.config.action_convention == "bridge":
-            target = (target - self.action_mean) / self.action_std
+        target = self.action_statistics.standardise(actions[:, 0])
         squared = (target - mean).square()
         nll = 0.5 * squared.detach() / (2 * log_std).exp() + log_std + 0.5 * math.log(2 * math.pi)
         valid = (torch.as_tensor(batch["goal_offset"], device=mean.device) == 1).to(mean.dtype)
@@ -130,5 +124,4 @@ class InverseDynamicsModel(nn.Module):
     @torch.no_grad()
     def predict(self, now: torch.Tensor, after: torch.Tensor) -> torch.Tensor:
         """The mean action (B, action_dim) between uint8 frames ``now`` and ``after``, in the data's units."""
-        mean = self.distribution(now, after)[0]
-        return mean * self.action_std + self.action_mean if self.config.action_convention == "bridge" else mean
+        return self.action_statistics.in_data_units(self.distribution(now, after)[0])

@@ -1,9 +1,5 @@
-"""What a CALVIN instruction names, for MOO's object masks (Stone et al., "Open-World Object
-Manipulation using Pre-trained Vision-Language Models").
-
-MOO conditions its policy on a mask marking the *object of interest* (what the robot acts on)
-and the *target place* (where it goes), and on the instruction with those two phrases replaced
-by "the object of interest" / "the target place". :func:`extract_entities` finds them from the
+"""What a CALVIN instruction names, for MOO's object masks (:mod:`susie_bench.tasks.entities`
+says what MOO does with them). :func:`extract_entities` finds them from the
 text alone (the agent sees nothing else), with a small phrase grammar that covers every bundled
 phrasing of the 34 tasks and generalises to similar wordings:
 
@@ -38,23 +34,10 @@ whatever synonym the text uses ("cube", "brick",
 from __future__ import annotations
 
 import re
-from dataclasses import dataclass
 
 # ENTITY_NAMES: the names this module returns, those the ground-truth detector knows.
 from susie_bench.envs.calvin.segmentation import BLOCK, BLOCK_ENTITIES, ENTITY_NAMES  # noqa: F401
-
-OBJECT_OF_INTEREST = "the object of interest"
-TARGET_PLACE = "the target place"
-
-
-@dataclass(frozen=True)
-class Entities:
-    """The object of interest and target place an instruction names (canonical names from
-    :data:`ENTITY_NAMES`, None where the task has none) and the masked instruction."""
-
-    object: str | None
-    target: str | None
-    masked_instruction: str
+from susie_bench.tasks.entities import OBJECT_OF_INTEREST, TARGET_PLACE, Entities, Span, masked
 
 
 # -- phrase grammar (all matched case-insensitively, on word boundaries) --------------------------
@@ -98,9 +81,6 @@ _BUTTON = r"\b(?:the\s+)?button\b"
 _LIGHTBULB = r"\b(?:the\s+)?(?:yellow\s+)?(?:light\s*bulb|bulb|lamp)\b"
 _SWITCH = r"\bthe\s+switch\b|\b(?:the\s+)?lever\b"
 
-Span = tuple[int, int]
-
-
 def _find(pattern: str, text: str) -> list[re.Match]:
     return list(re.finditer(pattern, text, flags=re.IGNORECASE))
 
@@ -111,13 +91,6 @@ def _first(pattern: str, text: str, taken: list[Span] = ()) -> re.Match | None:
         if all(match.end() <= a or match.start() >= b for a, b in taken):
             return match
     return None
-
-
-def _masked(text: str, replacements: list[tuple[Span, str]]) -> str:
-    """``text`` with each span replaced (spans do not overlap)."""
-    for (start, end), phrase in sorted(replacements, reverse=True):
-        text = text[:start] + phrase + text[end:]
-    return text
 
 
 def _span(match: re.Match) -> Span:
@@ -149,19 +122,19 @@ def extract_entities(instruction: str) -> Entities:
     colored = _first(_COLOR_BLOCK, text)
     if colored:
         name = f"{colored.group('color').lower()} block"
-        return Entities(name, None, _masked(text, [(_span(colored), OBJECT_OF_INTEREST)]))
+        return Entities(name, None, masked(text, [(_span(colored), OBJECT_OF_INTEREST)]))
     if _first(_ONE_BLOCK, text) or _first(_BLOCKS, text) or _first(_PLACED_IT, text):
         return _block_family(text)
     for pattern, name in ((_DRAWER_PART, "drawer handle"), (_DOOR, "sliding door")):
         match = _first(pattern, text)
         if match:
-            return Entities(name, None, _masked(text, [(_span(match), OBJECT_OF_INTEREST)]))
+            return Entities(name, None, masked(text, [(_span(match), OBJECT_OF_INTEREST)]))
     for light, control, name in ((_LED, _BUTTON, "button"), (_LIGHTBULB, _SWITCH, "switch")):
         # The control is the object; the light stands for it only when the control is unnamed.
         control_match, light_match = _first(control, text), _first(light, text)
         match = control_match or light_match
         if match:
-            return Entities(name, None, _masked(text, [(_span(match), OBJECT_OF_INTEREST)]))
+            return Entities(name, None, masked(text, [(_span(match), OBJECT_OF_INTEREST)]))
     return Entities(None, None, text)
 
 
@@ -171,18 +144,18 @@ def _block_family(text: str) -> Entities:
         place = _first(pattern, text)
         if place:
             obj = _held_block_span(text, place)
-            return Entities(BLOCK, target, _masked(text, [(obj, OBJECT_OF_INTEREST), (_span(place), TARGET_PLACE)]))
+            return Entities(BLOCK, target, masked(text, [(obj, OBJECT_OF_INTEREST), (_span(place), TARGET_PLACE)]))
     if _first(_UNSTACK_CUE, text):
         # The block taken off: "the top block" if named, else the stack as a whole.
         obj = _first(_TOP_BLOCK, text) or _first(_BLOCKS, text) or _first(_ONE_BLOCK, text)
-        return Entities(BLOCK, None, _masked(text, [(_span(obj), OBJECT_OF_INTEREST)]))
+        return Entities(BLOCK, None, masked(text, [(_span(obj), OBJECT_OF_INTEREST)]))
     collective = _first(_PAIR, text)
     if collective:  # "stack blocks", "build a tower of two blocks": one phrase names both
         both = f"{OBJECT_OF_INTEREST} and {TARGET_PLACE}"
-        return Entities(BLOCK, BLOCK, _masked(text, [(_span(collective), both)]))
+        return Entities(BLOCK, BLOCK, masked(text, [(_span(collective), both)]))
     obj = _first(_ONE_BLOCK, text)
     target = _first(_ONE_BLOCK, text, [_span(obj)])
     replacements = [(_span(obj), OBJECT_OF_INTEREST)]
     if target:
         replacements.append((_span(target), TARGET_PLACE))
-    return Entities(BLOCK, BLOCK, _masked(text, replacements))
+    return Entities(BLOCK, BLOCK, masked(text, replacements))
