@@ -69,21 +69,27 @@ class GroundTruthDetector:
     Keeps one :class:`EntityLocator` (and GL context) per env it has seen, dropped with the env.
     """
 
+    locator_class: type = EntityLocator
+
     def __init__(self, size: int | tuple[int, int] | None = None, min_pixels: int = 1):
         self.size = size
         self.min_pixels = min_pixels
         self._locators: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
 
-    def locator(self, env: Any, obs: Mapping[str, np.ndarray] | None = None) -> EntityLocator:
+    def default_size(self, env: Any) -> int | tuple[int, int]:
+        """The image side the boxes refer to when neither ``size`` nor an observation says."""
+        return STATIC_IMAGE_SIZE
+
+    def locator(self, env: Any, obs: Mapping[str, np.ndarray] | None = None):
         if env is None:
-            raise ValueError("GroundTruthDetector needs the env (it reads the simulator, not the pixels)")
+            raise ValueError(f"{type(self).__name__} needs the env (it reads the simulator, not the pixels)")
         env = getattr(env, "unwrapped", env)
-        size = image_size(obs) if self.size is None else image_size(None, self.size)
+        size = image_size(obs, self.default_size(env)) if self.size is None else image_size(None, self.size)
         locator = self._locators.get(env)
         if locator is None or locator.size != size or locator.model is not env.model:
             if locator is not None:
                 locator.close()
-            locator = EntityLocator(env.model, size, self.min_pixels)
+            locator = self.locator_class(env.model, size, self.min_pixels)
             self._locators[env] = locator
         return locator
 
@@ -102,31 +108,17 @@ class GroundTruthDetector:
         self._locators.clear()
 
 
-class WidowXGroundTruthDetector:
+class WidowXGroundTruthDetector(GroundTruthDetector):
     """Boxes of a WidowX scene's objects from the simulator's segmentation of its camera (needs
     the unwrapped :class:`~susie_bench.envs.widowx.env.WidowXEnv`); entities are object names.
-    ``size``: the image the boxes refer to, default the env's camera image. Keeps one
-    :class:`~susie_bench.envs.widowx.segmentation.ObjectLocator` per env, dropped with the env."""
+    ``size``: the image the boxes refer to, default the env's camera image. One
+    :class:`~susie_bench.envs.widowx.segmentation.ObjectLocator` per env, as its base."""
 
-    def __init__(self, size: int | tuple[int, int] | None = None, min_pixels: int = 1):
-        self.size = size
-        self.min_pixels = min_pixels
-        self._locators: weakref.WeakKeyDictionary = weakref.WeakKeyDictionary()
+    locator_class = ObjectLocator
 
-    def locator(self, env: Any, obs: Mapping[str, np.ndarray] | None = None) -> ObjectLocator:
-        if env is None:
-            raise ValueError("WidowXGroundTruthDetector needs the env (it reads the simulator, not the pixels)")
-        env = getattr(env, "unwrapped", env)
-        default = tuple(env.observation_space["rgb_static"].shape[:2]) if "rgb_static" in env.observation_space.spaces \
-            else 256
-        size = image_size(obs, default) if self.size is None else image_size(None, self.size)
-        locator = self._locators.get(env)
-        if locator is None or locator.size != size or locator.model is not env.model:
-            if locator is not None:
-                locator.close()
-            locator = ObjectLocator(env.model, size, self.min_pixels)
-            self._locators[env] = locator
-        return locator
+    def default_size(self, env: Any) -> tuple[int, int]:
+        space = env.observation_space.spaces.get("rgb_static")
+        return tuple(space.shape[:2]) if space is not None else (256, 256)
 
     def boxes(self, obs: Mapping[str, np.ndarray] | None, env: Any | None, entities: Entities) -> dict[str, Box | None]:
         found = self.locator(env, obs).boxes(getattr(env, "unwrapped", env), (entities.object, entities.target))
@@ -138,11 +130,6 @@ class WidowXGroundTruthDetector:
         holds = OBJECTS[name].receptacle is not None
         objects = getattr(env, "unwrapped", env).scene.objects
         return tuple(o for o in objects if o != name and (OBJECTS[o].receptacle is not None) == holds)
-
-    def close(self) -> None:
-        for locator in list(self._locators.values()):
-            locator.close()
-        self._locators.clear()
 
 
 class PerturbedDetector:
