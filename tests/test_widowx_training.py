@@ -190,6 +190,14 @@ def test_the_subgoal_model_trains_on_robot_data_alone_and_with_clips(bridge_data
     assert len(meta["clips_fingerprint"]) == 64 and meta["clips_fingerprint"] != meta["data_fingerprint"]
     weights = "unet/diffusion_pytorch_model.safetensors"
     assert (robot / weights).read_bytes() != (both / weights).read_bytes()
+    # SuSIE of the two: the subgoal model over a goal-conditioned policy of the same data
+    gcbc = trainer.main(train_args(bridge_data, tmp_path / "gcbc", kind="gcbc", steps=2))
+    for name, subgoals in (("robot", robot), ("both", both)):
+        options = EvalOptions(agent_kwargs={"subgoal": str(subgoals), "policy": str(gcbc), "steps": 2},
+                              out_dir=tmp_path / f"susie-{name}")
+        result = evaluate_single_task("susie", "widowx-C", episodes=1, tasks=["spoon_in_bowl"], ep_len=3,
+                                      options=options)
+        assert result.results["complete"] and result.results["num_refused"] == 0
 
 
 def test_a_mixture_draws_the_clip_share_from_the_seed_alone():
