@@ -14,7 +14,7 @@ samples seen. Every step is a command that writes atomically and resumes, and th
 state (``OUT/study.json``) records what is done, so rerunning the same command after a kill
 picks up where it stopped. The table (``OUT/table.md``, printed at the end) gives each
 evaluation's steps, samples seen, training minutes, per-instruction success, average length and
-its 95% interval.
+its 95% interval; ``OUT/tasks.md`` the successes per task of each final evaluation.
 
 Run it on an otherwise idle machine: the probe and the training share its cores with anything
 else that runs.
@@ -197,19 +197,35 @@ class Study:
         plt.close(fig)
         return path
 
+    def evaluations(self) -> list[tuple[str, str, str, Path]]:
+        """(variant, acting mode, curve step or "", run directory) of every complete evaluation."""
+        found = []
+        for results in sorted((self.out / "eval").glob("*/results.json")):
+            if not json.loads(results.read_text()).get("complete"):
+                continue
+            name = next(n for n in sorted(VARIANTS, key=len, reverse=True) if results.parent.name.startswith(n + "-"))
+            mode, _, step = results.parent.name[len(name) + 1:].partition("-step")
+            found.append((name, mode, step, results.parent))
+        return found
+
+    def task_table(self) -> str:
+        """Successes / attempts per task (rows) of each variant's final evaluations (columns)."""
+        final = [(f"{name} {mode}", json.loads((run / "results.json").read_text())["task_info"])
+                 for name, mode, step, run in self.evaluations() if not step]
+        tasks = sorted({task for _, per_task in final for task in per_task})
+        lines = ["| task | " + " | ".join(label for label, _ in final) + " |", "|---|" + "---:|" * len(final)]
+        for task in tasks:
+            cells = [f"{t['success']}/{t['total']}" if (t := per_task.get(task)) else "" for _, per_task in final]
+            lines.append(f"| {task} | " + " | ".join(cells) + " |")
+        return "\n".join(lines) + "\n"
+
     def table(self) -> str:
         lines = ["| variant | acting | steps | samples seen | training min | 1 | 2 | 3 | 4 | 5 | avg len (95% CI) |",
                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
-        for results in sorted((self.out / "eval").glob("*/results.json")):
-            info = json.loads(results.read_text())
-            if not info.get("complete"):
-                continue
-            name = next(n for n in sorted(VARIANTS, key=len, reverse=True) if results.parent.name.startswith(n + "-"))
-            rest = results.parent.name[len(name) + 1:]
-            mode, _, step = rest.partition("-step")
+        for name, mode, step, run in self.evaluations():
             state = self.state["variants"].get(name, {})
             steps = int(step) if step else state.get("steps", 0)
-            records = [json.loads(line) for line in open(results.parent / "chains.jsonl")]
+            records = [json.loads(line) for line in open(run / "chains.jsonl")]
             metrics, ci = summarize(records), intervals(records)
             rates = " | ".join(f"{metrics['chain_sr'][str(i)]:.2f}" for i in range(1, 6))
             low, high = ci["avg_seq_len"]
@@ -250,6 +266,7 @@ def main() -> None:
         study.curve(name)
     table = study.table()
     write_text_atomic(study.out / "table.md", table)
+    write_text_atomic(study.out / "tasks.md", study.task_table())
     print(table)
     curve = [c for c in args.curve.split(",") if c]
     if curve and (path := study.curve_plot(curve)):

@@ -46,6 +46,9 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     assert table in done.stdout
     assert table.count("\n| regression-96 | deterministic |") >= 2 and "| diffusion-96 | sampled |" in table
     assert (out / "curve.png").stat().st_size > 1000 and "learning curves:" in done.stdout
+    tasks = (out / "tasks.md").read_text().splitlines()
+    assert tasks[0].count("|") == 1 + 6 + 1 and "regression-96 no-ensemble" in tasks[0]  # the six final evaluations
+    assert all(row.count("/") >= 1 for row in tasks[2:]) and len(tasks) > 2
     # Everything done is kept: a rerun trains and evaluates nothing again.
     again = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96")
     assert again.returncode == 0 and "$ susie-bench" not in again.stdout
