@@ -210,8 +210,8 @@ class Study:
 
     def task_table(self) -> str:
         """Successes / attempts per task (rows) of each variant's final evaluations (columns)."""
-        final = [(f"{name} {mode}", json.loads((run / "results.json").read_text())["task_info"])
-                 for name, mode, step, run in self.evaluations() if not step]
+        final = [(f"{name} {mode}", json.loads((run_dir / "results.json").read_text())["task_info"])
+                 for name, mode, step, run_dir in self.evaluations() if not step]
         tasks = sorted({task for _, per_task in final for task in per_task})
         lines = ["| task | " + " | ".join(label for label, _ in final) + " |", "|---|" + "---:|" * len(final)]
         for task in tasks:
@@ -222,10 +222,10 @@ class Study:
     def table(self) -> str:
         lines = ["| variant | acting | steps | samples seen | training min | 1 | 2 | 3 | 4 | 5 | avg len (95% CI) |",
                  "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
-        for name, mode, step, run in self.evaluations():
+        for name, mode, step, run_dir in self.evaluations():
             state = self.state["variants"].get(name, {})
             steps = int(step) if step else state.get("steps", 0)
-            records = [json.loads(line) for line in open(run / "chains.jsonl")]
+            records = [json.loads(line) for line in (run_dir / "chains.jsonl").read_text().splitlines()]
             metrics, ci = summarize(records), intervals(records)
             rates = " | ".join(f"{metrics['chain_sr'][str(i)]:.2f}" for i in range(1, 6))
             low, high = ci["avg_seq_len"]
