@@ -389,6 +389,7 @@ def test_training_writes_checkpoints_metrics_and_pictures(data, tmp_path):
     meta = json.loads((final / "meta.json").read_text())
     assert meta["step"] == 4 and meta["command"] == "test" and len(meta["data_fingerprint"]) == 64
     assert meta["kind"] == "subgoal" and "git_revision" in meta["git"]
+    assert meta["instructions"] and all(sentences for sentences in meta["instructions"].values())  # for grounding
     rows = (run / "metrics.csv").read_text().splitlines()
     assert rows[0].startswith("step,loss") and len(rows) == 5 and rows[-1].split(",")[4]  # validation loss
     assert (run / "loss.png").stat().st_size > 1000 and (run / "samples.png").stat().st_size > 1000

@@ -203,3 +203,26 @@ def test_the_subgoals_command_draws_all_34_tasks(checkpoints, tmp_path, capsys):
     assert grid.shape[1] == 6 * 192 and grid.shape[0] > 6 * 192  # 35 cells: the start and 34 tasks
     assert cli(["subgoals", str(tmp_path / "nowhere"), "--out", str(out)]) == 2
     assert "no such model directory" in capsys.readouterr().err
+
+
+def test_grounding_gives_the_subgoal_model_one_of_its_training_sentences(checkpoints, tmp_path, monkeypatch):
+    trained = {"open_drawer": ["open the drawer", "pull the drawer open"], "turn_on_led": ["turn on the led light"]}
+    subgoal = SubgoalModel.from_pretrained(checkpoints["subgoal"])
+    grounded_dir = subgoal.save_pretrained(tmp_path / "grounded", {"instructions": trained})
+    agent = SusieAgent(subgoal=grounded_dir, policy=checkpoints["policy"], grounding="nearest-task")
+    given = []
+    sample = agent.subgoal_model.sample
+    monkeypatch.setattr(agent.subgoal_model, "sample",
+                        lambda images, instructions, *a, **k: given.extend(instructions) or sample(images, instructions, *a, **k))
+    for instruction in ("pull the drawer open", "switch on the green light", "turn on the led light"):
+        agent.reset(instruction)
+        agent.act(fake_obs(0))
+    sentences = {s for group in trained.values() for s in group}
+    assert given[0] == "pull the drawer open" and given[2] == "turn on the led light" and set(given) <= sentences
+    raw = SusieAgent(**checkpoints)  # the default hands the instruction over as it is
+    assert raw.grounding.sentence("switch on the green light") == "switch on the green light"
+    with pytest.raises(CheckpointError, match="no training sentences"):
+        SusieAgent(**checkpoints, grounding="nearest-task")
+    families = subgoal.save_pretrained(tmp_path / "bridge", {"instructions": {"put_in": ["put the corn in the pot"]}})
+    with pytest.raises(ValueError, match="labelled by task family"):
+        SusieAgent(subgoal=families, policy=checkpoints["policy"], grounding="nearest-task")

@@ -27,6 +27,7 @@ import numpy as np
 import torch
 
 from susie_bench.agents.base import Observation
+from susie_bench.agents.grounding import InstructionGrounding
 from susie_bench.agents.policy_agent import DiffusionPolicyAgent, resolve_checkpoints
 from susie_bench.data.images import resize_rgb
 from susie_bench.models.preprocess import frames_to_batch
@@ -44,6 +45,9 @@ class SusieAgent(DiffusionPolicyAgent):
       (default: the subgoal model's config; the cpu config's were chosen with
       ``benchmarks/subgoal_prediction.py``);
     - ``subgoal_every``: steps between subgoals (default 20, SuSIE's CALVIN setting);
+    - ``grounding``: the instruction the subgoal model is given, ``"raw"`` (as it comes, the
+      paper's; default) or ``"nearest-task"`` (the nearest of its training sentences,
+      :mod:`susie_bench.agents.grounding`);
     - ``device``, ``deterministic`` (the policy's sampling, default true), ``threads``,
       ``ensemble`` (temporal ensembling of the policy's chunks, default true).
     """
@@ -61,7 +65,7 @@ class SusieAgent(DiffusionPolicyAgent):
     def __init__(self, subgoal: str | os.PathLike | None = None, policy: str | os.PathLike | None = None,
                  device: str = "cpu", steps: int | None = None, text_guidance: float | None = None,
                  image_guidance: float | None = None, subgoal_every: int = SUBGOAL_EVERY, deterministic: bool = True,
-                 threads: int | None = None, ensemble: bool = True):
+                 threads: int | None = None, ensemble: bool = True, grounding: str = "raw"):
         paths = self.model_dirs(subgoal=subgoal, policy=policy)
         if int(subgoal_every) < 1:
             raise ValueError(f"subgoal_every must be >= 1, got {subgoal_every}")
@@ -69,6 +73,7 @@ class SusieAgent(DiffusionPolicyAgent):
                          ensemble=ensemble)
         self.checkpoints = {option: str(path) for option, path in paths.items()}
         self.subgoal_model = SubgoalModel.from_pretrained(paths["subgoal"], self.device)
+        self.grounding = InstructionGrounding(grounding, self.subgoal_model.meta, str(paths["subgoal"]))
         config = self.subgoal_model.config
         self.steps = int(steps) if steps is not None else config.num_inference_steps
         self.text_guidance = float(text_guidance) if text_guidance is not None else config.text_guidance
@@ -93,7 +98,7 @@ class SusieAgent(DiffusionPolicyAgent):
     def reset(self, instruction: str, slot: int = 0) -> None:
         super().reset(instruction, slot)
         state = self._slot(slot)
-        state.update(subgoal=None, since_subgoal=0, new_subgoal=None)
+        state.update(subgoal=None, since_subgoal=0, new_subgoal=None, subgoal_instruction=self.grounding.sentence(instruction))
 
     def new_subgoal(self, slot: int = 0) -> np.ndarray | None:
         """The subgoal (uint8 (S, S, 3), the model's ``output_size``) made for ``slot`` during
@@ -116,7 +121,7 @@ class SusieAgent(DiffusionPolicyAgent):
         policy_size = self.policy.config.image_size
         for k in due:
             current = frames_to_batch([observations[k]["rgb_static"]], model.config.image_size).to(self.device)
-            generated = model.sample(current, [states[k]["instruction"]], [states[k]["subgoal_generator"]],
+            generated = model.sample(current, [states[k]["subgoal_instruction"]], [states[k]["subgoal_generator"]],
                                      self.steps, self.text_guidance, self.image_guidance)
             image = generated[0].permute(1, 2, 0).cpu().numpy()
             states[k].update(subgoal=frames_to_batch([image], policy_size)[0], since_subgoal=0,

@@ -405,3 +405,12 @@ def validation_loss(model, ema, dataset, batch_size: int, seed: int, batches: in
             loss, _ = model.compute_loss(batch, step_generator(seed, step, 0, device), augment=False)
             losses.append(float(loss))
     return float(np.mean(losses))
+
+
+def training_sentences(ds) -> dict[str, list[str]]:
+    """Task -> the distinct sentences its windows are labelled with, sorted (recorded in a
+    language model's meta.json for the agents' ``grounding`` option)."""
+    sentences: dict[str, set[str]] = {}
+    for ann in ds.annotations:
+        sentences.setdefault(ann.task, set()).add(ann.instruction)
+    return {task: sorted(found) for task, found in sorted(sentences.items())}

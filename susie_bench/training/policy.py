@@ -60,6 +60,7 @@ from susie_bench.training.common import (
     prepare_training,
     save_checkpoint,
     train_loop,
+    training_sentences,
     truncate_metrics,
     validation_loss,
 )
@@ -243,14 +244,6 @@ def main(args: TrainArgs) -> Path:
                       validate=lambda: validation_loss(policy, ema, val_dataset, args.batch_size, args.seed,
                                                        args.val_batches, device),
                       checkpoint=checkpoint)
-
-
-def training_sentences(ds) -> dict[str, list[str]]:
-    """Task -> the distinct sentences its windows are labelled with, sorted."""
-    sentences: dict[str, set[str]] = {}
-    for ann in ds.annotations:
-        sentences.setdefault(ann.task, set()).add(ann.instruction)
-    return {task: sorted(found) for task, found in sorted(sentences.items())}
 
 
 def load_init(path: str | os.PathLike,

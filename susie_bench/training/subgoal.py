@@ -58,6 +58,7 @@ from susie_bench.training.common import (
     prepare_training,
     save_checkpoint,
     train_loop,
+    training_sentences,
     truncate_metrics,
     validation_loss,
 )
@@ -162,8 +163,11 @@ def main(args: TrainArgs) -> Path:
         dataset = pairs(args.data, "training")
         val_dataset = pairs(args.data, "validation") if has_validation else None
         clips = pairs(args.clips, "training") if args.clips else None
-    # What the checkpoints came from: this process's data and code (a resumed run records its own).
-    source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision()}
+    # What the checkpoints came from: this process's data and code (a resumed run records its own),
+    # and the training sentences per task, which the susie agent's grounding option maps new
+    # phrasings onto.
+    source = {"data_fingerprint": dataset.ds.fingerprint(), "git": git_revision(),
+              "instructions": training_sentences(dataset.ds)}
     for part in (dataset, clips):
         if part is not None and not len(part):
             raise DatasetError(f"{part.ds.dir}: no language-labelled frames to train on")
