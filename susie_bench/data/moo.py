@@ -32,6 +32,7 @@ from torch.utils.data import Dataset
 
 from susie_bench.data.boxes import EntityBoxes
 from susie_bench.data.torch_dataset import CalvinTrainingDataset
+from susie_bench.data.widowx_boxes import TrajectoryBoxes
 from susie_bench.envs.boxes import BoxNoise, jittered_box, mask_image
 
 
@@ -39,7 +40,7 @@ LANGUAGE_DROPOUT = 0.3
 
 
 class MooTrainingDataset(Dataset):
-    def __init__(self, base: CalvinTrainingDataset, boxes: EntityBoxes, mask_size: int,
+    def __init__(self, base: CalvinTrainingDataset, boxes: EntityBoxes | TrajectoryBoxes, mask_size: int,
                  embed_fn: Callable[[Sequence[str]], np.ndarray], noise: BoxNoise = BoxNoise(),
                  language_dropout: float = LANGUAGE_DROPOUT):
         if not base.labelled_only:
