@@ -190,11 +190,13 @@ def build_parser() -> argparse.ArgumentParser:
     export.set_defaults(func=_export)
 
     subgoals = commands.add_parser(
-        "subgoals", help="draw a subgoal model's subgoals for all 34 tasks from one start state",
-        description="One start state (CALVIN's first evaluation chain's, laid out with --seed) in --env, and the "
-                    "subgoal model's image for each task's evaluation instruction, as a labelled PNG grid.")
+        "subgoals", help="draw a subgoal model's subgoals for every task of a scene (CALVIN's 34 from one start "
+                         "state, a WidowX scene's from their trials 0)",
+        description="CALVIN: one start state (the first evaluation chain's, laid out with --seed) in --env, and the "
+                    "subgoal model's image for each task's evaluation instruction. WidowX (--env widowx-A..C): each "
+                    "of the scene's tasks at its trial 0 and three subgoals of its instruction. A labelled PNG grid.")
     subgoals.add_argument("checkpoint", help="a subgoal model directory (e.g. RUN/checkpoints/0016000/model)")
-    subgoals.add_argument("--env", default="calvin-D", help="calvin-A..calvin-D (default calvin-D)")
+    subgoals.add_argument("--env", default="calvin-D", help="calvin-A..calvin-D or widowx-A..widowx-C (default calvin-D)")
     subgoals.add_argument("--out", default=None, help="the PNG to write (default: subgoals_<scene>.png beside CHECKPOINT)")
     subgoals.add_argument("--seed", type=_non_negative_int, default=0)
     subgoals.add_argument("--steps", type=_positive_int, default=None, help="DDIM steps (default: the model's)")

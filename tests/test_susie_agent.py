@@ -203,6 +203,11 @@ def test_the_subgoals_command_draws_all_34_tasks(checkpoints, tmp_path, capsys):
     assert grid.shape[1] == 6 * 192 and grid.shape[0] > 6 * 192  # 35 cells: the start and 34 tasks
     assert cli(["subgoals", str(tmp_path / "nowhere"), "--out", str(out)]) == 2
     assert "no such model directory" in capsys.readouterr().err
+    # a WidowX scene: a row per task (scene C has four), its trial 0 and three subgoals
+    widowx = tmp_path / "grid_C.png"
+    assert cli(["subgoals", checkpoints["subgoal"], "--env", "widowx-C", "--out", str(widowx), "--steps", "2"]) == 0
+    grid = cv2.imread(str(widowx))
+    assert grid.shape[1] == 4 * 192 and 4 * 192 < grid.shape[0] < 5 * 192
 
 
 def test_grounding_gives_the_subgoal_model_one_of_its_training_sentences(checkpoints, tmp_path, monkeypatch):
