@@ -52,14 +52,21 @@ class Variant:
 
 SAMPLED = {"deterministic": (), "sampled": ("deterministic=false",)}
 GROUNDED = ("grounding=nearest-task",)  # held-out phrasings mapped onto the trained ones
+# In the order run. The first round (40 minutes each, 2.1M frames) put the diffusion head far
+# ahead of chunk regression at 96 px (average length 0.14 deterministic, 0.30 sampled, against
+# 0.05), so image size and chunk length are then varied on the diffusion head; the regression
+# variants at 64 px and with 8-step chunks stay defined, to run with --variants.
 VARIANTS = {
-    "diffusion-96": Variant((), {**SAMPLED, "sampled-grounded": ("deterministic=false", *GROUNDED)}),  # shipped cpu
+    "diffusion-96": Variant((), {**SAMPLED, "sampled-grounded": ("deterministic=false", *GROUNDED),  # shipped cpu
+                                 "sampled-no-ensemble": ("deterministic=false", "ensemble=false")}),
     "regression-96": Variant(("--action-head", "regression"),
                              {"deterministic": (), "no-ensemble": ("ensemble=false",), "grounded": GROUNDED}),
-    "regression-64": Variant(("--action-head", "regression", "--image-size", "64")),
     "diffusion-64": Variant(("--image-size", "64"), SAMPLED),
+    "diffusion-96-h8": Variant(("--horizon", "8"), SAMPLED),
+    "regression-64": Variant(("--action-head", "regression", "--image-size", "64")),
     "regression-96-h8": Variant(("--action-head", "regression", "--horizon", "8")),
 }
+DEFAULT_VARIANTS = ("diffusion-96", "regression-96", "diffusion-64", "diffusion-96-h8")
 
 
 def training_minutes(metrics: Path) -> float:
@@ -244,8 +251,9 @@ def main() -> None:
                         help="train every variant for these steps instead (equal steps, not equal time; the probe "
                              "still measures each one's samples/s)")
     parser.add_argument("--chains", type=int, default=100, help="evaluation chains in D (default 100)")
-    parser.add_argument("--variants", default=",".join(VARIANTS),
-                        help=f"comma-separated, in order (default all: {','.join(VARIANTS)})")
+    parser.add_argument("--variants", default=",".join(DEFAULT_VARIANTS),
+                        help=f"comma-separated, in order (default {','.join(DEFAULT_VARIANTS)}; defined: "
+                             f"{','.join(VARIANTS)})")
     parser.add_argument("--curve", default="", help="comma-separated variants whose kept checkpoints are evaluated")
     parser.add_argument("--curve-every", type=int, default=1000, help="steps between kept checkpoints (default 1000)")
     parser.add_argument("--probe-steps", type=int, default=150, help="steps of the speed probe (default 150)")

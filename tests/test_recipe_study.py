@@ -39,7 +39,8 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     assert steps == 300 and kept == [100, 200, 300]
     curve = {f"regression-96-deterministic-step{k}" for k in kept if k != steps}
     assert {"regression-96-deterministic", "regression-96-no-ensemble", "regression-96-grounded",
-            "diffusion-96-deterministic", "diffusion-96-sampled", "diffusion-96-sampled-grounded"} | curve == set(evaluated)
+            "diffusion-96-deterministic", "diffusion-96-sampled", "diffusion-96-sampled-grounded",
+            "diffusion-96-sampled-no-ensemble"} | curve == set(evaluated)
     for path in evaluated:
         assert json.loads((out / "eval" / path / "results.json").read_text())["complete"]
     table = (out / "table.md").read_text()
@@ -47,7 +48,7 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     assert table.count("\n| regression-96 | deterministic |") >= 2 and "| diffusion-96 | sampled |" in table
     assert (out / "curve.png").stat().st_size > 1000 and "learning curves:" in done.stdout
     tasks = (out / "tasks.md").read_text().splitlines()
-    assert tasks[0].count("|") == 1 + 6 + 1 and "regression-96 no-ensemble" in tasks[0]  # the six final evaluations
+    assert tasks[0].count("|") == 1 + 7 + 1 and "regression-96 no-ensemble" in tasks[0]  # the seven final evaluations
     assert all(row.count("/") >= 1 for row in tasks[2:]) and len(tasks) > 2
     # Everything done is kept: a rerun trains and evaluates nothing again.
     again = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96")
