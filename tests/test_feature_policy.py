@@ -300,7 +300,7 @@ def test_train_commands(data, encoder, tmp_path, capsys):
 def no_minilm(tmp_path, monkeypatch):
     monkeypatch.setenv("SUSIE_BENCH_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(text_encoder, "_encode_tokens", fake_tokens)
-    monkeypatch.setattr("susie_bench.agents.lcbc.embed", fake_embed)
+    monkeypatch.setattr("susie_bench.agents.grounding.embed", fake_embed)
 
 
 def fake_obs(seed: int) -> dict[str, np.ndarray]:
