@@ -11,8 +11,9 @@ only; robot data with the clips, Table 4), UniPi's video and inverse-dynamics mo
 N trials per task (``...-<N>``: the fixed 10 and further placements drawn the same way), so a
 ranking does not rest on ten coin flips. ``OUT/tables.md`` and ``.tex`` are ``susie-bench
 table`` of the 10-trial runs (Tables 2, 3 and 4, the paper's rows beside ours, 95% intervals),
-``OUT/tables-N.md`` of the N-trial ones; the runs are the leaderboard's entries as they are. Everything done is recorded (``OUT/tables.json``), so
-rerunning the command picks up where it stopped.
+``OUT/tables-N.md`` of the N-trial ones; the runs are the leaderboard's entries as they are.
+Everything done is recorded (``OUT/tables.json``), so rerunning the command picks up where it
+stopped.
 """
 
 from __future__ import annotations

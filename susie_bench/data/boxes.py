@@ -26,7 +26,6 @@ can sink a block a little deeper than the env allows) has no boxes and is counte
 from __future__ import annotations
 
 import hashlib
-import io
 import os
 import time
 import warnings
@@ -42,7 +41,6 @@ from susie_bench.envs.calvin.geometry import BLOCK_NAMES, BUTTON_TRAVEL, DRAWER_
 from susie_bench.envs.calvin.robot import FINGER_TRAVEL
 from susie_bench.envs.boxes import Box
 from susie_bench.envs.calvin.segmentation import STATIC_IMAGE_SIZE, EntityLocator
-from susie_bench.files import write_bytes_atomic
 from susie_bench.tasks.calvin.entities import extract_entities
 from susie_bench.tasks.entities import Entities
 
@@ -89,12 +87,6 @@ def _box_of(row: np.ndarray) -> Box | None:
     return None if row[0] == NO_BOX else tuple(int(v) for v in row)
 
 
-def _save_atomically(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    write_bytes_atomic(path, buffer.getvalue())
-
-
 @dataclass
 class _Rows:
     """What a build has computed so far: one row per (window, frame), windows in order."""
@@ -127,7 +119,7 @@ class _Rows:
 
 
 def _write(path: Path, rows: _Rows, entities: list[Entities], key: str, size: int, complete: bool) -> None:
-    _save_atomically(path, {
+    calvin_format.save_frame(path, {
         **rows.arrays(),
         "object_name": np.asarray([e.object or "" for e in entities], dtype=str),
         "target_name": np.asarray([e.target or "" for e in entities], dtype=str),

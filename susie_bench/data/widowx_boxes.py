@@ -23,7 +23,6 @@ rules; a long build is checkpointed (``.partial.npz``) and resumes after a kill.
 from __future__ import annotations
 
 import hashlib
-import io
 import json
 import time
 import warnings
@@ -33,10 +32,10 @@ from typing import Any
 import numpy as np
 
 from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
+from susie_bench.data.calvin_format import save_frame
 from susie_bench.envs.boxes import Box
 from susie_bench.envs.widowx.env import WidowXEnv
 from susie_bench.envs.widowx.segmentation import ObjectLocator
-from susie_bench.files import write_bytes_atomic
 from susie_bench.tasks.entities import Entities
 from susie_bench.tasks.widowx.entities import extract_entities
 
@@ -61,9 +60,10 @@ def _records(ds: CalvinDataset) -> list[dict[str, Any]]:
     return records
 
 
-def fingerprint(ds: CalvinDataset, size: int) -> str:
+def fingerprint(records: list[dict[str, Any]], size: int) -> str:
+    """Hash of the trajectories' manifest records (:func:`_records`) and of this module's rules."""
     digest = hashlib.sha256(f"trajectory boxes v{TRAJECTORY_BOXES_VERSION} size={size}\n".encode())
-    digest.update(json.dumps(_records(ds), sort_keys=True).encode())
+    digest.update(json.dumps(records, sort_keys=True).encode())
     return digest.hexdigest()
 
 
@@ -100,7 +100,7 @@ class TrajectoryBoxes:
         self.object_box, self.target_box = data["object_box"], data["target_box"]
         self._entities = [Entities(o or None, t or None, m) for o, t, m in
                           zip(data["object_name"].tolist(), data["target_name"].tolist(), data["masked_instruction"].tolist())]
-        self.disagreements = int(data["disagreements"])
+        self.disagreements = int(data["disagree"].sum())  # captions read as naming other objects
 
     def __getstate__(self) -> dict:
         return {"path": self.path}  # DataLoader workers re-read the file
@@ -118,12 +118,6 @@ class TrajectoryBoxes:
         return _box(self.object_box[annotation]), _box(self.target_box[annotation])
 
 
-def _save(path: Path, arrays: dict[str, np.ndarray]) -> None:
-    buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
-    write_bytes_atomic(path, buffer.getvalue())
-
-
 def build_trajectory_boxes(ds: CalvinDataset, *, progress: bool = True,
                            checkpoint_seconds: float = 60.0) -> TrajectoryBoxes:
     """The trajectory boxes of a bridge-like split: reused if up to date, else built (resuming a
@@ -132,7 +126,7 @@ def build_trajectory_boxes(ds: CalvinDataset, *, progress: bool = True,
 
     records = _records(ds)
     size = int(ds.manifest["config"]["image_size"])
-    key = fingerprint(ds, size)
+    key = fingerprint(records, size)
     path = trajectory_boxes_path(ds.dir, size)
     if path.exists():
         try:
@@ -159,7 +153,6 @@ def build_trajectory_boxes(ds: CalvinDataset, *, progress: bool = True,
                 "target_name": np.asarray(rows["target_name"], dtype=str),
                 "masked_instruction": np.asarray(rows["masked_instruction"], dtype=str),
                 "disagree": np.asarray(rows["disagree"], dtype=bool),
-                "disagreements": np.asarray(int(sum(rows["disagree"]))),
                 "fingerprint": np.asarray(key), "size": np.asarray(size),
                 "version": np.asarray(TRAJECTORY_BOXES_VERSION), "complete": np.asarray(complete)}
 
@@ -185,14 +178,14 @@ def build_trajectory_boxes(ds: CalvinDataset, *, progress: bool = True,
             rows["disagree"].append((read.object, read.target) != (thing, container))
             bar.update(1)
             if time.monotonic() - last > checkpoint_seconds:
-                _save(partial, arrays(complete=False))
+                save_frame(partial, arrays(complete=False))
                 last = time.monotonic()
     finally:
         bar.close()
         for env, locator in envs.values():
             locator.close()
             env.close()
-    _save(path, arrays(complete=True))
+    save_frame(path, arrays(complete=True))
     partial.unlink(missing_ok=True)
     boxes = TrajectoryBoxes(path)
     if boxes.disagreements:

@@ -19,13 +19,10 @@ from typing import Any
 import mujoco
 import numpy as np
 
+from susie_bench.envs.base import image_size_hw
 from susie_bench.envs.boxes import Box, pixels_box
 from susie_bench.envs.rendering import SegmentationRenderer
 from susie_bench.envs.widowx.scene import CAMERA
-
-
-def _hw(size: int | tuple[int, int]) -> tuple[int, int]:
-    return (size, size) if isinstance(size, (int, np.integer)) else (int(size[0]), int(size[1]))
 
 
 class ObjectLocator:
@@ -37,7 +34,7 @@ class ObjectLocator:
 
     def __init__(self, model: mujoco.MjModel, size: int | tuple[int, int] = 256, min_pixels: int = 1):
         self.model = model
-        self.size = _hw(size)
+        self.size = image_size_hw(size)
         self.min_pixels = int(min_pixels)
         self._renderer: SegmentationRenderer | None = None
         self._body_of_geom = np.concatenate([[-1], model.geom_bodyid])  # indexed by geom id + 1

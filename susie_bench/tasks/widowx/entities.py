@@ -44,8 +44,8 @@ _MORE_NAMES: dict[str, tuple[str, ...]] = {
     "banana": ("banana", "yellow banana"),
     "spoon": ("silver spoon",),
 }
-OBJECT_NAMES: dict[str, tuple[str, ...]] = {
-    name: TRAINING_NAMES.get(name, ()) + tuple(n for n in _MORE_NAMES.get(name, ()) if n not in TRAINING_NAMES.get(name, ()))
+OBJECT_NAMES: dict[str, tuple[str, ...]] = {  # the training names first, each name once
+    name: tuple(dict.fromkeys(TRAINING_NAMES.get(name, ()) + _MORE_NAMES.get(name, ())))
     for name in sorted(set(TRAINING_NAMES) | set(_MORE_NAMES))
 }
 
