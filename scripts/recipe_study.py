@@ -30,7 +30,7 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from _commands import run
+from _commands import complete, run
 
 from susie_bench.evaluation.metrics import intervals, summarize
 from susie_bench.files import atomic_path, write_json_atomic, write_text_atomic
@@ -141,7 +141,7 @@ class Study:
     def evaluate(self, name: str, model: Path, mode: str, tag: str) -> Path:
         out = self.out / "eval" / f"{name}-{mode}{tag}"
         results = out / "results.json"
-        if results.exists() and json.loads(results.read_text()).get("complete"):
+        if complete(results):
             return out
         kwargs = [f"checkpoint={model}", *VARIANTS[name].modes[mode]]
         command = ["susie-bench", "run", "--agent", "lcbc", "--env", "calvin-D", "--num-chains", str(self.args.chains),
@@ -177,7 +177,7 @@ class Study:
             runs = [*(self.out / "eval").glob(f"{name}-{mode}-step*/results.json"),
                     self.out / "eval" / f"{name}-{mode}" / "results.json"]
             for results in runs:
-                if not results.exists() or not json.loads(results.read_text()).get("complete"):
+                if not complete(results):
                     continue
                 records = [json.loads(line) for line in open(results.parent / "chains.jsonl")]
                 _, _, step = results.parent.name.rpartition("-step")
@@ -208,7 +208,7 @@ class Study:
         """(variant, acting mode, curve step or "", run directory) of every complete evaluation."""
         found = []
         for results in sorted((self.out / "eval").glob("*/results.json")):
-            if not json.loads(results.read_text()).get("complete"):
+            if not complete(results):
                 continue
             name = next(n for n in sorted(VARIANTS, key=len, reverse=True) if results.parent.name.startswith(n + "-"))
             mode, _, step = results.parent.name[len(name) + 1:].partition("-step")

@@ -21,17 +21,13 @@ import shlex
 import sys
 from pathlib import Path
 
-from _commands import run
+from _commands import complete, run
 
 from susie_bench.evaluation.metrics import wilson_interval
 from susie_bench.files import write_json_atomic, write_text_atomic
 
 SCENES = ("A", "B", "C")
 AGENTS = {"lcbc": "lcbc", "oracle-gcbc": "oracle-gcbc"}  # trainer kind -> agent
-
-
-def complete(results: Path) -> bool:
-    return results.exists() and bool(json.loads(results.read_text()).get("complete"))
 
 
 def collected(split_dir: Path) -> bool:

@@ -25,7 +25,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from _commands import run
+from _commands import complete, final_model, run
 
 from susie_bench.files import write_json_atomic, write_text_atomic
 
@@ -50,14 +50,6 @@ AGENTS = {
     "susie-robot-only": ("susie", {"subgoal": "subgoal-robot", "policy": "gcbc"}),
     "unipi": ("unipi", {"video": "video", "inverse_dynamics": "inverse-dynamics"}),
 }
-
-
-def complete(results: Path) -> bool:
-    return results.exists() and bool(json.loads(results.read_text()).get("complete"))
-
-
-def final_model(run_dir: Path, steps: int) -> Path:
-    return run_dir / "checkpoints" / f"{steps:07d}" / "model"
 
 
 def main() -> None:

@@ -1,0 +1,236 @@
+"""The paper's CALVIN agents retrained on one collection: every learned model of Tables 1 and 3
+trained with the chosen `cpu` recipe, then each agent evaluated on chains in D (and Table 3's
+single tasks), with learning curves.
+
+    python scripts/calvin_agents.py --data data/calvin_abc_d_all --out runs/calvin-agents
+
+Trains, in order, each with ``susie-bench train KIND --config cpu`` (``--no-pack-images``: the
+images of a CALVIN-scale set do not fit a disk twice) and resuming after a kill: LCBC, SuSIE's
+goal-conditioned policy (``gcbc``), SuSIE's subgoal model, Oracle GCBC and MOO, each for its
+``--steps`` and keeping a checkpoint every ``--keep-every`` steps. As soon as a method's models
+are trained, ``susie-bench run`` evaluates it: ``--chains`` chains in D with CALVIN's held-out
+phrasings (``OUT/eval/<method>-ABC-D-sampled``, ``-deterministic``, and for the language-conditioned
+agents ``-sampled-grounded``: ``grounding=nearest-task``), and for SuSIE and Oracle GCBC Table 3's
+protocol (``-table3-sampled``, ``-table3-deterministic``: 25 episodes per task). Then every kept
+checkpoint of the ``--curve`` policies is evaluated in its method's first evaluation (``-step<N>``):
+success against samples seen, ``OUT/curve.md`` and ``OUT/curve.png``. ``OUT/table.md`` is
+``susie-bench table`` of the final evaluations (the paper's rows beside ours, 95% intervals) and
+``OUT/tasks.md`` their successes per task. Everything done is recorded (``OUT/agents.json``),
+so rerunning the same command picks up where it stopped, across sessions.
+
+Shipping a model is then ``susie-bench export RUN/checkpoints/<N>/model
+susie_bench/checkpoints/<name>-cpu`` and a leaderboard run with the agent's defaults.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import subprocess
+import sys
+from pathlib import Path
+
+from _commands import complete, final_model, run
+
+from susie_bench.evaluation.metrics import intervals, summarize, wilson_interval
+from susie_bench.files import atomic_path, write_json_atomic, write_text_atomic
+
+# model -> (train kind, flags, default steps), in the order trained. Steps at the cpu recipe's
+# ~180 samples/s of 64 on 2 cores: 10k steps are about an hour.
+MODELS = {
+    "lcbc": ("lcbc", ("--paraphrases", "--no-pack-images"), 60_000),
+    "gcbc": ("gcbc", ("--no-pack-images",), 40_000),
+    "subgoal": ("subgoal", ("--no-pack-images",), 20_000),
+    "oracle-gcbc": ("oracle-gcbc", ("--no-pack-images",), 20_000),
+    "moo": ("moo", ("--paraphrases", "--no-pack-images"), 20_000),
+}
+# method -> (agent, --agent-kwarg name -> model, evaluations): an evaluation is (suffix, agent
+# kwargs), on the chains or, with a "-table3" suffix, on Table 3's single tasks. Each acting mode
+# is explicit, whatever the agent's default.
+SAMPLED = ("-sampled", ("deterministic=false",))
+DETERMINISTIC = ("-deterministic", ("deterministic=true",))
+GROUNDED = ("-sampled-grounded", ("deterministic=false", "grounding=nearest-task"))
+TABLE3 = (("-table3-sampled", SAMPLED[1]), ("-table3-deterministic", DETERMINISTIC[1]))
+AGENTS = {
+    "lcbc": ("lcbc", {"checkpoint": "lcbc"}, (SAMPLED, DETERMINISTIC, GROUNDED)),
+    "susie": ("susie", {"subgoal": "subgoal", "policy": "gcbc"}, (SAMPLED, DETERMINISTIC, GROUNDED, *TABLE3)),
+    "oracle-gcbc": ("oracle-gcbc", {"checkpoint": "oracle-gcbc"}, TABLE3),
+    "moo": ("moo", {"checkpoint": "moo"}, (SAMPLED, DETERMINISTIC)),
+}
+CURVE_POLICIES = {"lcbc": "lcbc", "gcbc": "susie", "moo": "moo", "oracle-gcbc": "oracle-gcbc"}
+
+
+def parse_pairs(option: str, text: str, value_ok=lambda value: bool(value)) -> dict[str, str]:
+    """``MODEL=VALUE,...`` as a dict; exits on a model not in :data:`MODELS` or a bad value."""
+    pairs = {}
+    for item in (i for i in text.split(",") if i):
+        name, _, value = item.partition("=")
+        if name not in MODELS or not value_ok(value):
+            sys.exit(f"error: {option} {item!r}: expected MODEL=VALUE with MODEL among {list(MODELS)}")
+        pairs[name] = value
+    return pairs
+
+
+class Agents:
+    def __init__(self, args: argparse.Namespace):
+        self.args, self.out = args, Path(args.out)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.log, self.state_path = self.out / "agents.log", self.out / "agents.json"
+        steps = {name: default for name, (_, _, default) in MODELS.items()}
+        steps |= {name: int(n) for name, n in parse_pairs("--steps", args.steps, str.isdigit).items()}
+        init = {name: str(Path(path).resolve()) for name, path in parse_pairs("--init-from", args.init_from).items()}
+        if "subgoal" in init:
+            sys.exit("error: --init-from: the subgoal model trains from scratch; only the policies take it")
+        settings = {"data": str(Path(args.data).resolve()), "config": args.config, "steps": steps, "init_from": init,
+                    "keep_every": args.keep_every, "chains": args.chains, "episodes": args.episodes,
+                    "ep_len": args.ep_len}
+        self.state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {
+            "settings": settings, "models": {}}
+        if self.state["settings"] != settings:
+            sys.exit(f"error: {self.state_path} was made with {self.state['settings']}; use those settings or a new --out")
+        self.steps, self.init_from = steps, init
+
+    def train(self, name: str) -> Path:
+        kind, flags, _ = MODELS[name]
+        run_dir, steps = self.out / "runs" / name, self.steps[name]
+        command = ["susie-bench", "train", kind, "--data", self.args.data, "--config", self.args.config,
+                   "--steps", str(steps), "--keep-every", str(self.args.keep_every), "--out", str(run_dir),
+                   "--no-progress", *flags]
+        if name in self.init_from:
+            command += ["--init-from", self.init_from[name]]
+        model = final_model(run_dir, steps)
+        if not model.is_dir():
+            run(command + (["--resume"] if (run_dir / "run.json").exists() else []), self.log)
+        self.state["models"][name] = {"command": shlex.join(command), "model": str(model)}
+        write_json_atomic(self.state_path, self.state)
+        return model
+
+    def evaluate(self, method: str, models: dict[str, Path], suffix: str, kwargs: tuple[str, ...]) -> Path:
+        agent, options, _ = AGENTS[method]
+        out = self.out / "eval" / f"{method}-ABC-D{suffix}"
+        if not complete(out / "results.json"):
+            protocol = (["--protocol", "single-task", "--episodes", str(self.args.episodes)]
+                        if suffix.startswith("-table3") else ["--num-chains", str(self.args.chains)])
+            settings = [f"{option}={models[model]}" for option, model in options.items()] + list(kwargs)
+            command = ["susie-bench", "run", "--agent", agent, "--env", "calvin-D", *protocol,
+                       *(["--ep-len", str(self.args.ep_len)] if self.args.ep_len else []), "--workers", str(self.args.workers), "--out", str(out), "--no-progress",
+                       *(a for kw in settings for a in ("--agent-kwarg", kw))]
+            run(command + (["--resume"] if out.exists() else []), self.log)
+        return out
+
+    def curve(self, policy: str, models: dict[str, Path]) -> list[Path]:
+        """The policy's method evaluated at every kept checkpoint but the last (its main evaluation),
+        in the method's first evaluation (Table 3 for Oracle GCBC, the chains otherwise)."""
+        method = CURVE_POLICIES[policy]
+        suffix, kwargs = AGENTS[method][2][0]
+        done = []
+        for model in sorted((self.out / "runs" / policy / "checkpoints").glob("[0-9]*/model")):
+            step = int(model.parent.name)
+            if step % self.args.keep_every == 0 and step != self.steps[policy]:
+                done.append(self.evaluate(method, {**models, policy: model}, f"{suffix}-step{step}", kwargs))
+        return done
+
+    def curve_points(self, policy: str) -> list[tuple[int, float, float, float, str]]:
+        """(samples seen, score, 95% low, high, what the score is) of the policy's curve: average
+        length on chains, the mean success rate on Table 3."""
+        method = CURVE_POLICIES[policy]
+        suffix, _ = AGENTS[method][2][0]
+        batch = json.loads((self.out / "runs" / policy / "run.json").read_text())["args"]["batch_size"]
+        points = []
+        for results in (self.out / "eval").glob(f"{method}-ABC-D{suffix}*/results.json"):
+            head, _, step = results.parent.name.partition(f"{method}-ABC-D{suffix}")[2].partition("-step")
+            if head or not complete(results):
+                continue
+            step = int(step) if step else self.steps[policy]
+            records = [json.loads(line) for line in open(results.parent / "chains.jsonl")]
+            if suffix.startswith("-table3"):  # equal episodes per task: the mean rate is the overall one
+                key, successes = "success rate", sum(r["num_successes"] for r in records)
+                score, (low, high) = successes / len(records), wilson_interval(successes, len(records))
+            else:
+                key, score, (low, high) = "avg len", summarize(records)["avg_seq_len"], intervals(records)["avg_seq_len"]
+            points.append((step * batch, score, low, high, key))
+        return sorted(points)
+
+    def curve_outputs(self, policies: list[str]) -> None:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        lines = ["| policy | method | samples seen | score | 95% CI |", "|---|---|---:|---:|---|"]
+        fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+        for policy in policies:
+            points = self.curve_points(policy)
+            for samples, score, low, high, key in points:
+                lines.append(f"| {policy} | {CURVE_POLICIES[policy]} ({key}) | {samples:,} | {score:.2f} | "
+                             f"{low:.2f}-{high:.2f} |")
+            if points:
+                samples, score, low, high, key = map(list, zip(*points))
+                ax.errorbar(samples, score, yerr=[[s - lo for s, lo in zip(score, low)],
+                                                  [hi - s for s, hi in zip(score, high)]],
+                            marker="o", ms=3, capsize=2, label=f"{CURVE_POLICIES[policy]} ({key[0]})")
+        write_text_atomic(self.out / "curve.md", "\n".join(lines) + "\n")
+        ax.set_xlabel("training samples seen")
+        ax.set_ylabel(f"score in D ({self.args.chains} chains)")
+        ax.grid(alpha=0.3)
+        ax.legend()
+        fig.tight_layout()
+        with atomic_path(self.out / "curve.png", suffix=".png") as tmp:
+            fig.savefig(tmp)
+        plt.close(fig)
+
+    def tables(self, runs: list[Path]) -> str:
+        shown = subprocess.run(["susie-bench", "table", *(str(r / "results.json") for r in runs)],
+                               capture_output=True, text=True, check=True).stdout
+        write_text_atomic(self.out / "table.md", shown)
+        columns = [(r.name, json.loads((r / "results.json").read_text())["task_info"]) for r in runs]
+        tasks = sorted({task for _, per_task in columns for task in per_task})
+        rows = ["| task | " + " | ".join(name for name, _ in columns) + " |", "|---|" + "---:|" * len(columns)]
+        rows += [f"| {task} | " + " | ".join(f"{t['success']}/{t['total']}" if (t := per_task.get(task)) else ""
+                                            for _, per_task in columns) + " |" for task in tasks]
+        write_text_atomic(self.out / "tasks.md", "\n".join(rows) + "\n")
+        return shown
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", required=True, help="the collection (CALVIN's layout: A, B, C training, D validation)")
+    parser.add_argument("--out", required=True, help="the run's directory (new, or one to continue)")
+    parser.add_argument("--config", default="cpu", help="the named config of every model (tiny: tests)")
+    parser.add_argument("--steps", default="", help="MODEL=N,... over the defaults "
+                        + ", ".join(f"{name}={steps}" for name, (_, _, steps) in MODELS.items()))
+    parser.add_argument("--init-from", default="", help="MODEL=DIR,...: start a policy from these trained weights "
+                        "(e.g. lcbc=susie_bench/checkpoints/lcbc-cpu); the policies only")
+    parser.add_argument("--keep-every", type=int, default=10_000, help="steps between kept checkpoints (default 10000)")
+    parser.add_argument("--methods", default=",".join(AGENTS), help=f"comma-separated, in order (default {','.join(AGENTS)})")
+    parser.add_argument("--curve", default="lcbc,gcbc", help="policies whose kept checkpoints are evaluated "
+                        f"(default lcbc,gcbc; among {','.join(CURVE_POLICIES)})")
+    parser.add_argument("--chains", type=int, default=100, help="evaluation chains in D (default 100)")
+    parser.add_argument("--episodes", type=int, default=25, help="Table 3's episodes per task (default 25, the paper's)")
+    parser.add_argument("--ep-len", type=int, default=None, help="steps per instruction (default: the protocol's)")
+    parser.add_argument("--workers", type=int, default=2, help="evaluation workers (default 2)")
+    args = parser.parse_args()
+    methods = [m for m in args.methods.split(",") if m]
+    curve = [c for c in args.curve.split(",") if c]
+    unknown = [m for m in methods if m not in AGENTS] + [c for c in curve if c not in CURVE_POLICIES]
+    if unknown:
+        sys.exit(f"error: unknown methods or curve policies {unknown}")
+    agents = Agents(args)
+    needed = {model for method in methods for model in AGENTS[method][1].values()}
+    models: dict[str, Path] = {}
+    finals = []
+    for name in (m for m in MODELS if m in needed):  # each method evaluated as soon as its models exist
+        models[name] = agents.train(name)
+        for method in methods:
+            if name in AGENTS[method][1].values() and all(m in models for m in AGENTS[method][1].values()):
+                finals += [agents.evaluate(method, models, suffix, kwargs) for suffix, kwargs in AGENTS[method][2]]
+    for policy in (c for c in curve if c in models and CURVE_POLICIES[c] in methods):
+        agents.curve(policy, models)
+    if curve:
+        agents.curve_outputs([c for c in curve if c in models])
+    print(agents.tables(finals))
+
+
+if __name__ == "__main__":
+    main()
