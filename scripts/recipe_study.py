@@ -9,10 +9,10 @@ For each variant, in order: a short probe run measures its training samples/s on
 exactly with its command), keeping a checkpoint every ``--curve-every`` steps; then
 ``susie-bench run`` evaluates its last checkpoint on ``--chains`` chains in D with CALVIN's
 held-out phrasings, once per acting mode of the variant (deterministic, sampled, without
-temporal ensembling). ``--curve VARIANT`` also evaluates the kept checkpoints: success against
-samples seen. Every step is a command that writes atomically and resumes, and the study's own
-state (``OUT/study.json``) records what is done, so rerunning the same command after a kill
-picks up where it stopped. The table (``OUT/table.md``, printed at the end) gives each
+temporal ensembling). ``--curve VARIANT`` also evaluates the kept checkpoints (sampled, where
+the variant is evaluated that way): success against samples seen. Every step is a command that
+writes atomically and resumes, and the study's own state (``OUT/study.json``) records what
+is done, so rerunning the same command after a kill picks up where it stopped. The table (``OUT/table.md``, printed at the end) gives each
 evaluation's steps, samples seen, training minutes, per-instruction success, average length and
 its 95% interval; ``OUT/tasks.md`` the successes per task of each final evaluation.
 
@@ -67,6 +67,13 @@ VARIANTS = {
     "regression-96-h8": Variant(("--action-head", "regression", "--horizon", "8")),
 }
 DEFAULT_VARIANTS = ("diffusion-96", "regression-96", "diffusion-64", "diffusion-96-h8")
+
+
+def curve_mode(name: str) -> str:
+    """The acting mode of a variant's learning curve: sampled where it has that mode (the study
+    found it the better one), else its first."""
+    modes = VARIANTS[name].modes
+    return "sampled" if "sampled" in modes else next(iter(modes))
 
 
 def training_minutes(metrics: Path) -> float:
@@ -152,17 +159,17 @@ class Study:
         return out
 
     def curve(self, name: str) -> None:
-        """The variant's first mode's success at every kept checkpoint (the last one's is its
-        main evaluation)."""
+        """The variant's success at every kept checkpoint in its curve mode (the last one's is
+        its main evaluation)."""
         final = self.state["variants"][name]["steps"]
-        mode = next(iter(VARIANTS[name].modes))
+        mode = curve_mode(name)
         for model in sorted((self.out / "runs" / name / "checkpoints").glob("[0-9]*/model")):
             if int(model.parent.name) != final:
                 self.evaluate(name, model, mode, f"-step{int(model.parent.name)}")
 
     def curve_plot(self, names: list[str]) -> Path | None:
         """OUT/curve.png: average length (95% interval) against samples seen, one line per
-        variant of ``names`` (its deterministic evaluations at the kept checkpoints)."""
+        variant of ``names`` (its evaluations in its curve mode at the kept checkpoints)."""
         import matplotlib
 
         matplotlib.use("Agg")
@@ -171,7 +178,7 @@ class Study:
         fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
         drawn = False
         for name in names:
-            mode = next(iter(VARIANTS[name].modes))
+            mode = curve_mode(name)
             points = []
             final = self.state["variants"].get(name, {}).get("steps")
             runs = [*(self.out / "eval").glob(f"{name}-{mode}-step*/results.json"),

@@ -26,7 +26,7 @@ def study(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
 def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     data = write_dataset(tmp_path / "data")
     out = tmp_path / "study"
-    done = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96")
+    done = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96,diffusion-96")
     assert done.returncode == 0, done.stdout + done.stderr
     state = json.loads((out / "study.json").read_text())
     for name in ("regression-96", "diffusion-96"):
@@ -37,7 +37,9 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     steps = state["variants"]["regression-96"]["steps"]
     kept = sorted(int(p.name) for p in (out / "runs" / "regression-96" / "checkpoints").glob("[0-9]*"))
     assert steps == 300 and kept == [100, 200, 300]
-    curve = {f"regression-96-deterministic-step{k}" for k in kept if k != steps}
+    # the curves: sampled where the variant is evaluated sampled, else its first mode
+    curve = {f"{name}-{mode}-step{k}" for name, mode in (("regression-96", "deterministic"), ("diffusion-96", "sampled"))
+             for k in kept if k != steps}
     assert {"regression-96-deterministic", "regression-96-no-ensemble", "regression-96-grounded",
             "diffusion-96-deterministic", "diffusion-96-sampled", "diffusion-96-sampled-grounded",
             "diffusion-96-sampled-no-ensemble"} | curve == set(evaluated)
@@ -51,7 +53,7 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     assert tasks[0].count("|") == 1 + 7 + 1 and "regression-96 no-ensemble" in tasks[0]  # the seven final evaluations
     assert all(row.count("/") >= 1 for row in tasks[2:]) and len(tasks) > 2
     # Everything done is kept: a rerun trains and evaluates nothing again.
-    again = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96")
+    again = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96,diffusion-96")
     assert again.returncode == 0 and "$ susie-bench" not in again.stdout
     changed = study(data, out, "--chains", "3")  # another setting: refused
     assert changed.returncode != 0 and "was made with" in changed.stderr
