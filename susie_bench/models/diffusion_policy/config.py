@@ -129,7 +129,13 @@ ARCHITECTURES: dict[str, dict[str, Any]] = {
     # Global average pooling vs flattening vs a spatial softmax made no difference at 1000 steps.
     # So the cpu config adds the state-prediction loss and draws 8 noisy copies per chunk
     # (the head costs little next to the encoder: 0.53 s per step of 64 either way).
-    "cpu": dict(image_size=96, widths=(32, 64, 128, 256), blocks=(1, 1, 1, 1), noise_draws=8,
+    #
+    # 64 px, not 96: the recipe study (scripts/recipe_study.py, docs/benchmarks.md) trained LCBC
+    # variants for the same 40 minutes on a CALVIN-scale ABC set and ran each on the same 100
+    # chains in D. At 64 px it reached average length 0.33 deterministic / 0.36 sampled, at 96 px
+    # 0.14 / 0.30 (regressing the chunk: 0.05; 8-action chunks: 0.14 / 0.13), and trained a
+    # little faster.
+    "cpu": dict(image_size=64, widths=(32, 64, 128, 256), blocks=(1, 1, 1, 1), noise_draws=8,
                 state_prediction_weight=1.0),
     # For tests: trains and samples in seconds.
     "tiny": dict(image_size=32, widths=(8, 16), blocks=(1, 1), obs_embedding_dim=32, head_width=64,
