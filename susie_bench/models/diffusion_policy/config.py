@@ -133,8 +133,9 @@ ARCHITECTURES: dict[str, dict[str, Any]] = {
     # 64 px, not 96: the recipe study (scripts/recipe_study.py, docs/benchmarks.md) trained LCBC
     # variants for the same 40 minutes on a CALVIN-scale ABC set and ran each on the same 100
     # chains in D. At 64 px it reached average length 0.33 deterministic / 0.36 sampled, at 96 px
-    # 0.14 / 0.30 (regressing the chunk: 0.05; 8-action chunks: 0.14 / 0.13), and trained a
-    # little faster.
+    # 0.14 / 0.30 (regressing the chunk: 0.05; 8-action chunks: 0.14 / 0.13). Much of the lead is
+    # one task (turn_on_led's held-out phrasing, 10/12 against 3/11); without it the sampled
+    # policies tie. So 64 px is at least as good, and costs less to train and to run.
     "cpu": dict(image_size=64, widths=(32, 64, 128, 256), blocks=(1, 1, 1, 1), noise_draws=8,
                 state_prediction_weight=1.0),
     # For tests: trains and samples in seconds.
