@@ -115,7 +115,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     # paper's sampler (DDIM 50 steps, image guidance 2.5, text guidance 7.5).
     "ip2p": dict(image_size=256, space="latent", text_encoder="clip", pretrained=True, conditioning_dropout=0.0,
                  beta_schedule="scaled_linear", num_inference_steps=50, text_guidance=7.5, image_guidance=2.5),
-    # From scratch on 2 CPU cores, in pixel space at 96 px (the policy's goal size) with 2x2
+    # From scratch on 2 CPU cores, in pixel space at 96 px (the policies' goal size until
+    # the recipe study moved them to 64; their goals are resized) with 2x2
     # patches folded into channels (a 48x48x12 sample; 24 channels in with the current
     # frame's), a 4-level UNet of widths 32-32-64-128 (48, 24, 12, 6 px), one ResNet layer per
     # level, self- and cross-attention (MiniLM tokens, 384-d, projected to 128) at 12 and 6 px
