@@ -36,14 +36,16 @@ from _commands import complete, final_model, run
 from susie_bench.evaluation.metrics import intervals, summarize, wilson_interval
 from susie_bench.files import atomic_path, write_json_atomic, write_text_atomic
 
-# model -> (train kind, flags, default steps), in the order trained. Steps at the cpu recipe's
-# ~180 samples/s of 64 on 2 cores: 10k steps are about an hour.
+# model -> (train kind, flags, default steps), in the order trained. The policies train at
+# ~200 samples/s of 64 on 2 cores (the 64 px cpu recipe), so 10k steps take about 55 minutes;
+# the subgoal model at ~1.1 s a step of 32, 10k steps in about 3 hours. LCBC gets the most: its
+# curve, from the recipe study's 0.4M samples to 2.6M, is what says how far samples go.
 MODELS = {
-    "lcbc": ("lcbc", ("--paraphrases", "--no-pack-images"), 60_000),
-    "gcbc": ("gcbc", ("--no-pack-images",), 40_000),
-    "subgoal": ("subgoal", ("--no-pack-images",), 20_000),
-    "oracle-gcbc": ("oracle-gcbc", ("--no-pack-images",), 20_000),
-    "moo": ("moo", ("--paraphrases", "--no-pack-images"), 20_000),
+    "lcbc": ("lcbc", ("--paraphrases", "--no-pack-images"), 40_000),
+    "gcbc": ("gcbc", ("--no-pack-images",), 30_000),
+    "subgoal": ("subgoal", ("--no-pack-images",), 10_000),
+    "oracle-gcbc": ("oracle-gcbc", ("--no-pack-images",), 15_000),
+    "moo": ("moo", ("--paraphrases", "--no-pack-images"), 15_000),
 }
 # method -> (agent, --agent-kwarg name -> model, evaluations): an evaluation is (suffix, agent
 # kwargs), on the chains or, with a "-table3" suffix, on Table 3's single tasks. Each acting mode
@@ -201,7 +203,7 @@ def main() -> None:
     parser.add_argument("--steps", default="", help="MODEL=N,... over the defaults "
                         + ", ".join(f"{name}={steps}" for name, (_, _, steps) in MODELS.items()))
     parser.add_argument("--init-from", default="", help="MODEL=DIR,...: start a policy from these trained weights "
-                        "(e.g. lcbc=susie_bench/checkpoints/lcbc-cpu); the policies only")
+                        "of the same config (a model directory); the policies only")
     parser.add_argument("--keep-every", type=int, default=10_000, help="steps between kept checkpoints (default 10000)")
     parser.add_argument("--methods", default=",".join(AGENTS), help=f"comma-separated, in order (default {','.join(AGENTS)})")
     parser.add_argument("--curve", default="lcbc,gcbc", help="policies whose kept checkpoints are evaluated "
