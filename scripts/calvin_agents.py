@@ -90,7 +90,8 @@ class Agents:
         self.state = json.loads(self.state_path.read_text()) if self.state_path.exists() else {
             "settings": settings, "models": {}}
         if self.state["settings"] != settings:
-            sys.exit(f"error: {self.state_path} was made with {self.state['settings']}; use those settings or a new --out")
+            sys.exit(f"error: {self.state_path} was made with {self.state['settings']}; "
+                     "use those settings or a new --out")
         self.steps, self.init_from = steps, init
 
     def train(self, name: str) -> Path:
@@ -116,22 +117,21 @@ class Agents:
                         if suffix.startswith("-table3") else ["--num-chains", str(self.args.chains)])
             settings = [f"{option}={models[model]}" for option, model in options.items()] + list(kwargs)
             command = ["susie-bench", "run", "--agent", agent, "--env", "calvin-D", *protocol,
-                       *(["--ep-len", str(self.args.ep_len)] if self.args.ep_len else []), "--workers", str(self.args.workers), "--out", str(out), "--no-progress",
+                       *(["--ep-len", str(self.args.ep_len)] if self.args.ep_len else []),
+                       "--workers", str(self.args.workers), "--out", str(out), "--no-progress",
                        *(a for kw in settings for a in ("--agent-kwarg", kw))]
             run(command + (["--resume"] if out.exists() else []), self.log)
         return out
 
-    def curve(self, policy: str, models: dict[str, Path]) -> list[Path]:
+    def curve(self, policy: str, models: dict[str, Path]) -> None:
         """The policy's method evaluated at every kept checkpoint but the last (its main evaluation),
         in the method's first evaluation (Table 3 for Oracle GCBC, the chains otherwise)."""
         method = CURVE_POLICIES[policy]
         suffix, kwargs = AGENTS[method][2][0]
-        done = []
         for model in sorted((self.out / "runs" / policy / "checkpoints").glob("[0-9]*/model")):
             step = int(model.parent.name)
             if step % self.args.keep_every == 0 and step != self.steps[policy]:
-                done.append(self.evaluate(method, {**models, policy: model}, f"{suffix}-step{step}", kwargs))
-        return done
+                self.evaluate(method, {**models, policy: model}, f"{suffix}-step{step}", kwargs)
 
     def curve_points(self, policy: str) -> list[tuple[int, float, float, float, str]]:
         """(samples seen, score, 95% low, high, what the score is) of the policy's curve: average
@@ -205,7 +205,8 @@ def main() -> None:
     parser.add_argument("--init-from", default="", help="MODEL=DIR,...: start a policy from these trained weights "
                         "of the same config (a model directory); the policies only")
     parser.add_argument("--keep-every", type=int, default=10_000, help="steps between kept checkpoints (default 10000)")
-    parser.add_argument("--methods", default=",".join(AGENTS), help=f"comma-separated, in order (default {','.join(AGENTS)})")
+    parser.add_argument("--methods", default=",".join(AGENTS),
+                        help=f"comma-separated, in order (default {','.join(AGENTS)})")
     parser.add_argument("--curve", default="lcbc,gcbc", help="policies whose kept checkpoints are evaluated "
                         f"(default lcbc,gcbc; among {','.join(CURVE_POLICIES)})")
     parser.add_argument("--chains", type=int, default=100, help="evaluation chains in D (default 100)")

@@ -19,7 +19,8 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "calvin_agents.py"
 def agents(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     command = [sys.executable, str(SCRIPT), "--data", str(data), "--out", str(out), "--config", "tiny",
                "--steps", "lcbc=100,gcbc=100,subgoal=50,oracle-gcbc=50", "--keep-every", "50", "--chains", "2",
-               "--episodes", "1", "--ep-len", "6", "--workers", "1", "--methods", "lcbc,susie,oracle-gcbc", *extra]
+               "--episodes", "1", "--ep-len", "6", "--workers", "1", "--methods", "lcbc,susie,oracle-gcbc",
+               "--curve", "lcbc,gcbc,oracle-gcbc", *extra]
     return subprocess.run(command, capture_output=True, text=True, timeout=900)
 
 
@@ -45,7 +46,8 @@ def test_every_method_is_trained_evaluated_and_tabulated(tmp_path):
     assert "runs/gcbc/checkpoints/0000050/model" in step50["command"]  # the curve varies the policy only
     assert "runs/subgoal/checkpoints/0000050/model" in step50["command"]
     curve = (out / "curve.md").read_text().splitlines()
-    assert [row.split(" | ")[2] for row in curve[2:]] == ["400", "800", "400", "800"]  # tiny's batch of 8
+    assert [row.split(" | ")[2] for row in curve[2:]] == ["400", "800", "400", "800", "400"]  # tiny's batch of 8
+    assert "avg len" in curve[2] and "success rate" in curve[-1]  # Oracle GCBC's is Table 3's
     assert (out / "curve.png").stat().st_size > 1000
     table = (out / "table.md").read_text()
     assert table in done.stdout and "paper" in table
