@@ -31,10 +31,10 @@ import subprocess
 import sys
 from pathlib import Path
 
-from _commands import complete, final_model, run
+from _commands import complete, final_model, plot_curves, run, task_table
 
 from susie_bench.evaluation.metrics import intervals, summarize, wilson_interval
-from susie_bench.files import atomic_path, write_json_atomic, write_text_atomic
+from susie_bench.files import write_json_atomic, write_text_atomic
 
 # model -> (train kind, flags, default steps), in the order trained. The policies train at
 # ~200 samples/s of 64 on 2 cores (the 64 px cpu recipe), so 10k steps take about 55 minutes;
@@ -155,43 +155,25 @@ class Agents:
         return sorted(points)
 
     def curve_outputs(self, policies: list[str]) -> None:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
+        """OUT/curve.md and OUT/curve.png of the policies' curves."""
         lines = ["| policy | method | samples seen | score | 95% CI |", "|---|---|---:|---:|---|"]
-        fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
+        curves = {}
         for policy in policies:
             points = self.curve_points(policy)
             for samples, score, low, high, key in points:
                 lines.append(f"| {policy} | {CURVE_POLICIES[policy]} ({key}) | {samples:,} | {score:.2f} | "
                              f"{low:.2f}-{high:.2f} |")
             if points:
-                samples, score, low, high, key = map(list, zip(*points))
-                ax.errorbar(samples, score, yerr=[[s - lo for s, lo in zip(score, low)],
-                                                  [hi - s for s, hi in zip(score, high)]],
-                            marker="o", ms=3, capsize=2, label=f"{CURVE_POLICIES[policy]} ({key[0]})")
+                curves[f"{CURVE_POLICIES[policy]} ({points[0][4]})"] = [point[:4] for point in points]
         write_text_atomic(self.out / "curve.md", "\n".join(lines) + "\n")
-        ax.set_xlabel("training samples seen")
-        ax.set_ylabel(f"score in D ({self.args.chains} chains)")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        fig.tight_layout()
-        with atomic_path(self.out / "curve.png", suffix=".png") as tmp:
-            fig.savefig(tmp)
-        plt.close(fig)
+        plot_curves(self.out / "curve.png", curves, f"score in D ({self.args.chains} chains)")
 
     def tables(self, runs: list[Path]) -> str:
         shown = subprocess.run(["susie-bench", "table", *(str(r / "results.json") for r in runs)],
                                capture_output=True, text=True, check=True).stdout
         write_text_atomic(self.out / "table.md", shown)
         columns = [(r.name, json.loads((r / "results.json").read_text())["task_info"]) for r in runs]
-        tasks = sorted({task for _, per_task in columns for task in per_task})
-        rows = ["| task | " + " | ".join(name for name, _ in columns) + " |", "|---|" + "---:|" * len(columns)]
-        rows += [f"| {task} | " + " | ".join(f"{t['success']}/{t['total']}" if (t := per_task.get(task)) else ""
-                                            for _, per_task in columns) + " |" for task in tasks]
-        write_text_atomic(self.out / "tasks.md", "\n".join(rows) + "\n")
+        write_text_atomic(self.out / "tasks.md", task_table(columns))
         return shown
 
 

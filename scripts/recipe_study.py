@@ -12,9 +12,10 @@ held-out phrasings, once per acting mode of the variant (deterministic, sampled,
 temporal ensembling). ``--curve VARIANT`` also evaluates the kept checkpoints (sampled, where
 the variant is evaluated that way): success against samples seen. Every step is a command that
 writes atomically and resumes, and the study's own state (``OUT/study.json``) records what
-is done, so rerunning the same command after a kill picks up where it stopped. The table (``OUT/table.md``, printed at the end) gives each
-evaluation's steps, samples seen, training minutes, per-instruction success, average length and
-its 95% interval; ``OUT/tasks.md`` the successes per task of each final evaluation.
+is done, so rerunning the same command after a kill picks up where it stopped. The table
+(``OUT/table.md``, printed at the end) gives each evaluation's steps, samples seen, training
+minutes, per-instruction success, average length and its 95% interval; ``OUT/tasks.md`` the
+successes per task of each final evaluation.
 
 Run it on an otherwise idle machine: the probe and the training share its cores with anything
 else that runs.
@@ -30,10 +31,10 @@ import sys
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from _commands import complete, run
+from _commands import complete, final_model, plot_curves, run, task_table
 
 from susie_bench.evaluation.metrics import intervals, summarize
-from susie_bench.files import atomic_path, write_json_atomic, write_text_atomic
+from susie_bench.files import write_json_atomic, write_text_atomic
 from susie_bench.training.options import PolicyOptions
 from susie_bench.training.policy import TRAIN_PRESETS
 
@@ -136,7 +137,7 @@ class Study:
     def train(self, name: str) -> Path:
         state = self.probe(name)
         out = self.out / "runs" / name
-        final = out / "checkpoints" / f"{state['steps']:07d}" / "model"
+        final = final_model(out, state["steps"])
         if not final.is_dir():
             run(self.train_command(name, out, state["steps"], (out / "run.json").exists(), True),
                 self.out / "study.log")
@@ -170,16 +171,10 @@ class Study:
     def curve_plot(self, names: list[str]) -> Path | None:
         """OUT/curve.png: average length (95% interval) against samples seen, one line per
         variant of ``names`` (its evaluations in its curve mode at the kept checkpoints)."""
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-
-        fig, ax = plt.subplots(figsize=(6, 3.5), dpi=100)
-        drawn = False
+        curves = {}
         for name in names:
             mode = curve_mode(name)
-            points = []
+            points = curves.setdefault(f"{name} ({mode})", [])
             final = self.state["variants"].get(name, {}).get("steps")
             runs = [*(self.out / "eval").glob(f"{name}-{mode}-step*/results.json"),
                     self.out / "eval" / f"{name}-{mode}" / "results.json"]
@@ -191,25 +186,8 @@ class Study:
                 step = int(step) if results.parent.name != f"{name}-{mode}" else final
                 low, high = intervals(records)["avg_seq_len"]
                 points.append((step * self.batch, summarize(records)["avg_seq_len"], low, high))
-            if points:
-                samples, mean, low, high = map(list, zip(*sorted(points)))
-                ax.errorbar(samples, mean, yerr=[[m - lo for m, lo in zip(mean, low)],
-                                                 [hi - m for m, hi in zip(mean, high)]],
-                            marker="o", ms=3, capsize=2, label=f"{name} ({mode})")
-                drawn = True
-        if not drawn:
-            plt.close(fig)
-            return None
-        ax.set_xlabel("training samples seen")
-        ax.set_ylabel(f"average length, {self.args.chains} chains in D")
-        ax.grid(alpha=0.3)
-        ax.legend()
-        fig.tight_layout()
         path = self.out / "curve.png"
-        with atomic_path(path, suffix=".png") as tmp:
-            fig.savefig(tmp)
-        plt.close(fig)
-        return path
+        return path if plot_curves(path, curves, f"average length, {self.args.chains} chains in D") else None
 
     def evaluations(self) -> list[tuple[str, str, str, Path]]:
         """(variant, acting mode, curve step or "", run directory) of every complete evaluation."""
@@ -224,14 +202,8 @@ class Study:
 
     def task_table(self) -> str:
         """Successes / attempts per task (rows) of each variant's final evaluations (columns)."""
-        final = [(f"{name} {mode}", json.loads((run_dir / "results.json").read_text())["task_info"])
-                 for name, mode, step, run_dir in self.evaluations() if not step]
-        tasks = sorted({task for _, per_task in final for task in per_task})
-        lines = ["| task | " + " | ".join(label for label, _ in final) + " |", "|---|" + "---:|" * len(final)]
-        for task in tasks:
-            cells = [f"{t['success']}/{t['total']}" if (t := per_task.get(task)) else "" for _, per_task in final]
-            lines.append(f"| {task} | " + " | ".join(cells) + " |")
-        return "\n".join(lines) + "\n"
+        return task_table([(f"{name} {mode}", json.loads((run_dir / "results.json").read_text())["task_info"])
+                           for name, mode, step, run_dir in self.evaluations() if not step])
 
     def table(self) -> str:
         lines = ["| variant | acting | steps | samples seen | training min | 1 | 2 | 3 | 4 | 5 | avg len (95% CI) |",

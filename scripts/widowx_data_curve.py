@@ -21,7 +21,7 @@ import shlex
 import sys
 from pathlib import Path
 
-from _commands import complete, run
+from _commands import complete, final_model, run
 
 from susie_bench.evaluation.metrics import wilson_interval
 from susie_bench.files import write_json_atomic, write_text_atomic
@@ -71,7 +71,7 @@ def main() -> None:
                 run(["susie-bench", "collect", *common, "--trajectories", str(count), "--split", split,
                      *(["--resume"] if (data / split).exists() else [])], log)
         run_dir = out / "runs" / str(size)
-        final = run_dir / "checkpoints" / f"{args.steps:07d}" / "model"
+        final = final_model(run_dir, args.steps)
         train = ["susie-bench", "train", args.kind, "--data", str(data), "--config", args.config, "--steps",
                  str(args.steps), "--out", str(run_dir), "--no-progress", *shlex.split(args.train_flags)]
         if not final.is_dir():
