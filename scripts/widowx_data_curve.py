@@ -8,7 +8,8 @@ seed for every size, so the smaller sets are the larger ones' first trajectories
 compressed) and a small validation split; ``susie-bench train KIND`` on it for ``--steps``
 steps (the same for every size: what changes is the data); ``susie-bench run`` of the trained
 policy in each scene on the protocol's trials (``--episodes``, 10 the paper's; more add further
-placements drawn the same way). Every step is a command that resumes after a kill, and what is
+placements drawn the same way), acting sampled as the CALVIN recipe study chose
+(``--agent-kwargs``). Every step is a command that resumes after a kill, and what is
 done is recorded in ``OUT/curve.json``, so rerunning the command picks up where it stopped. The
 table (``OUT/table.md``) gives each size's success per scene with its 95% interval.
 """
@@ -45,6 +46,9 @@ def main() -> None:
     parser.add_argument("--config", default="cpu", help="its named config (tiny: tests)")
     parser.add_argument("--steps", type=int, default=6000, help="training steps at every size (default 6000)")
     parser.add_argument("--train-flags", default="", help="more susie-bench train flags, one string (the recipe)")
+    parser.add_argument("--agent-kwargs", default="deterministic=false",
+                        help="--agent-kwarg settings of the evaluations, comma-separated (default: sampled acting, "
+                             "as the CALVIN recipe study chose)")
     parser.add_argument("--episodes", type=int, default=10, help="trials per task (default 10, the paper's)")
     parser.add_argument("--ep-len", type=int, default=120, help="steps per trial (default 120, the protocol's)")
     parser.add_argument("--image-size", type=int, default=96, help="collected frames' side (default 96)")
@@ -83,6 +87,7 @@ def main() -> None:
                 run(["susie-bench", "run", "--agent", AGENTS[args.kind], "--agent-kwarg", f"checkpoint={final}",
                      "--env", f"widowx-{scene}", "--episodes", str(args.episodes), "--ep-len", str(args.ep_len),
                      "--workers", str(args.workers), "--out", str(eval_dir), "--no-progress",
+                     *(a for kw in args.agent_kwargs.split(",") if kw for a in ("--agent-kwarg", kw)),
                      *(["--resume"] if eval_dir.exists() else [])], log)
             info = json.loads((eval_dir / "results.json").read_text())["task_info"]
             point[scene] = [sum(t["success"] for t in info.values()), sum(t["total"] for t in info.values())]

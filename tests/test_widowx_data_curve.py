@@ -31,6 +31,8 @@ def test_the_curve_collects_trains_and_evaluates_each_size(tmp_path):
         assert f"--data {out / 'data' / size}" in point["train"]
         manifest = json.loads((out / "data" / size / "training" / "collection.json").read_text())
         assert manifest["complete"] and len(manifest["trajectories"]) == int(size)
+        results = json.loads((out / "eval" / f"{size}-B" / "results.json").read_text())
+        assert "deterministic=false" in results["command"]  # the chosen recipe acts sampled
     table = (out / "table.md").read_text()
     assert table in done.stdout and table.index("| 2 |") < table.index("| 3 |")
     again = curve(out)
