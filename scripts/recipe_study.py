@@ -160,13 +160,14 @@ class Study:
         return out
 
     def curve(self, name: str) -> None:
-        """The variant's success at every kept checkpoint in its curve mode (the last one's is
-        its main evaluation)."""
+        """The variant's success at every ``--curve-every`` checkpoint in its curve mode (the
+        last one's is its main evaluation; the latest periodic checkpoints are not points)."""
         final = self.state["variants"][name]["steps"]
         mode = curve_mode(name)
         for model in sorted((self.out / "runs" / name / "checkpoints").glob("[0-9]*/model")):
-            if int(model.parent.name) != final:
-                self.evaluate(name, model, mode, f"-step{int(model.parent.name)}")
+            step = int(model.parent.name)
+            if step % self.args.curve_every == 0 and step != final:
+                self.evaluate(name, model, mode, f"-step{step}")
 
     def curve_plot(self, names: list[str]) -> Path | None:
         """OUT/curve.png: average length (95% interval) against samples seen, one line per

@@ -4,6 +4,7 @@ in each acting mode, the learning curve, the table, and a rerun that redoes noth
 from __future__ import annotations
 
 import json
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -52,7 +53,10 @@ def test_the_study_trains_evaluates_and_tabulates_each_variant(tmp_path):
     tasks = (out / "tasks.md").read_text().splitlines()
     assert tasks[0].count("|") == 1 + 7 + 1 and "regression-96 no-ensemble" in tasks[0]  # the seven final evaluations
     assert all(row.count("/") >= 1 for row in tasks[2:]) and len(tasks) > 2
-    # Everything done is kept: a rerun trains and evaluates nothing again.
+    # Everything done is kept: a rerun trains and evaluates nothing again, and a periodic
+    # checkpoint between two curve points (the last few are kept too) is not a point.
+    checkpoints = out / "runs" / "diffusion-96" / "checkpoints"
+    shutil.copytree(checkpoints / "0000100", checkpoints / "0000150")
     again = study(data, out, "--variants", "regression-96,diffusion-96", "--curve", "regression-96,diffusion-96")
     assert again.returncode == 0 and "$ susie-bench" not in again.stdout
     changed = study(data, out, "--chains", "3")  # another setting: refused
