@@ -7,19 +7,23 @@ single tasks), with learning curves.
 Trains, in order, each with ``susie-bench train KIND --config cpu`` (``--no-pack-images``: the
 images of a CALVIN-scale set do not fit a disk twice) and resuming after a kill: LCBC, SuSIE's
 goal-conditioned policy (``gcbc``), SuSIE's subgoal model, Oracle GCBC and MOO, each for its
-``--steps`` and keeping a checkpoint every ``--keep-every`` steps. As soon as a method's models
-are trained, ``susie-bench run`` evaluates it: ``--chains`` chains in D with CALVIN's held-out
-phrasings (``OUT/eval/<method>-ABC-D-sampled``, ``-deterministic``, and for the language-conditioned
-agents ``-sampled-grounded``: ``grounding=nearest-task``), and for SuSIE and Oracle GCBC Table 3's
+``--steps`` and keeping a checkpoint every ``--keep-every`` steps. Each trained model is exported
+as it ships (``susie-bench export``, fp16) to ``--models-dir`` as ``<model>-<config>``, and the
+evaluations run those copies. As soon as a method's models exist, ``susie-bench run`` evaluates
+it into ``--eval-dir``: ``--chains`` chains in D with CALVIN's held-out phrasings
+(``<method>-<config>-ABC-D-sampled``, ``-deterministic``, and for the language-conditioned agents
+``-sampled-grounded``: ``grounding=nearest-task``), and for SuSIE and Oracle GCBC Table 3's
 protocol (``-table3-sampled``, ``-table3-deterministic``: 25 episodes per task). Then every kept
-checkpoint of the ``--curve`` policies is evaluated in its method's first evaluation (``-step<N>``):
-success against samples seen, ``OUT/curve.md`` and ``OUT/curve.png``. ``OUT/table.md`` is
-``susie-bench table`` of the final evaluations (the paper's rows beside ours, 95% intervals) and
-``OUT/tasks.md`` their successes per task. Everything done is recorded (``OUT/agents.json``),
-so rerunning the same command picks up where it stopped, across sessions.
+checkpoint of the ``--curve`` policies is exported and evaluated in its method's first evaluation
+(``OUT/eval/...-step<N>``): success against samples seen, ``OUT/curve.md`` and ``OUT/curve.png``.
+``OUT/table.md`` is ``susie-bench table`` of the final evaluations (the paper's rows beside ours,
+95% intervals) and ``OUT/tasks.md`` their successes per task. Everything done is recorded
+(``OUT/agents.json``), so rerunning the same command picks up where it stopped, across sessions.
 
-Shipping a model is then ``susie-bench export RUN/checkpoints/<N>/model
-susie_bench/checkpoints/<name>-cpu`` and a leaderboard run with the agent's defaults.
+Shipping is the same command from the repository's root with ``--models-dir
+susie_bench/checkpoints --eval-dir leaderboard``: the models replace the shipped ones as they are
+trained, and each evaluation is a leaderboard entry whose command names the shipped model by its
+path in the repository, so it reruns from a clean clone.
 """
 
 from __future__ import annotations
@@ -93,8 +97,11 @@ class Agents:
             sys.exit(f"error: {self.state_path} was made with {self.state['settings']}; "
                      "use those settings or a new --out")
         self.steps, self.init_from = steps, init
+        self.models_dir = Path(args.models_dir) if args.models_dir else self.out / "models"
+        self.eval_dir = Path(args.eval_dir) if args.eval_dir else self.out / "eval"
 
     def train(self, name: str) -> Path:
+        """The model ``name`` trained (its run's final model), then exported: the copy evaluated."""
         kind, flags, _ = MODELS[name]
         run_dir, steps = self.out / "runs" / name, self.steps[name]
         command = ["susie-bench", "train", kind, "--data", self.args.data, "--config", self.args.config,
@@ -107,11 +114,22 @@ class Agents:
             run(command + (["--resume"] if (run_dir / "run.json").exists() else []), self.log)
         self.state["models"][name] = {"command": shlex.join(command), "model": str(model)}
         write_json_atomic(self.state_path, self.state)
-        return model
+        return self.export(model, self.models_dir / f"{name}-{self.args.config}")
 
-    def evaluate(self, method: str, models: dict[str, Path], suffix: str, kwargs: tuple[str, ...]) -> Path:
+    def export(self, model: Path, dest: Path) -> Path:
+        """``dest``: ``model`` as it ships (fp16), exported unless ``dest`` already is its copy."""
+        meta = dest / "meta.json"
+        if not (meta.is_file() and json.loads(meta.read_text()).get("exported_from") == str(model.resolve())):
+            run(["susie-bench", "export", str(model), str(dest)], self.log)
+        return dest
+
+    def evaluation(self, method: str, suffix: str = "") -> str:
+        return f"{method}-{self.args.config}-ABC-D{suffix}"
+
+    def evaluate(self, method: str, models: dict[str, Path], suffix: str, kwargs: tuple[str, ...],
+                 where: Path | None = None) -> Path:
         agent, options, _ = AGENTS[method]
-        out = self.out / "eval" / f"{method}-ABC-D{suffix}"
+        out = (where or self.eval_dir) / self.evaluation(method, suffix)
         if not complete(out / "results.json"):
             protocol = (["--protocol", "single-task", "--episodes", str(self.args.episodes)]
                         if suffix.startswith("-table3") else ["--num-chains", str(self.args.chains)])
@@ -125,13 +143,16 @@ class Agents:
 
     def curve(self, policy: str, models: dict[str, Path]) -> None:
         """The policy's method evaluated at every kept checkpoint but the last (its main evaluation),
-        in the method's first evaluation (Table 3 for Oracle GCBC, the chains otherwise)."""
+        in the method's first evaluation (Table 3 for Oracle GCBC, the chains otherwise), each
+        checkpoint exported as the final one is (OUT/curve-models) and evaluated into OUT/eval."""
         method = CURVE_POLICIES[policy]
         suffix, kwargs = AGENTS[method][2][0]
         for model in sorted((self.out / "runs" / policy / "checkpoints").glob("[0-9]*/model")):
             step = int(model.parent.name)
             if step % self.args.keep_every == 0 and step != self.steps[policy]:
-                self.evaluate(method, {**models, policy: model}, f"{suffix}-step{step}", kwargs)
+                exported = self.export(model, self.out / "curve-models" / f"{policy}-{self.args.config}-step{step}")
+                self.evaluate(method, {**models, policy: exported}, f"{suffix}-step{step}", kwargs,
+                              self.out / "eval")
 
     def curve_points(self, policy: str) -> list[tuple[int, float, float, float, str]]:
         """(samples seen, score, 95% low, high, what the score is) of the policy's curve: average
@@ -139,13 +160,15 @@ class Agents:
         method = CURVE_POLICIES[policy]
         suffix, _ = AGENTS[method][2][0]
         batch = json.loads((self.out / "runs" / policy / "run.json").read_text())["args"]["batch_size"]
+        name = self.evaluation(method, suffix)
+        runs = [(self.steps[policy], self.eval_dir / name)]
+        runs += [(int(d.name.rpartition("-step")[2]), d) for d in (self.out / "eval").glob(f"{name}-step[0-9]*")]
         points = []
-        for results in (self.out / "eval").glob(f"{method}-ABC-D{suffix}*/results.json"):
-            head, _, step = results.parent.name.partition(f"{method}-ABC-D{suffix}")[2].partition("-step")
-            if head or not complete(results):
+        for step, run_dir in runs:
+            results = run_dir / "results.json"
+            if not complete(results):
                 continue
-            step = int(step) if step else self.steps[policy]
-            records = [json.loads(line) for line in open(results.parent / "chains.jsonl")]
+            records = [json.loads(line) for line in open(run_dir / "chains.jsonl")]
             if suffix.startswith("-table3"):  # equal episodes per task: the mean rate is the overall one
                 key, successes = "success rate", sum(r["num_successes"] for r in records)
                 score, (low, high) = successes / len(records), wilson_interval(successes, len(records))
@@ -186,6 +209,10 @@ def main() -> None:
                         + ", ".join(f"{name}={steps}" for name, (_, _, steps) in MODELS.items()))
     parser.add_argument("--init-from", default="", help="MODEL=DIR,...: start a policy from these trained weights "
                         "of the same config (a model directory); the policies only")
+    parser.add_argument("--models-dir", default=None, help="where the trained models are exported, as "
+                        "<model>-<config> (default OUT/models; shipping: susie_bench/checkpoints)")
+    parser.add_argument("--eval-dir", default=None, help="where the final evaluations go (default OUT/eval; "
+                        "shipping: leaderboard)")
     parser.add_argument("--keep-every", type=int, default=10_000, help="steps between kept checkpoints (default 10000)")
     parser.add_argument("--methods", default=",".join(AGENTS),
                         help=f"comma-separated, in order (default {','.join(AGENTS)})")

@@ -20,7 +20,7 @@ def agents(data: Path, out: Path, *extra: str) -> subprocess.CompletedProcess:
     command = [sys.executable, str(SCRIPT), "--data", str(data), "--out", str(out), "--config", "tiny",
                "--steps", "lcbc=100,gcbc=100,subgoal=50,oracle-gcbc=50", "--keep-every", "50", "--chains", "2",
                "--episodes", "1", "--ep-len", "6", "--workers", "1", "--methods", "lcbc,susie,oracle-gcbc",
-               "--curve", "lcbc,gcbc,oracle-gcbc", *extra]
+               "--curve", "lcbc,gcbc,oracle-gcbc", "--eval-dir", str(out.parent / "board"), *extra]
     return subprocess.run(command, capture_output=True, text=True, timeout=900)
 
 
@@ -33,18 +33,25 @@ def test_every_method_is_trained_evaluated_and_tabulated(tmp_path):
     state = json.loads((out / "agents.json").read_text())
     assert list(state["models"]) == ["lcbc", "gcbc", "subgoal", "oracle-gcbc"]  # the order trained; no moo
     assert "--steps 100 --keep-every 50" in state["models"]["lcbc"]["command"]
-    evaluated = sorted(p.name for p in (out / "eval").iterdir())
-    assert evaluated == sorted(["lcbc-ABC-D-sampled", "lcbc-ABC-D-deterministic", "lcbc-ABC-D-sampled-grounded",
-                                "lcbc-ABC-D-sampled-step50", "susie-ABC-D-sampled", "susie-ABC-D-deterministic",
-                                "susie-ABC-D-sampled-grounded", "susie-ABC-D-table3-sampled",
-                                "susie-ABC-D-table3-deterministic", "susie-ABC-D-sampled-step50",
-                                "oracle-gcbc-ABC-D-table3-sampled", "oracle-gcbc-ABC-D-table3-deterministic"])
-    for name in evaluated:
-        results = json.loads((out / "eval" / name / "results.json").read_text())
-        assert results["complete"]
-    step50 = json.loads((out / "eval" / "susie-ABC-D-sampled-step50" / "results.json").read_text())
-    assert "runs/gcbc/checkpoints/0000050/model" in step50["command"]  # the curve varies the policy only
-    assert "runs/subgoal/checkpoints/0000050/model" in step50["command"]
+    finals = sorted(p.name for p in (tmp_path / "board").iterdir())  # --eval-dir
+    assert finals == sorted(f"{method}-tiny-ABC-D-{mode}" for method, mode in (
+        ("lcbc", "sampled"), ("lcbc", "deterministic"), ("lcbc", "sampled-grounded"), ("susie", "sampled"),
+        ("susie", "deterministic"), ("susie", "sampled-grounded"), ("susie", "table3-sampled"),
+        ("susie", "table3-deterministic"), ("oracle-gcbc", "table3-sampled"), ("oracle-gcbc", "table3-deterministic")))
+    points = sorted(p.name for p in (out / "eval").iterdir())
+    assert points == ["lcbc-tiny-ABC-D-sampled-step50", "susie-tiny-ABC-D-sampled-step50"]
+    for run_dir in [tmp_path / "board" / name for name in finals] + [out / "eval" / name for name in points]:
+        assert json.loads((run_dir / "results.json").read_text())["complete"]
+    # Every evaluation runs the models as exported (fp16, as they ship), not the runs' checkpoints.
+    assert sorted(p.name for p in (out / "models").iterdir()) == ["gcbc-tiny", "lcbc-tiny", "oracle-gcbc-tiny",
+                                                                  "subgoal-tiny"]
+    lcbc = json.loads((tmp_path / "board" / "lcbc-tiny-ABC-D-sampled" / "results.json").read_text())
+    assert f"checkpoint={out / 'models' / 'lcbc-tiny'}" in lcbc["command"]
+    meta = json.loads((out / "models" / "lcbc-tiny" / "meta.json").read_text())
+    assert meta["exported_dtype"] == "float16" and meta["exported_from"].endswith("runs/lcbc/checkpoints/0000100/model")
+    step50 = json.loads((out / "eval" / "susie-tiny-ABC-D-sampled-step50" / "results.json").read_text())
+    assert f"policy={out / 'curve-models' / 'gcbc-tiny-step50'}" in step50["command"]  # the curve varies the policy
+    assert f"subgoal={out / 'models' / 'subgoal-tiny'}" in step50["command"]
     curve = (out / "curve.md").read_text().splitlines()
     assert [row.split(" | ")[2] for row in curve[2:]] == ["400", "800", "400", "800", "400"]  # tiny's batch of 8
     assert "avg len" in curve[2] and "success rate" in curve[-1]  # Oracle GCBC's is Table 3's
