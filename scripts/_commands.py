@@ -36,6 +36,15 @@ def final_model(run_dir: Path, steps: int) -> Path:
     return run_dir / "checkpoints" / f"{steps:07d}" / "model"
 
 
+def export(model: Path, dest: Path, log: Path) -> Path:
+    """``dest``: the trained ``model`` as it ships (``susie-bench export``, fp16), exported unless
+    ``dest`` already is its copy (its meta.json names ``model`` as where it came from)."""
+    meta = dest / "meta.json"
+    if not (meta.is_file() and json.loads(meta.read_text()).get("exported_from") == str(model.resolve())):
+        run(["susie-bench", "export", str(model), str(dest)], log)
+    return dest
+
+
 def task_table(columns: Sequence[tuple[str, Mapping[str, Any]]]) -> str:
     """Successes / attempts per task (rows) of runs (columns: a label and the run's ``task_info``)."""
     tasks = sorted({task for _, per_task in columns for task in per_task})

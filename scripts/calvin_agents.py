@@ -35,7 +35,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from _commands import complete, final_model, plot_curves, run, task_table
+from _commands import complete, export, final_model, plot_curves, run, task_table
 
 from susie_bench.evaluation.metrics import intervals, summarize, wilson_interval
 from susie_bench.files import write_json_atomic, write_text_atomic
@@ -114,14 +114,7 @@ class Agents:
             run(command + (["--resume"] if (run_dir / "run.json").exists() else []), self.log)
         self.state["models"][name] = {"command": shlex.join(command), "model": str(model)}
         write_json_atomic(self.state_path, self.state)
-        return self.export(model, self.models_dir / f"{name}-{self.args.config}")
-
-    def export(self, model: Path, dest: Path) -> Path:
-        """``dest``: ``model`` as it ships (fp16), exported unless ``dest`` already is its copy."""
-        meta = dest / "meta.json"
-        if not (meta.is_file() and json.loads(meta.read_text()).get("exported_from") == str(model.resolve())):
-            run(["susie-bench", "export", str(model), str(dest)], self.log)
-        return dest
+        return export(model, self.models_dir / f"{name}-{self.args.config}", self.log)
 
     def evaluation(self, method: str, suffix: str = "") -> str:
         return f"{method}-{self.args.config}-ABC-D{suffix}"
@@ -150,7 +143,8 @@ class Agents:
         for model in sorted((self.out / "runs" / policy / "checkpoints").glob("[0-9]*/model")):
             step = int(model.parent.name)
             if step % self.args.keep_every == 0 and step != self.steps[policy]:
-                exported = self.export(model, self.out / "curve-models" / f"{policy}-{self.args.config}-step{step}")
+                exported = export(model, self.out / "curve-models" / f"{policy}-{self.args.config}-step{step}",
+                                  self.log)
                 self.evaluate(method, {**models, policy: exported}, f"{suffix}-step{step}", kwargs,
                               self.out / "eval")
 

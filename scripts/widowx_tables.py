@@ -6,14 +6,20 @@ bridge-like collection (and the video clips), then run in scenes A, B and C.
 Trains, each with ``susie-bench train ... --config cpu`` and resuming after a kill: LCBC, MOO,
 Oracle GCBC, SuSIE's goal-conditioned policy (``gcbc``), SuSIE's subgoal model twice (robot data
 only; robot data with the clips, Table 4), UniPi's video and inverse-dynamics models. Then runs
-``susie-bench run`` for every agent in every scene: the protocol's 10 fixed trials per task
-(``OUT/eval/<method>-widowx-<scene>``, the leaderboard's names) and, with ``--more-episodes N``,
+``susie-bench run`` for every agent in every scene, on the models as they ship (exported to fp16
+into ``--models-dir`` as ``<model>-widowx-<config>``) and acting as the CALVIN recipe study chose
+(the policies sampled, SuSIE's deterministic; ``--agent-kwargs`` adds to it): the protocol's 10
+fixed trials per task (``<eval-dir>/<method>-widowx-<scene>``, the leaderboard's names) and, with
+``--more-episodes N``,
 N trials per task (``...-<N>``: the fixed 10 and further placements drawn the same way), so a
 ranking does not rest on ten coin flips. ``OUT/tables.md`` and ``.tex`` are ``susie-bench
 table`` of the 10-trial runs (Tables 2, 3 and 4, the paper's rows beside ours, 95% intervals),
-``OUT/tables-N.md`` of the N-trial ones; the runs are the leaderboard's entries as they are.
-Everything done is recorded (``OUT/tables.json``), so rerunning the command picks up where it
-stopped.
+``OUT/tables-N.md`` of the N-trial ones. Everything done is recorded (``OUT/tables.json``), so
+rerunning the command picks up where it stopped.
+
+Shipping is the same command from the repository's root with ``--models-dir
+susie_bench/checkpoints --eval-dir leaderboard``: the runs are then leaderboard entries whose
+commands name the shipped models by their paths in the repository.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from _commands import complete, final_model, run
+from _commands import complete, export, final_model, run
 
 from susie_bench.files import write_json_atomic, write_text_atomic
 
@@ -41,14 +47,17 @@ MODELS = {
     "video": ("video", (), "video_steps"),
     "inverse-dynamics": ("inverse-dynamics", (), "inverse_steps"),
 }
-# leaderboard method -> (agent, --agent-kwarg name -> model)
+# leaderboard method -> (agent, --agent-kwarg name -> model, acting): the acting the CALVIN recipe
+# study chose, the policies sampled (a deterministic one stalls) and SuSIE's deterministic (there it
+# did as well on chains and better on Table 3); UniPi has no such choice.
+SAMPLED = ("deterministic=false",)
 AGENTS = {
-    "lcbc": ("lcbc", {"checkpoint": "lcbc"}),
-    "moo": ("moo", {"checkpoint": "moo"}),
-    "oracle-gcbc": ("oracle-gcbc", {"checkpoint": "oracle-gcbc"}),
-    "susie": ("susie", {"subgoal": "subgoal-clips", "policy": "gcbc"}),
-    "susie-robot-only": ("susie", {"subgoal": "subgoal-robot", "policy": "gcbc"}),
-    "unipi": ("unipi", {"video": "video", "inverse_dynamics": "inverse-dynamics"}),
+    "lcbc": ("lcbc", {"checkpoint": "lcbc"}, SAMPLED),
+    "moo": ("moo", {"checkpoint": "moo"}, SAMPLED),
+    "oracle-gcbc": ("oracle-gcbc", {"checkpoint": "oracle-gcbc"}, SAMPLED),
+    "susie": ("susie", {"subgoal": "subgoal-clips", "policy": "gcbc"}, ("deterministic=true",)),
+    "susie-robot-only": ("susie", {"subgoal": "subgoal-robot", "policy": "gcbc"}, ("deterministic=true",)),
+    "unipi": ("unipi", {"video": "video", "inverse_dynamics": "inverse-dynamics"}, ()),
 }
 
 
@@ -64,6 +73,9 @@ def main() -> None:
     parser.add_argument("--inverse-steps", type=int, default=5_000, help="UniPi's inverse dynamics (default 5000)")
     parser.add_argument("--train-flags", default="", help="more flags for the policies' training, one string (the recipe)")
     parser.add_argument("--agent-kwargs", default="", help="more --agent-kwarg settings for every agent, comma-separated")
+    parser.add_argument("--models-dir", default=None, help="where the trained models are exported, as "
+                        "<model>-widowx-<config> (default OUT/models; shipping: susie_bench/checkpoints)")
+    parser.add_argument("--eval-dir", default=None, help="where the runs go (default OUT/eval; shipping: leaderboard)")
     parser.add_argument("--more-episodes", type=int, default=0, help="also run N trials per task (default: none)")
     parser.add_argument("--methods", default=",".join(AGENTS), help=f"comma-separated (default {','.join(AGENTS)})")
     parser.add_argument("--ep-len", type=int, default=None, help="steps per trial (default: the protocol's 120)")
@@ -77,11 +89,13 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     log, state_path = out / "tables.log", out / "tables.json"
     settings = {k: str(Path(v).resolve()) if k in ("data", "clips") else v for k, v in vars(args).items()
-                if k not in ("out", "workers", "methods", "more_episodes")}
+                if k not in ("out", "workers", "methods", "more_episodes", "models_dir", "eval_dir")}
     state = json.loads(state_path.read_text()) if state_path.exists() else {"settings": settings, "models": {}}
     if state["settings"] != settings:
         sys.exit(f"error: {state_path} was made with {state['settings']}; use those settings or a new --out")
 
+    models_dir = Path(args.models_dir) if args.models_dir else out / "models"
+    eval_root = Path(args.eval_dir) if args.eval_dir else out / "eval"
     needed = {model for method in methods for model in AGENTS[method][1].values()}
     models = {}
     for name in (m for m in MODELS if m in needed):
@@ -92,21 +106,22 @@ def main() -> None:
             flags += shlex.split(args.train_flags)
         train = ["susie-bench", "train", kind, "--data", args.data, "--config", args.config, "--steps", str(steps),
                  "--out", str(run_dir), "--no-progress", *flags]
-        models[name] = final_model(run_dir, steps)
-        if not models[name].is_dir():
+        trained = final_model(run_dir, steps)
+        if not trained.is_dir():
             run(train + (["--resume"] if (run_dir / "run.json").exists() else []), log)
-        state["models"][name] = {"command": shlex.join(train), "model": str(models[name])}
+        models[name] = export(trained, models_dir / f"{name}-widowx-{args.config}", log)
+        state["models"][name] = {"command": shlex.join(train), "model": str(trained), "exported": str(models[name])}
         write_json_atomic(state_path, state)
 
     extra = [kw for kw in args.agent_kwargs.split(",") if kw]
     runs: dict[str, list[Path]] = {}  # "" (the 10 fixed trials) or "-N" -> results.json files
     for method in methods:
-        agent, kwargs = AGENTS[method]
-        settings = [f"{option}={models[model]}" for option, model in kwargs.items()] + extra
+        agent, kwargs, acting = AGENTS[method]
+        settings = [f"{option}={models[model]}" for option, model in kwargs.items()] + list(acting) + extra
         for scene in SCENES:
             for episodes, suffix in ((None, ""), *(((args.more_episodes, f"-{args.more_episodes}"),)
                                                    if args.more_episodes else ())):
-                eval_dir = out / "eval" / f"{method}-widowx-{scene}{suffix}"
+                eval_dir = eval_root / f"{method}-widowx-{scene}{suffix}"
                 if not complete(eval_dir / "results.json"):
                     command = ["susie-bench", "run", "--agent", agent, "--env", f"widowx-{scene}", "--workers",
                                str(args.workers), "--out", str(eval_dir), "--no-progress",

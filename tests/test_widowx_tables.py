@@ -40,6 +40,13 @@ def test_every_method_trains_and_runs_in_every_scene(tmp_path):
     for suffix, trials in (("", 10), ("-1", 1)):  # the protocol's 10 fixed trials; --more-episodes 1
         info = json.loads((out / "eval" / f"moo-widowx-B{suffix}" / "results.json").read_text())
         assert info["complete"] and {t["total"] for t in info["task_info"].values()} == {trials}
+    # The runs use the models as exported (fp16, as they ship), acting as the CALVIN study chose.
+    assert sorted(p.name for p in (out / "models").iterdir()) == sorted(f"{m}-widowx-tiny" for m in state["models"])
+    commands = {m: json.loads((out / "eval" / f"{m}-widowx-A" / "results.json").read_text())["command"]
+                for m in methods}
+    assert f"checkpoint={out / 'models' / 'lcbc-widowx-tiny'}" in commands["lcbc"]
+    assert "deterministic=false" in commands["lcbc"] and "deterministic=false" in commands["oracle-gcbc"]
+    assert "deterministic=true" in commands["susie"] and "deterministic" not in commands["unipi"]
     shown = (out / "tables.md").read_text()
     assert shown in done.stdout and "Table 2" in shown and "Table 4" in shown
     assert (out / "tables.tex").read_text().count("\\begin{tabular}") >= 3 and (out / "tables-1.md").exists()
