@@ -1,23 +1,30 @@
 """How far the evaluation phrasings lie from the training ones in the bundled sentence encoder's
-space (MiniLM, 384-d, what every language-conditioned agent reads): for each task's evaluation
-phrasing, the task of its nearest training phrasing (cosine) and of the nearest task centroid
-(the mean of a task's training phrasings).
+space (MiniLM, 384-d, what every language-conditioned agent reads), and how well each way of
+finding an instruction's task (the agents' ``grounding``) finds it: the task of the nearest
+training phrasing (cosine), of the nearest task centroid (the mean of a task's training
+phrasings: ``nearest-task``) and of the linear discriminant fitted on the training phrasings
+(``discriminant``, :class:`susie_bench.agents.grounding.TaskDiscriminant`).
 
     python benchmarks/instruction_embeddings.py
     python benchmarks/instruction_embeddings.py --eval my_instructions.json   # a user's phrasings
 
-A phrasing whose nearest neighbour belongs to another task ("swivel the red block to the left"
-next to the pushes) is one a language-conditioned policy trained on the training phrasings can
-hardly tell apart from that task: the accuracies bound what such a policy can recover from
-language alone. CALVIN evaluates on phrasings held out from training in the same way.
+Two measures, because a new phrasing can be new in two ways: CALVIN's held-out phrasings (new
+verbs: "swivel", "douse", "glide"), and each training phrasing left out in turn and found among
+the others (phrasings in the training set's own style, which differ from another task's in a
+colour or a direction). A phrasing whose nearest neighbour belongs to another task ("swivel the
+red block to the left" next to the pushes) is one a language-conditioned policy trained on the
+training phrasings can hardly tell apart from that task: the accuracies bound what such a
+policy can recover from language alone.
 """
 
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 
 import numpy as np
 
+from susie_bench.agents.grounding import TaskDiscriminant
 from susie_bench.text_encoder import embed
 from susie_bench.tasks.calvin.tasks import TASKS
 from susie_bench.tasks.instructions import instruction_sets
@@ -25,6 +32,23 @@ from susie_bench.tasks.instructions import instruction_sets
 
 def unit(x: np.ndarray) -> np.ndarray:
     return x / np.linalg.norm(x, axis=-1, keepdims=True)
+
+
+def nearest_phrasing(vectors: np.ndarray, labels: np.ndarray, tasks: int) -> Callable[[np.ndarray], int]:
+    return lambda query: int(labels[(vectors @ query).argmax()])
+
+
+def nearest_centroid(vectors: np.ndarray, labels: np.ndarray, tasks: int) -> Callable[[np.ndarray], int]:
+    centroids = unit(np.stack([vectors[labels == k].mean(0) for k in range(tasks)]))
+    return lambda query: int((centroids @ query).argmax())
+
+
+def discriminant(vectors: np.ndarray, labels: np.ndarray, tasks: int) -> Callable[[np.ndarray], int]:
+    return TaskDiscriminant([vectors[labels == k] for k in range(tasks)]).predict
+
+
+WAYS = {"nearest phrasing": nearest_phrasing, "nearest centroid (nearest-task)": nearest_centroid,
+        "discriminant": discriminant}
 
 
 def main() -> None:
@@ -38,23 +62,31 @@ def main() -> None:
     pairs = [(k, s) for k, name in enumerate(names) for s in train[name]]
     labels = np.array([k for k, _ in pairs])
     train_emb = unit(embed([s for _, s in pairs]))
-    centroids = unit(np.stack([train_emb[labels == k].mean(0) for k in range(len(names))]))
     queries = [(name, s) for name in evaluated for s in evaluated[name]]
     query_emb = unit(embed([s for _, s in queries]))
-    nearest = labels[(query_emb @ train_emb.T).argmax(1)]
-    nearest_centroid = (query_emb @ centroids.T).argmax(1)
     truth = np.array([names.index(name) for name, _ in queries])
 
     print(f"{len(queries)} evaluation phrasings ({args.eval}) against {len(pairs)} training phrasings "
-          f"({args.train}) of {len(names)} tasks")
-    print(f"nearest training phrasing of the right task: {np.mean(nearest == truth):.0%}; "
-          f"nearest task centroid right: {np.mean(nearest_centroid == truth):.0%}\n")
-    print("| task | evaluation phrasing | nearest phrasing's task | nearest centroid's task |")
-    print("|---|---|---|---|")
-    for (name, sentence), k, c, t in zip(queries, nearest, nearest_centroid, truth):
-        if k != t or c != t:
-            show = lambda j: "(right)" if j == t else names[j]  # noqa: E731
-            print(f"| {name} | {sentence} | {show(k)} | {show(c)} |")
+          f"({args.train}) of {len(names)} tasks\n")
+    print("| task found by | evaluation phrasings | training phrasings, each left out |")
+    print("|---|---:|---:|")
+    found = {}
+    for way, fit in WAYS.items():
+        predict = fit(train_emb, labels, len(names))
+        found[way] = np.array([predict(q) for q in query_emb])
+        left_out = []
+        for i in range(len(pairs)):
+            keep = np.arange(len(pairs)) != i
+            left_out.append(fit(train_emb[keep], labels[keep], len(names))(train_emb[i]) == labels[i])
+        print(f"| {way} | {np.mean(found[way] == truth):.0%} | {np.mean(left_out):.0%} |")
+
+    print("\nEvaluation phrasings that some way puts in another task:\n")
+    print("| task | evaluation phrasing | " + " | ".join(WAYS) + " |")
+    print("|---|---|" + "---|" * len(WAYS))
+    for j, ((name, sentence), t) in enumerate(zip(queries, truth)):
+        if any(found[way][j] != t for way in WAYS):
+            cells = ["(right)" if found[way][j] == t else names[found[way][j]] for way in WAYS]
+            print(f"| {name} | {sentence} | " + " | ".join(cells) + " |")
 
 
 if __name__ == "__main__":

@@ -12,7 +12,7 @@ as it ships (``susie-bench export``, fp16) to ``--models-dir`` as ``<model>-<con
 evaluations run those copies. As soon as a method's models exist, ``susie-bench run`` evaluates
 it into ``--eval-dir``: ``--chains`` chains in D with CALVIN's held-out phrasings
 (``<method>-<config>-ABC-D-sampled``, ``-deterministic``, and for the language-conditioned agents
-``-sampled-grounded``: ``grounding=nearest-task``), and for SuSIE and Oracle GCBC Table 3's
+``-sampled-grounded``: ``grounding=discriminant``), and for SuSIE and Oracle GCBC Table 3's
 protocol (``-table3-sampled``, ``-table3-deterministic``: 25 episodes per task). Then every kept
 checkpoint of the ``--curve`` policies is exported and evaluated in its method's first evaluation
 (``OUT/eval/...-step<N>``): success against samples seen, ``OUT/curve.md`` and ``OUT/curve.png``.
@@ -56,7 +56,9 @@ MODELS = {
 # is explicit, whatever the agent's default.
 SAMPLED = ("-sampled", ("deterministic=false",))
 DETERMINISTIC = ("-deterministic", ("deterministic=true",))
-GROUNDED = ("-sampled-grounded", ("deterministic=false", "grounding=nearest-task"))
+# (the discriminant finds a new phrasing's task as often as the study's nearest-task on CALVIN's
+# held-out phrasings, and far more often on phrasings in the training set's style)
+GROUNDED = ("-sampled-grounded", ("deterministic=false", "grounding=discriminant"))
 TABLE3 = (("-table3-sampled", SAMPLED[1]), ("-table3-deterministic", DETERMINISTIC[1]))
 AGENTS = {
     "lcbc": ("lcbc", {"checkpoint": "lcbc"}, (SAMPLED, DETERMINISTIC, GROUNDED)),

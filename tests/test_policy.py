@@ -688,9 +688,11 @@ def test_grounding_maps_a_new_phrasing_onto_a_trained_sentence_of_its_task(data,
     meta = json.loads((final / "meta.json").read_text())
     assert meta["instructions"] == {"open_drawer": ["open the drawer"], "turn_on_led": ["turn on the led light"]}
     grounded, raw = LCBCAgent(checkpoint=final, grounding="nearest-task"), LCBCAgent(checkpoint=final)
+    discriminant = LCBCAgent(checkpoint=final, grounding="discriminant")
     for phrasing, trained in (("pull the drawer out", "open the drawer"), ("switch the green led on",
                                                                              "turn on the led light")):
         np.testing.assert_array_equal(grounded.condition_embedding(phrasing), embed([trained])[0])
+        np.testing.assert_array_equal(discriminant.condition_embedding(phrasing), embed([trained])[0])
         np.testing.assert_array_equal(raw.condition_embedding(phrasing), embed([phrasing])[0])
     with pytest.raises(ValueError, match="grounding must be one of"):
         LCBCAgent(checkpoint=final, grounding="nearest")

@@ -19,8 +19,9 @@ class LCBCAgent(DiffusionPolicyAgent):
     SuSIE's CALVIN evaluation; a regression head has only this), ``threads``, ``ensemble``
     (temporal ensembling of the chunks, default true; false: each step's newest chunk's first
     action), ``grounding``: how the instruction becomes the policy's condition, ``"raw"`` (its
-    own sentence embedding, the paper's; default) or ``"nearest-task"`` (the nearest training
-    sentence's, :mod:`susie_bench.agents.grounding`)."""
+    own sentence embedding, the paper's; default), ``"nearest-task"`` or ``"discriminant"`` (a
+    training sentence's, of the task found by the centroid's cosine or by a linear discriminant,
+    :mod:`susie_bench.agents.grounding`)."""
 
     conditioning = "language"
     default_checkpoint = "lcbc-cpu"

@@ -46,7 +46,8 @@ class SusieAgent(DiffusionPolicyAgent):
       ``benchmarks/subgoal_prediction.py``);
     - ``subgoal_every``: steps between subgoals (default 20, SuSIE's CALVIN setting);
     - ``grounding``: the instruction the subgoal model is given, ``"raw"`` (as it comes, the
-      paper's; default) or ``"nearest-task"`` (the nearest of its training sentences,
+      paper's; default), ``"nearest-task"`` or ``"discriminant"`` (a training sentence of the
+      task found by the centroid's cosine or by a linear discriminant,
       :mod:`susie_bench.agents.grounding`);
     - ``device``, ``deterministic`` (the policy's sampling, default true), ``threads``,
       ``ensemble`` (temporal ensembling of the policy's chunks, default true).
