@@ -9,7 +9,9 @@ compressed) and a small validation split; ``susie-bench train KIND`` on it for `
 steps (the same for every size: what changes is the data); ``susie-bench run`` of the trained
 policy in each scene on the protocol's trials (``--episodes``, 10 the paper's; more add further
 placements drawn the same way), acting sampled as the CALVIN recipe study chose
-(``--agent-kwargs``). Every step is a command that resumes after a kill, and what is
+(``--agent-kwargs``); and, as a control, the same policy on the first ``--placements`` validation
+demonstrations' placements and tasks (held-out placements in the training kitchens: a policy
+that fails in A-C but succeeds here has learnt the tasks and not carried them over). Every step is a command that resumes after a kill, and what is
 done is recorded in ``OUT/curve.json``, so rerunning the command picks up where it stopped. The
 table (``OUT/table.md``) gives each size's success per scene with its 95% interval.
 """
@@ -21,9 +23,11 @@ import json
 import shlex
 import sys
 from pathlib import Path
+from typing import Any
 
 from _commands import complete, final_model, run
 
+from susie_bench.data.calvin_dataset import CalvinDataset
 from susie_bench.evaluation.metrics import wilson_interval
 from susie_bench.files import write_json_atomic, write_text_atomic
 
@@ -34,6 +38,51 @@ AGENTS = {"lcbc": "lcbc", "oracle-gcbc": "oracle-gcbc"}  # trainer kind -> agent
 def collected(split_dir: Path) -> bool:
     manifest = split_dir / "collection.json"
     return manifest.exists() and bool(json.loads(manifest.read_text()).get("complete"))
+
+
+def kwarg_value(text: str) -> Any:
+    """An --agent-kwarg value as ``susie-bench run`` reads it: JSON when it parses, else text."""
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError:
+        return text
+
+
+def placements(agent_name: str, kwargs: dict[str, Any], split_dir: Path, count: int, ep_len: int) -> dict[str, list[int]]:
+    """Successes and trials per task of the agent on the first ``count`` demonstrations of a
+    bridge-like split: each one's kitchen reset to its recorded placement, its instruction
+    given, ``ep_len`` steps at most, success by its task's own test. Trial k's sampling is
+    seeded with k, so the numbers repeat."""
+    from susie_bench.agents import make_agent
+    from susie_bench.envs.widowx.env import WidowXEnv
+    from susie_bench.tasks.widowx import bridge
+
+    records = CalvinDataset(split_dir.parent, split_dir.name).manifest["trajectories"]
+    size = json.loads((split_dir / "collection.json").read_text())["config"]["image_size"]
+    agent, envs, per_task = make_agent(agent_name, **kwargs), {}, {}
+    try:
+        for k, key in enumerate(sorted(records)[:count]):
+            record = records[key]
+            env = envs.get(record["scene"]) or envs.setdefault(record["scene"], WidowXEnv(
+                record["scene"], obs_mode="rgb", image_size=size))
+            obs, start = env.reset(options={"layout": record["layout"]})
+            task = next(t for t in bridge.all_tasks(env.scene) if t.name == record["task"])
+            agent.seed(k)
+            agent.reset(record["instruction"])
+            done = False
+            for _ in range(ep_len):
+                obs, _, _, _, info = env.step(agent.act(obs))
+                if task.success(start, info):
+                    done = True
+                    break
+            tally = per_task.setdefault(task.family, [0, 0])
+            tally[0] += done
+            tally[1] += 1
+            print(f"  placement {k}: {record['scene']} {task.name}: {'success' if done else 'failure'}", flush=True)
+    finally:
+        for env in envs.values():
+            env.close()
+    return per_task
 
 
 def main() -> None:
@@ -49,6 +98,8 @@ def main() -> None:
     parser.add_argument("--agent-kwargs", default="deterministic=false",
                         help="--agent-kwarg settings of the evaluations, comma-separated (default: sampled acting, "
                              "as the CALVIN recipe study chose)")
+    parser.add_argument("--placements", type=int, default=30, help="validation placements the control runs "
+                        "(default 30)")
     parser.add_argument("--episodes", type=int, default=10, help="trials per task (default 10, the paper's)")
     parser.add_argument("--ep-len", type=int, default=120, help="steps per trial (default 120, the protocol's)")
     parser.add_argument("--image-size", type=int, default=96, help="collected frames' side (default 96)")
@@ -62,6 +113,7 @@ def main() -> None:
     log, state_path = out / "curve.log", out / "curve.json"
     settings = {k: v for k, v in vars(args).items() if k not in ("out", "workers")}
     state = json.loads(state_path.read_text()) if state_path.exists() else {"settings": settings, "points": {}}
+    state["settings"].setdefault("placements", args.placements)  # added later: older curves take it now
     if state["settings"] != settings:
         sys.exit(f"error: {state_path} was made with {state['settings']}; use those settings or a new --out")
 
@@ -91,16 +143,25 @@ def main() -> None:
                      *(["--resume"] if eval_dir.exists() else [])], log)
             info = json.loads((eval_dir / "results.json").read_text())["task_info"]
             point[scene] = [sum(t["success"] for t in info.values()), sum(t["total"] for t in info.values())]
+        if "placements" not in point:
+            kwargs = {"checkpoint": str(final)} | {key: kwarg_value(value) for key, _, value in
+                                                    (kw.partition("=") for kw in args.agent_kwargs.split(",") if kw)}
+            print(f"$ control: {AGENTS[args.kind]} on {args.placements} validation placements of {data}", flush=True)
+            point["placements"] = placements(AGENTS[args.kind], kwargs, data / "validation", args.placements,
+                                             args.ep_len)
         write_json_atomic(state_path, state)
 
-    lines = [f"| demonstrations ({args.scenes} kitchens) | " + " | ".join(f"scene {s}" for s in SCENES) + " |",
-             "|---:|" + "---:|" * len(SCENES)]
+    lines = [f"| demonstrations ({args.scenes} kitchens) | " + " | ".join(f"scene {s}" for s in SCENES)
+             + " | training kitchens, held-out placements |", "|---:|" + "---:|" * (len(SCENES) + 1)]
     for size in sizes:
         point = state["points"][str(size)]
         cells = []
         for scene in SCENES:
             successes, trials = point[scene]
             cells.append("{:.2f} ({:.2f}–{:.2f})".format(successes / trials, *wilson_interval(successes, trials)))
+        successes, trials = (sum(t[i] for t in point["placements"].values()) for i in (0, 1))
+        cells.append("{:.2f} ({:.2f}–{:.2f})".format(successes / trials, *wilson_interval(successes, trials))
+                     if trials else "–")
         lines.append(f"| {size} | " + " | ".join(cells) + " |")
     table = "\n".join(lines) + "\n"
     write_text_atomic(out / "table.md", table)

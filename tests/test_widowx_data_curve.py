@@ -15,7 +15,7 @@ SCRIPT = Path(__file__).resolve().parents[1] / "scripts" / "widowx_data_curve.py
 def curve(out: Path, *extra: str) -> subprocess.CompletedProcess:
     command = [sys.executable, str(SCRIPT), "--out", str(out), "--sizes", "3,2", "--scenes", "2",
                "--val-trajectories", "1", "--config", "tiny", "--steps", "2", "--episodes", "1", "--ep-len", "2",
-               "--image-size", "32", "--max-steps", "80", "--workers", "1", *extra]
+               "--image-size", "32", "--max-steps", "80", "--workers", "1", "--placements", "1", *extra]
     return subprocess.run(command, capture_output=True, text=True, timeout=900)
 
 
@@ -28,6 +28,7 @@ def test_the_curve_collects_trains_and_evaluates_each_size(tmp_path):
     assert sorted(state["points"]) == ["2", "3"]
     for size, point in state["points"].items():
         assert point["A"][1] == 3 and point["B"][1] == 2 and point["C"][1] == 4  # one trial per task
+        assert sum(trials for _, trials in point["placements"].values()) == 1  # the control: --placements 1
         assert f"--data {out / 'data' / size}" in point["train"]
         manifest = json.loads((out / "data" / size / "training" / "collection.json").read_text())
         assert manifest["complete"] and len(manifest["trajectories"]) == int(size)
@@ -35,6 +36,7 @@ def test_the_curve_collects_trains_and_evaluates_each_size(tmp_path):
         assert "deterministic=false" in results["command"]  # the chosen recipe acts sampled
     table = (out / "table.md").read_text()
     assert table in done.stdout and table.index("| 2 |") < table.index("| 3 |")
+    assert "held-out placements" in table and table.splitlines()[2].count("|") == 6
     again = curve(out)
     assert again.returncode == 0 and "$ susie-bench" not in again.stdout
     assert curve(out, "--steps", "3").returncode != 0
