@@ -11,9 +11,10 @@ goal-conditioned policy (``gcbc``), SuSIE's subgoal model, Oracle GCBC and MOO, 
 as it ships (``susie-bench export``, fp16) to ``--models-dir`` as ``<model>-<config>``, and the
 evaluations run those copies. As soon as a method's models exist, ``susie-bench run`` evaluates
 it into ``--eval-dir``: ``--chains`` chains in D with CALVIN's held-out phrasings
-(``<method>-<config>-ABC-D-sampled``, ``-deterministic``, and for the language-conditioned agents
-``-sampled-grounded``: ``grounding=discriminant``), and for SuSIE and Oracle GCBC Table 3's
-protocol (``-table3-sampled``, ``-table3-deterministic``: 25 episodes per task). Then every kept
+(``<method>-<config>-ABC-D-sampled``, ``-deterministic``, and with ``grounding=discriminant``
+LCBC's ``-sampled-grounded`` and SuSIE's ``-deterministic-grounded``), and for SuSIE and Oracle
+GCBC Table 3's protocol (``-table3-sampled``, ``-table3-deterministic``: 25 episodes per task).
+Then every kept
 checkpoint of the ``--curve`` policies is exported and evaluated in its method's first evaluation
 (``OUT/eval/...-step<N>``): success against samples seen, ``OUT/curve.md`` and ``OUT/curve.png``.
 ``OUT/table.md`` is ``susie-bench table`` of the final evaluations (the paper's rows beside ours,
@@ -59,10 +60,14 @@ DETERMINISTIC = ("-deterministic", ("deterministic=true",))
 # (the discriminant finds a new phrasing's task as often as the study's nearest-task on CALVIN's
 # held-out phrasings, and far more often on phrasings in the training set's style)
 GROUNDED = ("-sampled-grounded", ("deterministic=false", "grounding=discriminant"))
+DETERMINISTIC_GROUNDED = ("-deterministic-grounded", ("deterministic=true", "grounding=discriminant"))
 TABLE3 = (("-table3-sampled", SAMPLED[1]), ("-table3-deterministic", DETERMINISTIC[1]))
 AGENTS = {
     "lcbc": ("lcbc", {"checkpoint": "lcbc"}, (SAMPLED, DETERMINISTIC, GROUNDED)),
-    "susie": ("susie", {"subgoal": "subgoal", "policy": "gcbc"}, (SAMPLED, DETERMINISTIC, GROUNDED, *TABLE3)),
+    # SuSIE grounded in its own best mode: deterministic (the old models: as good on chains,
+    # better on Table 3)
+    "susie": ("susie", {"subgoal": "subgoal", "policy": "gcbc"}, (SAMPLED, DETERMINISTIC, DETERMINISTIC_GROUNDED,
+                                                                  *TABLE3)),
     "oracle-gcbc": ("oracle-gcbc", {"checkpoint": "oracle-gcbc"}, TABLE3),
     "moo": ("moo", {"checkpoint": "moo"}, (SAMPLED, DETERMINISTIC)),
 }

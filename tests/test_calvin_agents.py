@@ -36,7 +36,7 @@ def test_every_method_is_trained_evaluated_and_tabulated(tmp_path):
     finals = sorted(p.name for p in (tmp_path / "board").iterdir())  # --eval-dir
     assert finals == sorted(f"{method}-tiny-ABC-D-{mode}" for method, mode in (
         ("lcbc", "sampled"), ("lcbc", "deterministic"), ("lcbc", "sampled-grounded"), ("susie", "sampled"),
-        ("susie", "deterministic"), ("susie", "sampled-grounded"), ("susie", "table3-sampled"),
+        ("susie", "deterministic"), ("susie", "deterministic-grounded"), ("susie", "table3-sampled"),
         ("susie", "table3-deterministic"), ("oracle-gcbc", "table3-sampled"), ("oracle-gcbc", "table3-deterministic")))
     points = sorted(p.name for p in (out / "eval").iterdir())
     assert points == ["lcbc-tiny-ABC-D-sampled-step50", "susie-tiny-ABC-D-sampled-step50"]
