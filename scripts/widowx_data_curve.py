@@ -11,9 +11,10 @@ policy in each scene on the protocol's trials (``--episodes``, 10 the paper's; m
 placements drawn the same way), acting sampled as the CALVIN recipe study chose
 (``--agent-kwargs``); and, as a control, the same policy on the first ``--placements`` validation
 demonstrations' placements and tasks (held-out placements in the training kitchens: a policy
-that fails in A-C but succeeds here has learnt the tasks and not carried them over). Every step is a command that resumes after a kill, and what is
-done is recorded in ``OUT/curve.json``, so rerunning the command picks up where it stopped. The
-table (``OUT/table.md``) gives each size's success per scene with its 95% interval.
+that fails in A-C but succeeds here has learnt the tasks and not carried them over). Every step
+resumes after a kill, and what is done is recorded in ``OUT/curve.json``, so rerunning the
+command picks up where it stopped. The table (``OUT/table.md``) gives each size's success per
+scene and in the control, with 95% intervals.
 """
 
 from __future__ import annotations
@@ -49,7 +50,7 @@ def kwarg_value(text: str) -> Any:
 
 
 def placements(agent_name: str, kwargs: dict[str, Any], split_dir: Path, count: int, ep_len: int) -> dict[str, list[int]]:
-    """Successes and trials per task of the agent on the first ``count`` demonstrations of a
+    """Successes and trials per task family of the agent on the first ``count`` demonstrations of a
     bridge-like split: each one's kitchen reset to its recorded placement, its instruction
     given, ``ep_len`` steps at most, success by its task's own test. Trial k's sampling is
     seeded with k, so the numbers repeat."""
