@@ -37,17 +37,19 @@ recorded observation exactly.
 
 Reproducibility and crash safety as CALVIN's collector: a trajectory depends only on
 ``SeedSequence([seed, kind code, split code, k, attempt])``; frames are written atomically,
-the manifest is fsynced after each finished trajectory, the index files cover the finished
-prefix, ``"complete": true`` comes last. Any number of workers, and a resume after a kill,
+the manifest (fsynced) and the index files, which cover the finished prefix, are rewritten at
+most every ``SAVE_EVERY_S`` and when the collection stops, ``"complete": true`` comes last. Any number of workers, and a resume after a kill,
 give the same bytes.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import multiprocessing as mp
 import os
 import signal
+import time
 import traceback
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import asdict, dataclass, field
@@ -77,6 +79,7 @@ DEFAULT_CLIPS = 20
 DEFAULT_MAX_STEPS = 120  # 24 s at 5 Hz, as a WidowX trial
 DEFAULT_VIDEO_STEPS = 40  # 8 s
 DEFAULT_ATTEMPTS = 10
+SAVE_EVERY_S = 10.0  # the manifest and index files, while a collection runs
 
 
 @dataclass(frozen=True)
@@ -311,17 +314,24 @@ def collect(root: str | os.PathLike, config: BridgeConfig, *, workers: int | Non
     try:
         source = _here(todo, config, split_dir) if (workers or 1) == 1 else _in_workers(todo, config, split_dir,
                                                                                          workers)
-        prefix = len(_done_prefix(config.count, manifest))
+        prefix, saved = len(_done_prefix(config.count, manifest)), -math.inf
         for record in source:
             manifest.records[f"{record['index']:07d}"] = record
-            write_manifest(split_dir, manifest)
             bar.update(1)
+            # The manifest and index files are rewritten whole, so each write costs more the
+            # longer the collection: at most every SAVE_EVERY_S (a kill redoes what finished
+            # since, the same bytes again), else the bookkeeping of thousands grows quadratic.
+            if time.monotonic() - saved < SAVE_EVERY_S:
+                continue
+            saved = time.monotonic()
+            write_manifest(split_dir, manifest)
             done = _done_prefix(config.count, manifest)
             if len(done) != prefix:
                 prefix = len(done)
                 write_index_files(split_dir, done, embed_fn)
     finally:
         bar.close()
+        write_manifest(split_dir, manifest)  # what finished since the last save (not after a SIGKILL)
     write_index_files(split_dir, _done_prefix(config.count, manifest), embed_fn)
     manifest.complete = True
     write_manifest(split_dir, manifest)
