@@ -57,11 +57,11 @@ class InstructionGrounding:
         trained = meta.get("instructions")
         if not trained:
             raise CheckpointError(f"{where}/meta.json: no training sentences ('instructions'); "
-                                  "grounding='nearest-task' needs a model that records them (trained at this "
+                                  f"grounding={mode!r} needs a model that records them (trained at this "
                                   "version or later)")
         if set(trained) <= set(BRIDGE_FAMILIES):
             raise ValueError(f"{where}: trained on windows labelled by task family ({sorted(trained)}), whose "
-                             "sentences name other objects; grounding='nearest-task' needs a fixed task set "
+                             f"sentences name other objects; grounding={mode!r} needs a fixed task set "
                              "(CALVIN's)")
         self._tasks = [(list(sentences), np.asarray(embed(list(sentences)), dtype=np.float64))
                        for _, sentences in sorted(trained.items())]
