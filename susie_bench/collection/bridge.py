@@ -38,8 +38,8 @@ recorded observation exactly.
 Reproducibility and crash safety as CALVIN's collector: a trajectory depends only on
 ``SeedSequence([seed, kind code, split code, k, attempt])``; frames are written atomically,
 the manifest (fsynced) and the index files, which cover the finished prefix, are rewritten at
-most every ``SAVE_EVERY_S`` and when the collection stops, ``"complete": true`` comes last. Any number of workers, and a resume after a kill,
-give the same bytes.
+most every ``SAVE_EVERY_S`` and when the collection stops, ``"complete": true`` comes last.
+Any number of workers, and a resume after a kill, give the same bytes.
 """
 
 from __future__ import annotations
@@ -329,9 +329,11 @@ def collect(root: str | os.PathLike, config: BridgeConfig, *, workers: int | Non
             if len(done) != prefix:
                 prefix = len(done)
                 write_index_files(split_dir, done, embed_fn)
+    except BaseException:
+        write_manifest(split_dir, manifest)  # what finished since the last save (a SIGKILL loses it)
+        raise
     finally:
         bar.close()
-        write_manifest(split_dir, manifest)  # what finished since the last save (not after a SIGKILL)
     write_index_files(split_dir, _done_prefix(config.count, manifest), embed_fn)
     manifest.complete = True
     write_manifest(split_dir, manifest)
