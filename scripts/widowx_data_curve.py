@@ -28,6 +28,7 @@ from typing import Any
 
 from _commands import complete, final_model, run
 
+from susie_bench.cli import agent_kwarg
 from susie_bench.data.calvin_dataset import CalvinDataset
 from susie_bench.evaluation.metrics import wilson_interval
 from susie_bench.files import write_json_atomic, write_text_atomic
@@ -41,15 +42,8 @@ def collected(split_dir: Path) -> bool:
     return manifest.exists() and bool(json.loads(manifest.read_text()).get("complete"))
 
 
-def kwarg_value(text: str) -> Any:
-    """An --agent-kwarg value as ``susie-bench run`` reads it: JSON when it parses, else text."""
-    try:
-        return json.loads(text)
-    except json.JSONDecodeError:
-        return text
-
-
-def placements(agent_name: str, kwargs: dict[str, Any], split_dir: Path, count: int, ep_len: int) -> dict[str, list[int]]:
+def placements(agent_name: str, kwargs: dict[str, Any], split_dir: Path, count: int,
+               ep_len: int) -> dict[str, list[int]]:
     """Successes and trials per task family of the agent on the first ``count`` demonstrations of a
     bridge-like split: each one's kitchen reset to its recorded placement, its instruction
     given, ``ep_len`` steps at most, success by its task's own test. Trial k's sampling is
@@ -145,8 +139,7 @@ def main() -> None:
             info = json.loads((eval_dir / "results.json").read_text())["task_info"]
             point[scene] = [sum(t["success"] for t in info.values()), sum(t["total"] for t in info.values())]
         if "placements" not in point:
-            kwargs = {"checkpoint": str(final)} | {key: kwarg_value(value) for key, _, value in
-                                                    (kw.partition("=") for kw in args.agent_kwargs.split(",") if kw)}
+            kwargs = {"checkpoint": str(final)} | dict(agent_kwarg(kw) for kw in args.agent_kwargs.split(",") if kw)
             print(f"$ control: {AGENTS[args.kind]} on {args.placements} validation placements of {data}", flush=True)
             point["placements"] = placements(AGENTS[args.kind], kwargs, data / "validation", args.placements,
                                              args.ep_len)

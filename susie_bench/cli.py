@@ -75,7 +75,7 @@ def _task_list(text: str) -> tuple[str, ...]:
     return tasks
 
 
-def _agent_kwarg(text: str) -> tuple[str, Any]:
+def agent_kwarg(text: str) -> tuple[str, Any]:
     """``NAME=VALUE``: VALUE as JSON when it parses (``20``, ``null``, ``[1, 2]``, ``"x"``),
     else the text itself."""
     key, sep, value = text.partition("=")
@@ -94,7 +94,7 @@ def _agent_kwarg(text: str) -> tuple[str, Any]:
 def _add_agent_arguments(parser: argparse.ArgumentParser) -> None:
     """--agent and --agent-kwarg, as run and serve take them."""
     parser.add_argument("--agent", required=True, help="registered agent name or module:Class")
-    parser.add_argument("--agent-kwarg", type=_agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
+    parser.add_argument("--agent-kwarg", type=agent_kwarg, action="append", default=[], metavar="KEY=VALUE",
                         help="agent constructor argument (repeatable; JSON values, else strings)")
 
 

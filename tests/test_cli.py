@@ -223,12 +223,12 @@ def test_agent_kwarg_forms(tmp_path, capsys):
     for bad, says in (("name", "expected NAME=VALUE"), ("=x", "expected NAME=VALUE"),
                       ("name=", "name= has no value")):
         assert says in usage_error(capsys, run_args(tmp_path / "run", "--agent-kwarg", bad))
-    from susie_bench.cli import _agent_kwarg
-    assert _agent_kwarg("steps=20") == ("steps", 20)
-    assert _agent_kwarg("ckpt=null") == ("ckpt", None)
-    assert _agent_kwarg("sizes=[1, 2]") == ("sizes", [1, 2])
-    assert _agent_kwarg('tag="007"') == ("tag", "007")
-    assert _agent_kwarg("ckpt=runs/a=b.pt") == ("ckpt", "runs/a=b.pt")  # not JSON: the text
+    from susie_bench.cli import agent_kwarg
+    assert agent_kwarg("steps=20") == ("steps", 20)
+    assert agent_kwarg("ckpt=null") == ("ckpt", None)
+    assert agent_kwarg("sizes=[1, 2]") == ("sizes", [1, 2])
+    assert agent_kwarg('tag="007"') == ("tag", "007")
+    assert agent_kwarg("ckpt=runs/a=b.pt") == ("ckpt", "runs/a=b.pt")  # not JSON: the text
 
 
 def test_agent_module_in_the_current_directory(tmp_path, monkeypatch, capsys):
