@@ -15,6 +15,10 @@ that fails in A-C but succeeds here has learnt the tasks and not carried them ov
 resumes after a kill, and what is done is recorded in ``OUT/curve.json``, so rerunning the
 command picks up where it stopped. The table (``OUT/table.md``) gives each size's success per
 scene and in the control, with 95% intervals.
+
+With ``--curve-every K`` the training keeps its checkpoints at every multiple of K steps and each
+is evaluated as the final one is (``OUT/eval/<size>-step<K>-<scene>``): success against steps as
+well as against data, the lever to try when more data does not move it.
 """
 
 from __future__ import annotations
@@ -80,6 +84,35 @@ def placements(agent_name: str, kwargs: dict[str, Any], split_dir: Path, count: 
     return per_task
 
 
+def rate(successes: int, trials: int) -> str:
+    """A success rate with its 95% interval, as the table shows it."""
+    if not trials:
+        return "–"
+    return "{:.2f} ({:.2f}–{:.2f})".format(successes / trials, *wilson_interval(successes, trials))
+
+
+def evaluate(args: argparse.Namespace, model: Path, data: Path, tag: str, numbers: dict[str, Any],
+             log: Path) -> None:
+    """``model`` in each scene's trials (``OUT/eval/<tag>-<scene>``) and in the control, into
+    ``numbers``; what is there already is kept."""
+    for scene in SCENES:
+        eval_dir = Path(args.out) / "eval" / f"{tag}-{scene}"
+        if not complete(eval_dir / "results.json"):
+            run(["susie-bench", "run", "--agent", AGENTS[args.kind], "--agent-kwarg", f"checkpoint={model}",
+                 "--env", f"widowx-{scene}", "--episodes", str(args.episodes), "--ep-len", str(args.ep_len),
+                 "--workers", str(args.workers), "--out", str(eval_dir), "--no-progress",
+                 *(a for kw in args.agent_kwargs.split(",") if kw for a in ("--agent-kwarg", kw)),
+                 *(["--resume"] if eval_dir.exists() else [])], log)
+        info = json.loads((eval_dir / "results.json").read_text())["task_info"]
+        numbers[scene] = [sum(t["success"] for t in info.values()), sum(t["total"] for t in info.values())]
+    if "placements" not in numbers:
+        kwargs = {"checkpoint": str(model)} | dict(agent_kwarg(kw) for kw in args.agent_kwargs.split(",") if kw)
+        print(f"$ control: {AGENTS[args.kind]} {model} on {args.placements} validation placements of {data}",
+              flush=True)
+        numbers["placements"] = placements(AGENTS[args.kind], kwargs, data / "validation", args.placements,
+                                           args.ep_len)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--out", required=True, help="the curve's directory (new, or one to continue)")
@@ -89,6 +122,8 @@ def main() -> None:
     parser.add_argument("--kind", default="lcbc", choices=sorted(AGENTS), help="the policy trained (default lcbc)")
     parser.add_argument("--config", default="cpu", help="its named config (tiny: tests)")
     parser.add_argument("--steps", type=int, default=6000, help="training steps at every size (default 6000)")
+    parser.add_argument("--curve-every", type=int, default=0, help="also evaluate the checkpoints at every "
+                        "multiple of N steps, kept for it (default: the final models only)")
     parser.add_argument("--train-flags", default="", help="more susie-bench train flags, one string (the recipe)")
     parser.add_argument("--agent-kwargs", default="deterministic=false",
                         help="--agent-kwarg settings of the evaluations, comma-separated (default: sampled acting, "
@@ -103,12 +138,15 @@ def main() -> None:
     parser.add_argument("--workers", type=int, default=2, help="collection and evaluation workers (default 2)")
     args = parser.parse_args()
     sizes = sorted(int(n) for n in args.sizes.split(","))
+    if args.curve_every and args.steps % args.curve_every:
+        sys.exit(f"error: --curve-every {args.curve_every} does not divide --steps {args.steps}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     log, state_path = out / "curve.log", out / "curve.json"
     settings = {k: v for k, v in vars(args).items() if k not in ("out", "workers")}
     state = json.loads(state_path.read_text()) if state_path.exists() else {"settings": settings, "points": {}}
-    state["settings"].setdefault("placements", args.placements)  # added later: older curves take it now
+    for added_later in ("placements", "curve_every"):  # older curves take these settings now
+        state["settings"].setdefault(added_later, getattr(args, added_later))
     if state["settings"] != settings:
         sys.exit(f"error: {state_path} was made with {state['settings']}; use those settings or a new --out")
 
@@ -122,41 +160,27 @@ def main() -> None:
                 run(["susie-bench", "collect", *common, "--trajectories", str(count), "--split", split,
                      *(["--resume"] if (data / split).exists() else [])], log)
         run_dir = out / "runs" / str(size)
-        final = final_model(run_dir, args.steps)
+        keep = ["--keep-every", str(args.curve_every)] if args.curve_every else []
         train = ["susie-bench", "train", args.kind, "--data", str(data), "--config", args.config, "--steps",
-                 str(args.steps), "--out", str(run_dir), "--no-progress", *shlex.split(args.train_flags)]
-        if not final.is_dir():
+                 str(args.steps), "--out", str(run_dir), "--no-progress", *keep, *shlex.split(args.train_flags)]
+        if not final_model(run_dir, args.steps).is_dir():
             run(train + (["--resume"] if (run_dir / "run.json").exists() else []), log)
         point = state["points"].setdefault(str(size), {"train": shlex.join(train)})
-        for scene in SCENES:
-            eval_dir = out / "eval" / f"{size}-{scene}"
-            if not complete(eval_dir / "results.json"):
-                run(["susie-bench", "run", "--agent", AGENTS[args.kind], "--agent-kwarg", f"checkpoint={final}",
-                     "--env", f"widowx-{scene}", "--episodes", str(args.episodes), "--ep-len", str(args.ep_len),
-                     "--workers", str(args.workers), "--out", str(eval_dir), "--no-progress",
-                     *(a for kw in args.agent_kwargs.split(",") if kw for a in ("--agent-kwarg", kw)),
-                     *(["--resume"] if eval_dir.exists() else [])], log)
-            info = json.loads((eval_dir / "results.json").read_text())["task_info"]
-            point[scene] = [sum(t["success"] for t in info.values()), sum(t["total"] for t in info.values())]
-        if "placements" not in point:
-            kwargs = {"checkpoint": str(final)} | dict(agent_kwarg(kw) for kw in args.agent_kwargs.split(",") if kw)
-            print(f"$ control: {AGENTS[args.kind]} on {args.placements} validation placements of {data}", flush=True)
-            point["placements"] = placements(AGENTS[args.kind], kwargs, data / "validation", args.placements,
-                                             args.ep_len)
-        write_json_atomic(state_path, state)
+        # the final model's numbers in the point itself, a kept checkpoint's under "at" (--curve-every)
+        for steps in range(args.curve_every or args.steps, args.steps + 1, args.curve_every or args.steps):
+            numbers = point if steps == args.steps else point.setdefault("at", {}).setdefault(str(steps), {})
+            tag = str(size) if numbers is point else f"{size}-step{steps}"
+            evaluate(args, final_model(run_dir, steps), data, tag, numbers, log)
+            write_json_atomic(state_path, state)
 
-    lines = [f"| demonstrations ({args.scenes} kitchens) | " + " | ".join(f"scene {s}" for s in SCENES)
-             + " | training kitchens, held-out placements |", "|---:|" + "---:|" * (len(SCENES) + 1)]
+    lines = [f"| demonstrations ({args.scenes} kitchens) | steps | " + " | ".join(f"scene {s}" for s in SCENES)
+             + " | training kitchens, held-out placements |", "|---:|---:|" + "---:|" * (len(SCENES) + 1)]
     for size in sizes:
         point = state["points"][str(size)]
-        cells = []
-        for scene in SCENES:
-            successes, trials = point[scene]
-            cells.append("{:.2f} ({:.2f}–{:.2f})".format(successes / trials, *wilson_interval(successes, trials)))
-        successes, trials = (sum(t[i] for t in point["placements"].values()) for i in (0, 1))
-        cells.append("{:.2f} ({:.2f}–{:.2f})".format(successes / trials, *wilson_interval(successes, trials))
-                     if trials else "–")
-        lines.append(f"| {size} | " + " | ".join(cells) + " |")
+        for steps, numbers in sorted([(int(k), v) for k, v in point.get("at", {}).items()] + [(args.steps, point)]):
+            cells = [rate(*numbers[scene]) for scene in SCENES]
+            cells.append(rate(*(sum(t[i] for t in numbers["placements"].values()) for i in (0, 1))))
+            lines.append(f"| {size} | {steps} | " + " | ".join(cells) + " |")
     table = "\n".join(lines) + "\n"
     write_text_atomic(out / "table.md", table)
     print(table)

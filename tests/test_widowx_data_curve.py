@@ -36,7 +36,22 @@ def test_the_curve_collects_trains_and_evaluates_each_size(tmp_path):
         assert "deterministic=false" in results["command"]  # the chosen recipe acts sampled
     table = (out / "table.md").read_text()
     assert table in done.stdout and table.index("| 2 |") < table.index("| 3 |")
-    assert "held-out placements" in table and table.splitlines()[2].count("|") == 6
+    assert "held-out placements" in table and table.splitlines()[2].count("|") == 7
     again = curve(out)
     assert again.returncode == 0 and "$ susie-bench" not in again.stdout
     assert curve(out, "--steps", "3").returncode != 0
+
+
+@pytest.mark.slow
+def test_curve_every_evaluates_the_kept_checkpoints_too(tmp_path):
+    out = tmp_path / "curve"
+    assert curve(out, "--sizes", "2", "--steps", "100", "--curve-every", "30").returncode != 0  # 30 ∤ 100
+    done = curve(out, "--sizes", "2", "--steps", "100", "--curve-every", "50")
+    assert done.returncode == 0, done.stdout + done.stderr
+    point = json.loads((out / "curve.json").read_text())["points"]["2"]
+    assert "--keep-every 50" in point["train"] and sorted(point["at"]) == ["50"]
+    assert point["at"]["50"]["A"][1] == 3 and sum(t for _, t in point["at"]["50"]["placements"].values()) == 1
+    results = json.loads((out / "eval" / "2-step50-A" / "results.json").read_text())
+    assert "checkpoints/0000050/model" in results["command"]
+    rows = [line for line in (out / "table.md").read_text().splitlines() if line.startswith("| 2 |")]
+    assert [row.split("|")[2].strip() for row in rows] == ["50", "100"]
