@@ -103,6 +103,7 @@ class Agents:
         if self.state["settings"] != settings:
             sys.exit(f"error: {self.state_path} was made with {self.state['settings']}; "
                      "use those settings or a new --out")
+        write_json_atomic(self.state_path, self.state)  # the settings are fixed from the first start on
         self.steps, self.init_from = steps, init
         self.models_dir = Path(args.models_dir) if args.models_dir else self.out / "models"
         self.eval_dir = Path(args.eval_dir) if args.eval_dir else self.out / "eval"
