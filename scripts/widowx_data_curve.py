@@ -95,18 +95,19 @@ def evaluate(args: argparse.Namespace, model: Path, data: Path, tag: str, number
              log: Path) -> None:
     """``model`` in each scene's trials (``OUT/eval/<tag>-<scene>``) and in the control, into
     ``numbers``; what is there already is kept."""
+    settings = [kw for kw in args.agent_kwargs.split(",") if kw]
     for scene in SCENES:
         eval_dir = Path(args.out) / "eval" / f"{tag}-{scene}"
         if not complete(eval_dir / "results.json"):
             run(["susie-bench", "run", "--agent", AGENTS[args.kind], "--agent-kwarg", f"checkpoint={model}",
                  "--env", f"widowx-{scene}", "--episodes", str(args.episodes), "--ep-len", str(args.ep_len),
                  "--workers", str(args.workers), "--out", str(eval_dir), "--no-progress",
-                 *(a for kw in args.agent_kwargs.split(",") if kw for a in ("--agent-kwarg", kw)),
+                 *(a for kw in settings for a in ("--agent-kwarg", kw)),
                  *(["--resume"] if eval_dir.exists() else [])], log)
         info = json.loads((eval_dir / "results.json").read_text())["task_info"]
         numbers[scene] = [sum(t["success"] for t in info.values()), sum(t["total"] for t in info.values())]
     if "placements" not in numbers:
-        kwargs = {"checkpoint": str(model)} | dict(agent_kwarg(kw) for kw in args.agent_kwargs.split(",") if kw)
+        kwargs = {"checkpoint": str(model)} | dict(map(agent_kwarg, settings))
         print(f"$ control: {AGENTS[args.kind]} {model} on {args.placements} validation placements of {data}",
               flush=True)
         numbers["placements"] = placements(AGENTS[args.kind], kwargs, data / "validation", args.placements,
