@@ -10,7 +10,10 @@ paper's methods:
   scenes B and C.
 
 Our columns come from single-task runs of the WidowX scenes (``susie-bench run --env
-widowx-A ...``; one ``results.json`` per scene, those of one agent merged into one column). A
+widowx-A ...``; one ``results.json`` per scene, those of one agent, its options and its trials
+per task merged into one column, headed by the agent's name, the notes saying the rest). Each
+table holds the columns of our agents that run its methods, and those of agents the paper does
+not run (the scripted expert, the random agent, a served or user's policy) as references. A
 scene's average is the mean of its tasks' success rates, shown once every task of the scene has
 a number. Paper numbers are success over 10 trials per task, as reported (its averages too).
 Each of our numbers carries its 95% Wilson interval (an average's over all of its scene's trials
@@ -29,6 +32,7 @@ from susie_bench.evaluation.metrics import wilson_interval
 from susie_bench.tables import (PAPER_SOURCE, PROTOCOL_SINGLE_TASK, _latex_escape, method_label, read_results,
                                 results_protocol, simulator_note)
 from susie_bench.tasks.widowx.tasks import SCENE_NAMES, TASKS, TASKS_BY_NAME, scene_tasks
+from susie_bench.tasks.widowx.trials import TRIALS_PER_TASK
 
 _TASK_ORDER = tuple(task.name for task in TASKS)
 
@@ -72,20 +76,34 @@ class RealTable:
     title: str
     scenes: tuple[str, ...]
     paper: tuple[PaperColumn, ...]
+    agents: frozenset[str]  # our agents that run the table's methods
 
 
 TABLES = (
-    RealTable("2", "real-world success rates", SCENE_NAMES, PAPER_TABLE_2),
-    RealTable("3 (real)", "vs. GCBC with oracle goals, real-world part", SCENE_NAMES, PAPER_TABLE_3_REAL),
-    RealTable("4", "BridgeData-only subgoal model", ("B", "C"), PAPER_TABLE_4),
+    RealTable("2", "real-world success rates", SCENE_NAMES, PAPER_TABLE_2, frozenset({"lcbc", "moo", "unipi", "susie"})),
+    RealTable("3 (real)", "vs. GCBC with oracle goals, real-world part", SCENE_NAMES, PAPER_TABLE_3_REAL,
+              frozenset({"oracle-gcbc", "susie"})),
+    RealTable("4", "BridgeData-only subgoal model", ("B", "C"), PAPER_TABLE_4, frozenset({"susie"})),
 )
+_TABLED_AGENTS = frozenset().union(*(table.agents for table in TABLES))
+
+
+def belongs_in(table: RealTable, agent: str) -> bool:
+    """Whether our ``agent``'s column is in ``table``: where the paper runs its method (a
+    feature-cache variant with its method), and an agent the paper does not run (the scripted
+    expert, the random agent, a served or user's policy) in every table, as a reference."""
+    method = agent.removeprefix("feature-")
+    return method in table.agents or method not in _TABLED_AGENTS
 
 
 @dataclass
 class OurColumn:
-    """One agent of ours: its success rate per task, merged over its runs (one per scene)."""
+    """One agent of ours: its success rate per task, merged over its runs (one per scene) with
+    the same options and trials per task."""
 
-    method: str
+    method: str  # the agent and its options
+    agent: str
+    header: str = ""  # the column's heading: the agent, and what tells its columns apart
     rates: dict[str, float] = field(default_factory=dict)
     trials: dict[str, int] = field(default_factory=dict)  # task -> episodes scored
     steps: dict[str, int] = field(default_factory=dict)  # task -> steps per episode
@@ -129,23 +147,23 @@ def split_real_world(paths: Sequence[str | os.PathLike]) -> tuple[list, list]:
 
 
 def our_columns(paths: Sequence[str | os.PathLike]) -> list[OurColumn]:
-    """One column per agent (and agent arguments) over the given WidowX runs; ValueError if two
-    runs of the same agent hold the same task."""
-    columns: dict[str, OurColumn] = {}
+    """One column per agent, agent arguments and trials per task over the given WidowX runs
+    (a 50-trial run beside the protocol's 10); ValueError if two such runs hold the same task."""
+    columns: dict[tuple[str, int], OurColumn] = {}
     for path in paths:
         path, results = read_results(path)
         if not is_real_world(results):
             raise ValueError(f"{path} is not a run of the WidowX scenes (susie-bench run --env widowx-A ...)")
         if not results["num_episodes_scored"]:
             raise ValueError(f"{path} has no finished episodes yet")
-        label = method_label(results)
-        column = columns.setdefault(label, OurColumn(label))
+        label, trials = method_label(results), results["episodes_per_task"]
+        column = columns.setdefault((label, trials), OurColumn(label, results["agent"]["name"]))
         for task in results["tasks"]:
             if task not in TASKS_BY_NAME:
                 raise ValueError(f"{path} has the task {task!r}, which is not a WidowX task")
             if task in column.paths:
-                raise ValueError(f"two runs of {label!r} both hold {task!r}: {column.paths[task]} and {path}; "
-                                 "give one run per scene and agent")
+                raise ValueError(f"two runs of {label!r} with {trials} trials per task both hold {task!r}: "
+                                 f"{column.paths[task]} and {path}; give one run per scene, agent and trials")
             counts = results["task_info"][task]
             column.paths[task] = str(path)
             if counts["total"]:
@@ -155,7 +173,21 @@ def our_columns(paths: Sequence[str | os.PathLike]) -> list[OurColumn]:
         column.partial = column.partial or not results["complete"]
         versions = results.get("versions")
         column.mujoco = column.mujoco or (versions.get("mujoco") if isinstance(versions, dict) else None)
+    _name_headers(columns)
     return list(columns.values())
+
+
+def _name_headers(columns: Mapping[tuple[str, int], OurColumn]) -> None:
+    """Short headings (the notes hold each column's options): the agent's name, its trials per
+    task where they are not the protocol's, and a number where that still leaves two alike."""
+    for (_, trials), column in columns.items():
+        column.header = column.agent + (f", {trials} trials" if trials != TRIALS_PER_TASK else "")
+    alike: dict[str, list[OurColumn]] = {}
+    for column in columns.values():
+        alike.setdefault(column.header, []).append(column)
+    for group in (group for group in alike.values() if len(group) > 1):
+        for number, column in enumerate(group, 1):
+            column.header += f" #{number}"
 
 
 def _rate(value: float | None, interval: tuple[float, float] | None = None) -> str:
@@ -167,7 +199,7 @@ def _rate(value: float | None, interval: tuple[float, float] | None = None) -> s
 def _rows(table: RealTable, ours: Sequence[OurColumn], include_paper: bool) -> tuple[list[str], list[list[str]]]:
     paper = table.paper if include_paper else ()
     header = ["Scene", "Task", *(f"{c.method} (paper)" for c in paper),
-              *(c.method + (" (partial)" if c.partial else "") for c in ours)]
+              *(c.header + (" (partial)" if c.partial else "") for c in ours)]
     rows = []
     for scene in table.scenes:
         for task in scene_tasks(scene):
@@ -191,7 +223,8 @@ def _notes(table: RealTable, ours: Sequence[OurColumn], include_paper: bool) -> 
     for column in ours:
         trials = sorted(set(column.trials.values()))
         steps = sorted(set(column.steps.values()))
-        notes.append(f"{column.method}: {'/'.join(map(str, trials))} trials per task, "
+        options = f"{column.method}, " if column.method != column.agent else ""
+        notes.append(f"{column.header}: {options}{'/'.join(map(str, trials))} trials per task, "
                      f"{'/'.join(map(str, steps))} steps each ({column.path}).")
     note = simulator_note(list(ours))
     return notes + ([note] if note else [])
@@ -221,9 +254,12 @@ def latex(table: RealTable, ours: Sequence[OurColumn], include_paper: bool = Tru
 
 def real_world_tables(paths: Sequence[str | os.PathLike], include_paper: bool = True,
                       formats: Sequence[str] = ("markdown", "latex")) -> list[str]:
-    """The rendered tables (each requested format of Table 2, then 3, then 4; only Table 2
-    without the paper's columns, as the others would repeat it)."""
+    """The rendered tables (each requested format of Table 2, then 3, then 4, each with our
+    columns that :func:`belongs_in` it; without the paper's columns, Table 2 alone with every
+    column of ours, as the others would repeat it)."""
     ours = our_columns(paths)
-    tables = TABLES if include_paper else TABLES[:1]
     render = {"markdown": markdown, "latex": latex}
-    return [render[fmt](table, ours, include_paper) for table in tables for fmt in formats]
+    if not include_paper:
+        return [render[fmt](TABLES[0], ours, include_paper) for fmt in formats]
+    return [render[fmt](table, [c for c in ours if belongs_in(table, c.agent)], include_paper)
+            for table in TABLES for fmt in formats]

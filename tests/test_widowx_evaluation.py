@@ -121,13 +121,23 @@ def test_tables_put_our_columns_beside_the_papers(tmp_path):
     assert "| A |" not in table_4 and "BridgeData only (paper)" in table_4
     assert "| C | Average | 0.80 | 0.88 | 0.88 (0.74–0.95) |" in table_4
     assert [c.method for c in PAPER_TABLE_2] == ["LCBC", "MOO", "UniPi", "RT-2-X", "SuSIE"]
-    # two runs of one agent on one scene: which one is meant?
+    # two runs of one agent on one scene with the same trials: which one is meant?
     twice = _fake_results(tmp_path / "a2", "susie", "A", [0.0, 0.0, 0.0])
     with pytest.raises(ValueError, match="both hold"):
         our_columns([a, twice])
-    # agents with different arguments get their own columns
+    # agents with different arguments or trials per task get their own columns, short headings
     other = _fake_results(tmp_path / "a3", "lcbc", "A", [0.5, 0.5, 0.5], kwargs={"checkpoint": "x"})
-    assert [col.method for col in our_columns([a, other])] == ["susie", "lcbc (checkpoint=x)"]
+    more = _fake_results(tmp_path / "a4", "lcbc", "A", [0.5, 0.5, 0.5], episodes=50, kwargs={"checkpoint": "x"})
+    again = _fake_results(tmp_path / "a5", "lcbc", "A", [0.5, 0.5, 0.5], kwargs={"checkpoint": "y"})
+    columns = our_columns([a, other, more, again])
+    assert [col.method for col in columns] == ["susie", "lcbc (checkpoint=x)", "lcbc (checkpoint=x)",
+                                               "lcbc (checkpoint=y)"]
+    assert [col.header for col in columns] == ["susie", "lcbc #1", "lcbc, 50 trials", "lcbc #2"]
+    # each table holds the agents that run its methods, and the references
+    scripted = _fake_results(tmp_path / "s", "scripted", "A", [1.0, 1.0, 1.0])
+    table_2, _, table_3, _, table_4, _ = real_world_tables([other, scripted])
+    assert "| lcbc | scripted |" in table_2 and "| SuSIE (paper) | scripted |" in table_3
+    assert "lcbc: lcbc (checkpoint=x), 10 trials per task" in table_2 and "lcbc" not in table_3 + table_4
 
 
 def test_table_command_renders_widowx_runs(tmp_path, capsys):
