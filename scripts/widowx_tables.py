@@ -3,16 +3,16 @@ bridge-like collection (and the video clips), then run in scenes A, B and C.
 
     python scripts/widowx_tables.py --data data/bridge --clips data/video --out runs/widowx-tables
 
-Trains, each with ``susie-bench train ... --config cpu`` and resuming after a kill: LCBC, MOO,
-Oracle GCBC, SuSIE's goal-conditioned policy (``gcbc``), SuSIE's subgoal model twice (robot data
-only; robot data with the clips, Table 4), UniPi's video and inverse-dynamics models. Then runs
-``susie-bench run`` for every agent in every scene, on the models as they ship (exported to fp16
-into ``--models-dir`` as ``<model>-widowx-<config>``) and acting as the CALVIN recipe study chose
-(the policies sampled, SuSIE's deterministic; ``--agent-kwargs`` adds to it): the protocol's 10
-fixed trials per task (``<eval-dir>/<method>-widowx-<scene>``, the leaderboard's names) and, with
-``--more-episodes N``,
-N trials per task (``...-<N>``: the fixed 10 and further placements drawn the same way), so a
-ranking does not rest on ten coin flips. ``OUT/tables.md`` and ``.tex`` are ``susie-bench
+Trains, each with ``susie-bench train ... --config cpu`` and resuming after a kill: SuSIE's
+goal-conditioned policy (``gcbc``), SuSIE's subgoal model twice (robot data with the clips;
+robot data only, Table 4), LCBC, MOO, Oracle GCBC, UniPi's video and inverse-dynamics models.
+As soon as a method's models exist, it runs ``susie-bench run`` for the method in every scene, on
+the models as they ship (exported to fp16 into ``--models-dir`` as ``<model>-widowx-<config>``)
+and acting as the CALVIN recipe study chose (the policies sampled, SuSIE's deterministic;
+``--agent-kwargs`` adds to it): the protocol's 10 fixed trials per task
+(``<eval-dir>/<method>-widowx-<scene>``, the leaderboard's names) and, with ``--more-episodes
+N``, N trials per task (``...-<N>``: the fixed 10 and further placements drawn the same way), so
+a ranking does not rest on ten coin flips. ``OUT/tables.md`` and ``.tex`` are ``susie-bench
 table`` of the 10-trial runs (Tables 2, 3 and 4, the paper's rows beside ours, 95% intervals),
 ``OUT/tables-N.md`` of the N-trial ones. Everything done is recorded (``OUT/tables.json``), so
 rerunning the command picks up where it stopped.
@@ -36,14 +36,16 @@ from _commands import complete, export, final_model, run
 from susie_bench.files import write_json_atomic, write_text_atomic
 
 SCENES = ("A", "B", "C")
-# model -> (train kind, extra flags, steps option); the subgoal model twice, as Table 4
+# model -> (train kind, extra flags, steps option); the subgoal model twice, as Table 4. Trained in
+# this order, each method run as soon as its models exist, so that the paper's claims (SuSIE
+# against LCBC and MOO, the clips' gain) are measured first when the study spans sessions.
 MODELS = {
+    "gcbc": ("gcbc", (), "policy_steps"),
+    "subgoal-clips": ("subgoal", ("--clips", "{clips}"), "subgoal_steps"),
+    "subgoal-robot": ("subgoal", (), "subgoal_steps"),
     "lcbc": ("lcbc", (), "policy_steps"),
     "moo": ("moo", (), "policy_steps"),
     "oracle-gcbc": ("oracle-gcbc", (), "policy_steps"),
-    "gcbc": ("gcbc", (), "policy_steps"),
-    "subgoal-robot": ("subgoal", (), "subgoal_steps"),
-    "subgoal-clips": ("subgoal", ("--clips", "{clips}"), "subgoal_steps"),
     "video": ("video", (), "video_steps"),
     "inverse-dynamics": ("inverse-dynamics", (), "inverse_steps"),
 }
@@ -97,7 +99,26 @@ def main() -> None:
     models_dir = Path(args.models_dir) if args.models_dir else out / "models"
     eval_root = Path(args.eval_dir) if args.eval_dir else out / "eval"
     needed = {model for method in methods for model in AGENTS[method][1].values()}
-    models = {}
+    extra = [kw for kw in args.agent_kwargs.split(",") if kw]
+    trials = ((None, ""), *(((args.more_episodes, f"-{args.more_episodes}"),) if args.more_episodes else ()))
+    models: dict[str, Path] = {}
+    runs: dict[str, dict[str, list[Path]]] = {}  # method -> "" (the 10 fixed trials) or "-N" -> results.json files
+
+    def evaluate(method: str) -> None:
+        agent, kwargs, acting = AGENTS[method]
+        agent_kwargs = [f"{option}={models[model]}" for option, model in kwargs.items()] + list(acting) + extra
+        for episodes, suffix in trials:  # every scene's fixed trials first
+            for scene in SCENES:
+                eval_dir = eval_root / f"{method}-widowx-{scene}{suffix}"
+                if not complete(eval_dir / "results.json"):
+                    command = ["susie-bench", "run", "--agent", agent, "--env", f"widowx-{scene}", "--workers",
+                               str(args.workers), "--out", str(eval_dir), "--no-progress",
+                               *(["--episodes", str(episodes)] if episodes else []),
+                               *(["--ep-len", str(args.ep_len)] if args.ep_len else []),
+                               *(a for kw in agent_kwargs for a in ("--agent-kwarg", kw))]
+                    run(command + (["--resume"] if eval_dir.exists() else []), log)
+                runs.setdefault(method, {}).setdefault(suffix, []).append(eval_dir / "results.json")
+
     for name in (m for m in MODELS if m in needed):
         kind, flags, steps_option = MODELS[name]
         steps, run_dir = getattr(args, steps_option), out / "runs" / name
@@ -112,26 +133,12 @@ def main() -> None:
         models[name] = export(trained, models_dir / f"{name}-widowx-{args.config}", log)
         state["models"][name] = {"command": shlex.join(train), "model": str(trained), "exported": str(models[name])}
         write_json_atomic(state_path, state)
+        for method in methods:
+            if method not in runs and all(model in models for model in AGENTS[method][1].values()):
+                evaluate(method)
 
-    extra = [kw for kw in args.agent_kwargs.split(",") if kw]
-    runs: dict[str, list[Path]] = {}  # "" (the 10 fixed trials) or "-N" -> results.json files
-    for method in methods:
-        agent, kwargs, acting = AGENTS[method]
-        settings = [f"{option}={models[model]}" for option, model in kwargs.items()] + list(acting) + extra
-        for scene in SCENES:
-            for episodes, suffix in ((None, ""), *(((args.more_episodes, f"-{args.more_episodes}"),)
-                                                   if args.more_episodes else ())):
-                eval_dir = eval_root / f"{method}-widowx-{scene}{suffix}"
-                if not complete(eval_dir / "results.json"):
-                    command = ["susie-bench", "run", "--agent", agent, "--env", f"widowx-{scene}", "--workers",
-                               str(args.workers), "--out", str(eval_dir), "--no-progress",
-                               *(["--episodes", str(episodes)] if episodes else []),
-                               *(["--ep-len", str(args.ep_len)] if args.ep_len else []),
-                               *(a for kw in settings for a in ("--agent-kwarg", kw))]
-                    run(command + (["--resume"] if eval_dir.exists() else []), log)
-                runs.setdefault(suffix, []).append(eval_dir / "results.json")
-
-    for suffix, paths in runs.items():
+    for _, suffix in trials:
+        paths = [path for method in methods for path in runs[method][suffix]]
         for fmt, extension in (("markdown", "md"), ("latex", "tex")):
             shown = subprocess.run(["susie-bench", "table", *map(str, paths), "--format", fmt],
                                    capture_output=True, text=True, check=True).stdout

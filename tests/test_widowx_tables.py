@@ -34,6 +34,10 @@ def test_every_method_trains_and_runs_in_every_scene(tmp_path):
     assert sorted(state["models"]) == sorted(["lcbc", "moo", "oracle-gcbc", "gcbc", "subgoal-robot", "subgoal-clips",
                                               "video", "inverse-dynamics"])
     assert "--clips" in state["models"]["subgoal-clips"]["command"]
+    # SuSIE runs as soon as its models exist, before LCBC trains; every scene's fixed trials first
+    log = (out / "tables.log").read_text()
+    assert log.index("--agent susie ") < log.index("train lcbc") < log.index("--agent lcbc ")
+    assert log.index("--out " + str(out / "eval" / "susie-widowx-C")) < log.index("susie-widowx-A-1")
     runs = sorted(p.name for p in (out / "eval").iterdir())
     methods = ["lcbc", "moo", "oracle-gcbc", "susie", "susie-robot-only", "unipi"]
     assert runs == sorted(f"{m}-widowx-{s}{n}" for m in methods for s in "ABC" for n in ("", "-1"))
