@@ -606,7 +606,7 @@ def test_a_regression_head_fits_the_chunks_and_has_nothing_to_sample(tmp_path):
     assert json.loads((path / "config.json").read_text())["config"]["action_head"] == "regression"
     with pytest.raises(CheckpointError, match="nothing to sample"):
         LCBCAgent(checkpoint=path, deterministic=False)
-    LCBCAgent(checkpoint=path)
+    assert LCBCAgent(checkpoint=path).deterministic  # unset: whatever the agent's default for a diffusion head
 
 
 def test_a_config_written_before_the_action_head_option_is_unchanged():

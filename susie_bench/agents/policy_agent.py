@@ -129,9 +129,12 @@ class DiffusionPolicyAgent:
     batch_size = 8
     conditioning: str = ""
     default_checkpoint: str = ""
+    # how a diffusion head acts when ``deterministic`` is not given (a regression head has one
+    # prediction, so it is always deterministic)
+    default_deterministic: bool = True
 
-    def __init__(self, checkpoint: str | os.PathLike | None = None, device: str = "cpu", deterministic: bool = True,
-                 threads: int | None = None, ensemble: bool = True):
+    def __init__(self, checkpoint: str | os.PathLike | None = None, device: str = "cpu",
+                 deterministic: bool | None = None, threads: int | None = None, ensemble: bool = True):
         if threads is not None:
             torch.set_num_threads(int(threads))
         path = checkpoint_dir(checkpoint, self.default_checkpoint)
@@ -141,9 +144,11 @@ class DiffusionPolicyAgent:
         if self.policy.config.conditioning != self.conditioning:
             raise CheckpointError(f"{path}/config.json: a {self.policy.config.conditioning!r}-conditioned policy, "
                                   f"but {type(self).__name__} needs {self.conditioning!r}")
+        if deterministic is None:
+            deterministic = self.default_deterministic or not self.policy.config.is_diffusion
         if not deterministic and not self.policy.config.is_diffusion:
             raise CheckpointError(f"{path}: this policy regresses its action chunk, so there is nothing to sample; "
-                                  "leave deterministic at its default (true)")
+                                  "leave deterministic unset (or true)")
         self.deterministic, self.ensemble = deterministic, ensemble
         self.action_convention = self.policy.config.action_convention
         self._slots: dict[int, dict[str, Any]] = {}
