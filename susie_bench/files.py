@@ -8,6 +8,7 @@ system. The helpers below are its common cases.
 
 from __future__ import annotations
 
+import glob
 import json
 import os
 import shutil
@@ -39,6 +40,30 @@ def atomic_path(path: str | os.PathLike, suffix: str = "", fsync: bool = False) 
         os.replace(tmp, path)
     finally:
         _remove(tmp)
+
+
+def remove_stale_temporaries(path: str | os.PathLike) -> list[Path]:
+    """Remove what :func:`atomic_path` left beside ``path`` in processes of this machine that
+    are gone (a killed build of a cache many GB in size would otherwise keep its disk); the
+    temporaries of live processes stay. Returns what was removed."""
+    path = Path(path)
+    removed = []
+    for tmp in path.parent.glob(f".{glob.escape(path.name)}.*.tmp*"):
+        pid = tmp.name[len(path.name) + 2:].split(".", 1)[0]
+        if pid.isdigit() and not _alive(int(pid)):
+            _remove(tmp)
+            removed.append(tmp)
+    return removed
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True  # another user's process
+    return True
 
 
 def _remove(path: Path) -> None:

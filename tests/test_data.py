@@ -280,6 +280,21 @@ def test_packed_cache_is_reused_and_rebuilt_when_the_data_changes(small_dataset,
     assert rebuilt.meta["fingerprint"] != packed.meta["fingerprint"]
 
 
+def test_a_killed_builds_temporary_is_removed_and_a_live_ones_kept(small_dataset, tmp_path, caplog):
+    import subprocess
+    import sys
+
+    from susie_bench.data.packed import build_packed
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    stale, live = tmp_path / f".p.{int(gone.stdout)}.tmp", tmp_path / f".p.{os.getppid()}.tmp"
+    for tmp in (stale, live):
+        (tmp / "sub").mkdir(parents=True)
+        (tmp / "sub" / "rgb_static.npy").write_bytes(b"x" * 100)
+    build_packed(CalvinDataset(small_dataset, "training"), ["rel_actions"], tmp_path / "p")
+    assert not stale.exists() and live.exists() and str(stale) in caplog.text
+
+
 def test_packing_bar_shows_only_when_asked(small_dataset, tmp_path, capsys):
     from susie_bench.data.torch_dataset import CalvinTrainingDataset
 

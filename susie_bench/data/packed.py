@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import multiprocessing
 import os
 import shutil
@@ -28,7 +29,9 @@ import numpy as np
 
 from susie_bench.data import calvin_format
 from susie_bench.data.calvin_dataset import CalvinDataset, DatasetError
-from susie_bench.files import atomic_path
+from susie_bench.files import atomic_path, remove_stale_temporaries
+
+logger = logging.getLogger(__name__)
 
 PACK_VERSION = 1
 PACK_DIR = ".packed"
@@ -153,6 +156,8 @@ def build_packed(ds: CalvinDataset, keys: Sequence[str], path: str | os.PathLike
 
     first = ds.frame(int(ds.frame_ids[0]), keys)
     needed = len(ds) * sum(first[key].nbytes for key in keys)
+    for stale in remove_stale_temporaries(path):  # a killed build's, before the free space is measured
+        logger.warning("removed %s, left by a build that was stopped", stale)
     existing = next(p for p in path.parents if p.exists())
     free = shutil.disk_usage(existing).free
     if needed > free:
