@@ -5,8 +5,8 @@ single tasks), with learning curves.
     python scripts/calvin_agents.py --data data/calvin_abc_d_all --out runs/calvin-agents
 
 Trains, in order, each with ``susie-bench train KIND --config cpu`` (``--no-pack-images``: the
-images of a CALVIN-scale set do not fit a disk twice) and resuming after a kill: LCBC, SuSIE's
-goal-conditioned policy (``gcbc``), SuSIE's subgoal model, Oracle GCBC and MOO, each for its
+images of a CALVIN-scale set do not fit a disk twice) and resuming after a kill: LCBC, Oracle
+GCBC, SuSIE's goal-conditioned policy (``gcbc``), SuSIE's subgoal model and MOO, each for its
 ``--steps`` and keeping a checkpoint every ``--keep-every`` steps. Each trained model is exported
 as it ships (``susie-bench export``, fp16) to ``--models-dir`` as ``<model>-<config>``, and the
 evaluations run those copies. As soon as a method's models exist, ``susie-bench run`` evaluates
@@ -14,9 +14,9 @@ it into ``--eval-dir``: ``--chains`` chains in D with CALVIN's held-out phrasing
 (``<method>-<config>-ABC-D-sampled``, ``-deterministic``, and with ``grounding=discriminant``
 LCBC's ``-sampled-grounded`` and SuSIE's ``-deterministic-grounded``), and for SuSIE and Oracle
 GCBC Table 3's protocol (``-table3-sampled``, ``-table3-deterministic``: 25 episodes per task).
-Then every kept
-checkpoint of the ``--curve`` policies is exported and evaluated in its method's first evaluation
-(``OUT/eval/...-step<N>``): success against samples seen, ``OUT/curve.md`` and ``OUT/curve.png``.
+Right after a method's evaluations, every kept checkpoint of its ``--curve`` policies is exported
+and evaluated in the method's first evaluation (``OUT/eval/...-step<N>``): success against
+samples seen, ``OUT/curve.md`` and ``OUT/curve.png``.
 ``OUT/table.md`` is ``susie-bench table`` of the final evaluations (the paper's rows beside ours,
 95% intervals) and ``OUT/tasks.md`` their successes per task. Everything done is recorded
 (``OUT/agents.json``), so rerunning the same command picks up where it stopped, across sessions.
@@ -45,16 +45,19 @@ from susie_bench.files import write_json_atomic, write_text_atomic
 # ~200 samples/s of 64 on 2 cores (the 64 px cpu recipe), so 10k steps take about 55 minutes;
 # the subgoal model at ~1.1 s a step of 32, 10k steps in about 3 hours. LCBC gets the most: its
 # curve, from the recipe study's 0.4M samples to 2.6M, is what says how far samples go.
+# The cheap answers come first: Oracle GCBC's bar takes about 1.5 hours with its evaluations,
+# SuSIE's two models and evaluations most of a day; MOO, not a method of the paper's CALVIN
+# tables, comes last.
 MODELS = {
     "lcbc": ("lcbc", ("--paraphrases", "--no-pack-images"), 40_000),
+    "oracle-gcbc": ("oracle-gcbc", ("--no-pack-images",), 15_000),
     "gcbc": ("gcbc", ("--no-pack-images",), 30_000),
     "subgoal": ("subgoal", ("--no-pack-images",), 10_000),
-    "oracle-gcbc": ("oracle-gcbc", ("--no-pack-images",), 15_000),
     "moo": ("moo", ("--paraphrases", "--no-pack-images"), 15_000),
 }
 # method -> (agent, --agent-kwarg name -> model, evaluations): an evaluation is (suffix, agent
-# kwargs), on the chains or, with a "-table3" suffix, on Table 3's single tasks. Each acting mode
-# is explicit, whatever the agent's default.
+# kwargs), on the chains or, with a "-table3" suffix, on Table 3's single tasks, in the order run
+# (the first is the one a curve repeats). Each acting mode is explicit, whatever the agent's default.
 SAMPLED = ("-sampled", ("deterministic=false",))
 DETERMINISTIC = ("-deterministic", ("deterministic=true",))
 # (the discriminant finds a new phrasing's task as often as the study's nearest-task on CALVIN's
@@ -64,10 +67,10 @@ DETERMINISTIC_GROUNDED = ("-deterministic-grounded", ("deterministic=true", "gro
 TABLE3 = (("-table3-sampled", SAMPLED[1]), ("-table3-deterministic", DETERMINISTIC[1]))
 AGENTS = {
     "lcbc": ("lcbc", {"checkpoint": "lcbc"}, (SAMPLED, DETERMINISTIC, GROUNDED)),
-    # SuSIE grounded in its own best mode: deterministic (the old models: as good on chains,
-    # better on Table 3)
-    "susie": ("susie", {"subgoal": "subgoal", "policy": "gcbc"}, (SAMPLED, DETERMINISTIC, DETERMINISTIC_GROUNDED,
-                                                                  *TABLE3)),
+    # SuSIE first and grounded in its own best mode: deterministic (the old models: as good on
+    # chains, better on Table 3); its chains take hours each, so the paper's rows come first
+    "susie": ("susie", {"subgoal": "subgoal", "policy": "gcbc"}, (DETERMINISTIC, TABLE3[1], DETERMINISTIC_GROUNDED,
+                                                                  SAMPLED, TABLE3[0])),
     "oracle-gcbc": ("oracle-gcbc", {"checkpoint": "oracle-gcbc"}, TABLE3),
     "moo": ("moo", {"checkpoint": "moo"}, (SAMPLED, DETERMINISTIC)),
 }
@@ -239,8 +242,8 @@ def main() -> None:
         for method in methods:
             if name in AGENTS[method][1].values() and all(m in models for m in AGENTS[method][1].values()):
                 finals += [agents.evaluate(method, models, suffix, kwargs) for suffix, kwargs in AGENTS[method][2]]
-    for policy in (c for c in curve if c in models and CURVE_POLICIES[c] in methods):
-        agents.curve(policy, models)
+                for policy in (c for c in curve if CURVE_POLICIES[c] == method and c in models):
+                    agents.curve(policy, models)
     if curve:
         agents.curve_outputs([c for c in curve if c in models])
     print(agents.tables(finals))

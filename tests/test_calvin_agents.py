@@ -31,7 +31,7 @@ def test_every_method_is_trained_evaluated_and_tabulated(tmp_path):
     done = agents(data, out)
     assert done.returncode == 0, done.stdout + done.stderr
     state = json.loads((out / "agents.json").read_text())
-    assert list(state["models"]) == ["lcbc", "gcbc", "subgoal", "oracle-gcbc"]  # the order trained; no moo
+    assert list(state["models"]) == ["lcbc", "oracle-gcbc", "gcbc", "subgoal"]  # the order trained; no moo
     assert "--steps 100 --keep-every 50" in state["models"]["lcbc"]["command"]
     finals = sorted(p.name for p in (tmp_path / "board").iterdir())  # --eval-dir
     assert finals == sorted(f"{method}-tiny-ABC-D-{mode}" for method, mode in (
@@ -39,7 +39,11 @@ def test_every_method_is_trained_evaluated_and_tabulated(tmp_path):
         ("susie", "deterministic"), ("susie", "deterministic-grounded"), ("susie", "table3-sampled"),
         ("susie", "table3-deterministic"), ("oracle-gcbc", "table3-sampled"), ("oracle-gcbc", "table3-deterministic")))
     points = sorted(p.name for p in (out / "eval").iterdir())
-    assert points == ["lcbc-tiny-ABC-D-sampled-step50", "susie-tiny-ABC-D-sampled-step50"]
+    assert points == ["lcbc-tiny-ABC-D-sampled-step50", "susie-tiny-ABC-D-deterministic-step50"]
+    # each curve right after its method's evaluations, SuSIE's paper row first
+    log = (out / "agents.log").read_text()
+    assert log.index("lcbc-tiny-ABC-D-sampled-step50") < log.index("train oracle-gcbc")
+    assert log.index("susie-tiny-ABC-D-deterministic ") < log.index("susie-tiny-ABC-D-sampled ")
     for run_dir in [tmp_path / "board" / name for name in finals] + [out / "eval" / name for name in points]:
         assert json.loads((run_dir / "results.json").read_text())["complete"]
     # Every evaluation runs the models as exported (fp16, as they ship), not the runs' checkpoints.
@@ -49,7 +53,7 @@ def test_every_method_is_trained_evaluated_and_tabulated(tmp_path):
     assert f"checkpoint={out / 'models' / 'lcbc-tiny'}" in lcbc["command"]
     meta = json.loads((out / "models" / "lcbc-tiny" / "meta.json").read_text())
     assert meta["exported_dtype"] == "float16" and meta["exported_from"].endswith("runs/lcbc/checkpoints/0000100/model")
-    step50 = json.loads((out / "eval" / "susie-tiny-ABC-D-sampled-step50" / "results.json").read_text())
+    step50 = json.loads((out / "eval" / "susie-tiny-ABC-D-deterministic-step50" / "results.json").read_text())
     assert f"policy={out / 'curve-models' / 'gcbc-tiny-step50'}" in step50["command"]  # the curve varies the policy
     assert f"subgoal={out / 'models' / 'subgoal-tiny'}" in step50["command"]
     curve = (out / "curve.md").read_text().splitlines()
