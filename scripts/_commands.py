@@ -80,3 +80,15 @@ def plot_curves(path: Path, curves: Mapping[str, Sequence[tuple[float, float, fl
         fig.savefig(tmp)
     plt.close(fig)
     return True
+
+
+def samples_to_reach(points: Sequence[tuple[float, float]], target: float) -> tuple[float, float, float | None]:
+    """The least-squares line score = a + b ln(samples) through ``points`` (samples, score) and
+    the samples at which it reaches ``target``: (a, b, samples), samples None when the line does
+    not rise. An extrapolation of a noisy curve: an order of magnitude, not a promise."""
+    import numpy as np
+
+    x, y = np.log([p[0] for p in points]), np.array([p[1] for p in points])
+    b, a = np.polyfit(x, y, 1)
+    return float(a), float(b), float(np.exp((target - a) / b)) if b > 0 else None
+

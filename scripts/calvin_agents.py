@@ -16,7 +16,8 @@ LCBC's ``-sampled-grounded`` and SuSIE's ``-deterministic-grounded``), and for S
 GCBC Table 3's protocol (``-table3-sampled``, ``-table3-deterministic``: 25 episodes per task).
 Right after a method's evaluations, every kept checkpoint of its ``--curve`` policies is exported
 and evaluated in the method's first evaluation (``OUT/eval/...-step<N>``): success against
-samples seen, ``OUT/curve.md`` and ``OUT/curve.png``.
+samples seen, ``OUT/curve.md`` and ``OUT/curve.png``; from three points on, ``curve.md`` also
+says where the points' log-linear trend reaches the paper's score, in samples and hours.
 ``OUT/table.md`` is ``susie-bench table`` of the final evaluations (the paper's rows beside ours,
 95% intervals) and ``OUT/tasks.md`` their successes per task. Everything done is recorded
 (``OUT/agents.json``), so rerunning the same command picks up where it stopped, across sessions.
@@ -30,16 +31,18 @@ path in the repository, so it reruns from a clean clone.
 from __future__ import annotations
 
 import argparse
+import csv
 import json
 import shlex
 import subprocess
 import sys
 from pathlib import Path
 
-from _commands import complete, export, final_model, plot_curves, run, task_table
+from _commands import complete, export, final_model, plot_curves, run, samples_to_reach, task_table
 
 from susie_bench.evaluation.metrics import intervals, summarize, wilson_interval
 from susie_bench.files import write_json_atomic, write_text_atomic
+from susie_bench.tables import PAPER_TABLE_1, PAPER_TABLE_3
 
 # model -> (train kind, flags, default steps), in the order trained. The policies train at
 # ~200 samples/s of 64 on 2 cores (the 64 px cpu recipe), so 10k steps take about 55 minutes;
@@ -75,6 +78,12 @@ AGENTS = {
     "moo": ("moo", {"checkpoint": "moo"}, (SAMPLED, DETERMINISTIC)),
 }
 CURVE_POLICIES = {"lcbc": "lcbc", "gcbc": "susie", "moo": "moo", "oracle-gcbc": "oracle-gcbc"}
+# the paper's score of a curve's method, which the curve is read against: Table 1's average
+# length (the sum of its rates) on chains, Table 3's average on Table 3 (MOO has neither)
+_TABLE_1 = {method: sum(rates) for method, rates, _ in PAPER_TABLE_1}
+_TABLE_3 = {method: average for method, _, average in PAPER_TABLE_3}
+PAPER_SCORES = {("lcbc", "avg len"): _TABLE_1["LCBC"], ("susie", "avg len"): _TABLE_1["SuSIE"],
+                ("oracle-gcbc", "success rate"): _TABLE_3["Oracle GCBC"], ("susie", "success rate"): _TABLE_3["SuSIE"]}
 
 
 def parse_pairs(option: str, text: str, value_ok=lambda value: bool(value)) -> dict[str, str]:
@@ -185,7 +194,7 @@ class Agents:
     def curve_outputs(self, policies: list[str]) -> None:
         """OUT/curve.md and OUT/curve.png of the policies' curves."""
         lines = ["| policy | method | samples seen | score | 95% CI |", "|---|---|---:|---:|---|"]
-        curves = {}
+        curves, notes = {}, []
         for policy in policies:
             points = self.curve_points(policy)
             for samples, score, low, high, key in points:
@@ -193,8 +202,27 @@ class Agents:
                              f"{low:.2f}-{high:.2f} |")
             if points:
                 curves[f"{CURVE_POLICIES[policy]} ({points[0][4]})"] = [point[:4] for point in points]
-        write_text_atomic(self.out / "curve.md", "\n".join(lines) + "\n")
+            notes.extend(self.reach(policy, points))
+        write_text_atomic(self.out / "curve.md", "\n".join(lines + ["", *notes]) + "\n")
         plot_curves(self.out / "curve.png", curves, f"score in D ({self.args.chains} chains)")
+
+    def reach(self, policy: str, points: list[tuple[int, float, float, float, str]]) -> list[str]:
+        """A note on where the curve's log-linear trend reaches the paper's score, in samples and
+        in hours of this run's training rate (none below three points or without a paper score)."""
+        method = CURVE_POLICIES[policy]
+        target = PAPER_SCORES.get((method, points[0][4])) if points else None
+        if target is None or len(points) < 3:
+            return []
+        a, b, samples = samples_to_reach([(p[0], p[1]) for p in points], target)
+        trend = f"{policy}: score = {a:.2f} + {b:.3f} ln(samples) over {len(points)} points"
+        if samples is None:
+            return [f"{trend}: it does not rise, so more samples alone do not reach the paper's {target:.2f}."]
+        with open(self.out / "runs" / policy / "metrics.csv") as f:
+            rates = sorted(float(row["samples_per_s"]) for row in csv.DictReader(f))
+        hours = samples / rates[len(rates) // 2] / 3600
+        return [f"{trend}: the paper's {target:.2f} at about {samples:,.0f} samples, {samples / points[-1][0]:.1f}x "
+                f"the last point's, about {hours:,.0f} hours at this run's median {rates[len(rates) // 2]:.0f} "
+                "samples/s (an extrapolation: an order of magnitude)."]
 
     def tables(self, runs: list[Path]) -> str:
         shown = subprocess.run(["susie-bench", "table", *(str(r / "results.json") for r in runs)],
