@@ -91,4 +91,3 @@ def samples_to_reach(points: Sequence[tuple[float, float]], target: float) -> tu
     x, y = np.log([p[0] for p in points]), np.array([p[1] for p in points])
     b, a = np.polyfit(x, y, 1)
     return float(a), float(b), float(np.exp((target - a) / b)) if b > 0 else None
-

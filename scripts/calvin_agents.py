@@ -34,6 +34,7 @@ import argparse
 import csv
 import json
 import shlex
+import statistics
 import subprocess
 import sys
 from pathlib import Path
@@ -218,10 +219,9 @@ class Agents:
         if samples is None:
             return [f"{trend}: it does not rise, so more samples alone do not reach the paper's {target:.2f}."]
         with open(self.out / "runs" / policy / "metrics.csv") as f:
-            rates = sorted(float(row["samples_per_s"]) for row in csv.DictReader(f))
-        hours = samples / rates[len(rates) // 2] / 3600
+            rate = statistics.median(float(row["samples_per_s"]) for row in csv.DictReader(f))
         return [f"{trend}: the paper's {target:.2f} at about {samples:,.0f} samples, {samples / points[-1][0]:.1f}x "
-                f"the last point's, about {hours:,.0f} hours at this run's median {rates[len(rates) // 2]:.0f} "
+                f"the last point's, about {samples / rate / 3600:,.0f} hours at this run's median {rate:.0f} "
                 "samples/s (an extrapolation: an order of magnitude)."]
 
     def tables(self, runs: list[Path]) -> str:
@@ -270,7 +270,7 @@ def main() -> None:
         for method in methods:
             if name in AGENTS[method][1].values() and all(m in models for m in AGENTS[method][1].values()):
                 finals += [agents.evaluate(method, models, suffix, kwargs) for suffix, kwargs in AGENTS[method][2]]
-                for policy in (c for c in curve if CURVE_POLICIES[c] == method and c in models):
+                for policy in (c for c in curve if CURVE_POLICIES[c] == method):  # its models all exist
                     agents.curve(policy, models)
     if curve:
         agents.curve_outputs([c for c in curve if c in models])
